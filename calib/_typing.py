@@ -1,9 +1,9 @@
 """Type aliases and the names of interchangeable parts, in one place.
 
-As in evo's ``evo/tools/_typing.py``, every module of :mod:`calib` and :mod:`sim` takes its array and path aliases from here instead of
-defining its own, and the names an option may take (estimator, loss, model) are ``Literal`` types
-with the tuple of their values beside them, so that a CLI choice list and a type check cannot
-drift apart.
+As in evo's ``evo/tools/_typing.py``, every module of :mod:`calib` and :mod:`sim` takes its
+array and path aliases from here instead of defining its own, and the names an option may take
+(estimator, loss, model) are ``Literal`` types with the tuple of their values beside them, so
+that a CLI choice list and a type check cannot drift apart.
 """
 
 from __future__ import annotations
