@@ -5,11 +5,12 @@
 :func:`cramer_rao_bound` gives the bound a scenario allows.
 """
 
-from calib.estimate.api import CalibrationResult, calibrate, cramer_rao_bound
+from calib.estimate.api import ESTIMATORS, CalibrationResult, calibrate, cramer_rao_bound
 from calib.estimate.problem import EstimationOptions
 from calib.estimate.residuals import NoiseModel
 
 __all__ = [
+    "ESTIMATORS",
     "CalibrationResult",
     "EstimationOptions",
     "NoiseModel",
