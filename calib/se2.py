@@ -1,5 +1,8 @@
 """SE(2) on arrays with a leading N axis: compose, inverse, between, exp, log, integration.
 
+Also the planar part of a 3-D orientation: :func:`yaw_from_quaternion` and
+:func:`quaternion_from_yaw`, which the log readers and writers use for ROS and TUM poses.
+
 A pose is ``(x, y, theta)`` in metres and radians (REP-103, theta counter-clockwise). A twist or
 body displacement is ``(dx, dy, dtheta)`` in the body frame of the start pose. ``exp`` turns a
 body displacement into the pose reached by driving it with constant body twist for one sample:
@@ -11,10 +14,12 @@ which is what the estimators chain together; they are checked against central di
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+import math
 
-Array = NDArray[np.float64]
+import numpy as np
+from numpy.typing import ArrayLike
+
+from calib._typing import Array, BoolArray
 
 #: Below this |theta| the closed forms switch to their Taylor series.
 _SMALL = 1e-4
@@ -44,7 +49,7 @@ def _as_poses(p: ArrayLike) -> Array:
     return a
 
 
-def _arc_ab(w: Array) -> tuple[Array, Array, NDArray[np.bool_], Array, Array, Array]:
+def _arc_ab(w: Array) -> tuple[Array, Array, BoolArray, Array, Array, Array]:
     """``A = sin(w)/w``, ``B = (1-cos(w))/w``, plus the pieces their derivatives reuse."""
     small = np.abs(w) < _SMALL
     ws = np.where(small, 1.0, w)
@@ -246,3 +251,48 @@ def integrate(start: ArrayLike, increments: ArrayLike) -> Array:
     out[:, 1] = start[1] + np.concatenate([[0.0], np.cumsum(dyw)])
     out[:, 2] = wrap_angle(heading)
     return out
+
+
+def yaw_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Yaw of a quaternion (z-y-x Euler angles), normalised first.
+
+    Parameters
+    ----------
+    qx, qy, qz, qw : float
+        Quaternion components, any non-zero norm.
+
+    Returns
+    -------
+    float
+        Yaw in rad, in ``(-pi, pi]``.
+
+    Raises
+    ------
+    ValueError
+        For a zero (norm <= 1e-9) or NaN quaternion.
+    """
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not norm > 1e-9:
+        raise ValueError("zero quaternion")
+    qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def quaternion_from_yaw(yaw: ArrayLike) -> Array:
+    """Unit quaternions of pure yaw rotations.
+
+    Parameters
+    ----------
+    yaw : array_like, any shape
+        Angles in rad.
+
+    Returns
+    -------
+    ndarray, shape ``yaw.shape + (4,)``
+        ``(qx, qy, qz, qw) = (0, 0, sin(yaw / 2), cos(yaw / 2))``.
+    """
+    y = np.asarray(yaw, dtype=float)
+    q = np.zeros((*y.shape, 4))
+    q[..., 2] = np.sin(0.5 * y)
+    q[..., 3] = np.cos(0.5 * y)
+    return q

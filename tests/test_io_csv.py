@@ -11,8 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from calib.errors import LogFormatError, WheelMismatchError
-from calib.io import read_log, write_log
-from calib.io.csv_io import parse_time_ns, read_tum, unwrap_counter, write_tum
+from calib.io import read_log, read_tum, write_log, write_tum
+from calib.io.counters import unwrap_counter
+from calib.io.text import parse_time_ns
 from calib.robot import Robot
 from calib.runlog import RunLog
 

@@ -25,10 +25,10 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from calib.errors import InputError, WheelMismatchError
-from calib.io import StreamBuffer, read_log, write_log, write_odometry
-from calib.io.csv_io import read_tum
+from calib.io import read_log, read_tum, write_log, write_odometry
 from calib.io.mcap_io import infer_ticks_per_rev, write_mcap
-from calib.io.odometry import UNUSED_VARIANCE, OdometryTrack, covariance_3x3, covariance_6x6
+from calib.io.records import StreamBuffer
+from calib.odometry import UNUSED_VARIANCE, OdometryTrack, covariance_3x3, covariance_6x6
 from calib.robot import Robot, Topics
 from calib.runlog import RunLog
 

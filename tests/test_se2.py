@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from calib import se2
 
@@ -121,3 +122,33 @@ def test_vectorised_shapes():
     assert se2.between_jacobian(a, a)[0].shape == (7, 3, 3)
     with pytest.raises(ValueError, match="length 3"):
         se2.exp(np.zeros((4, 2)))
+
+
+@given(st.floats(-50.0, 50.0, allow_nan=False), st.floats(1e-3, 1e3))
+def test_yaw_quaternion_round_trip(yaw, scale):
+    q = se2.quaternion_from_yaw(yaw)
+    assert q.shape == (4,)
+    assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+    back = se2.yaw_from_quaternion(*(scale * q))  # normalised first: any scale gives the same
+    assert -np.pi - 1e-12 <= back <= np.pi
+    assert abs(se2.wrap_angle(back - yaw)) < 1e-9
+
+
+def test_quaternion_from_yaw_shapes():
+    assert se2.quaternion_from_yaw(np.zeros((5, 2))).shape == (5, 2, 4)
+    np.testing.assert_allclose(se2.quaternion_from_yaw([0.0, np.pi]),
+                               [[0, 0, 0, 1], [0, 0, 1, 0]], atol=1e-15)
+
+
+@settings(max_examples=50)
+@given(angle, st.floats(-1.2, 1.2), st.floats(-3.0, 3.0))
+def test_yaw_of_a_tilted_quaternion_matches_scipy(yaw, pitch, roll):
+    rot = Rotation.from_euler("ZYX", [yaw, pitch, roll])
+    assert abs(se2.yaw_from_quaternion(*rot.as_quat()) - yaw) < 1e-9
+
+
+@pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 0.0), (1e-12, 0.0, 0.0, 0.0),
+                               (np.nan, 0.0, 0.0, 1.0)])
+def test_yaw_of_zero_or_nan_quaternion_raises(q):
+    with pytest.raises(ValueError, match="zero quaternion"):
+        se2.yaw_from_quaternion(*q)

@@ -17,102 +17,67 @@ TUM ground truth
     Run name, ``ticks_per_rev`` and the run's meta.
 
 Times are parsed as exact decimals to integer nanoseconds (see :mod:`calib.io` on the time
-origin) and written back the same way, so a CSV round trip keeps stamps to the ns.
+origin) and written back the same way, so a CSV round trip keeps stamps to the ns. Line parsing
+comes from :mod:`calib.io.text`, counter unwrapping from :mod:`calib.io.counters`, stamps and the
+``omnical`` record from :mod:`calib.io.records`.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import os
-from collections.abc import Iterator
-from decimal import Decimal, InvalidOperation
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from calib._files import atomic_write
+from calib._typing import Array, IntArray, PathLike
 from calib.errors import InputError, LogError, LogFormatError
-from calib.io import (
+from calib.io.counters import unwrap_counter
+from calib.io.records import (
     StreamBuffer,
     format_ns,
     ns_to_s,
     parse_run_record,
-    quaternion_from_yaw,
     run_record,
     s_to_ns,
     time_origin_ns,
-    yaw_from_quaternion,
 )
+from calib.io.text import parse_float, parse_int, parse_time_ns, text_lines
 from calib.runlog import RunLog
+from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
 
-PathLike = str | os.PathLike[str]
+__all__ = [
+    "ENCODERS",
+    "GROUND_TRUTH",
+    "IMU",
+    "POSITIONAL_COLUMN",
+    "RECORD",
+    "read_csv_run",
+    "read_encoders_csv",
+    "read_imu_csv",
+    "read_tum",
+    "read_tum_ns",
+    "write_csv_run",
+    "write_tum",
+]
 
 ENCODERS = "encoders.csv"
 GROUND_TRUTH = "groundtruth.tum"
 IMU = "imu.csv"
 RECORD = "omnical.json"
 
-
-# ============================================================================ parsing helpers
-def text_lines(path: Path) -> Iterator[tuple[int, str]]:
-    """Numbered lines (from 1) of a text file, without line ends; errors become LogError."""
-    try:
-        with path.open("r", encoding="utf-8", newline="") as fh:
-            for k, line in enumerate(fh, start=1):
-                yield k, line.rstrip("\r\n")
-    except UnicodeDecodeError as exc:
-        raise LogFormatError(f"{path}: not a text file ({exc.reason}); expected UTF-8 text") \
-            from exc
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-
-
-def parse_time_ns(text: str, where: str) -> int:
-    """Decimal seconds (``12.34``, ``1.2e-3``) to integer ns, exactly, rounded half-even.
-
-    Raises
-    ------
-    LogFormatError
-        If ``text`` is not a finite number.
-    """
-    try:
-        d = Decimal(text.strip())
-    except InvalidOperation:
-        raise LogFormatError(f"{where}: time {text.strip()!r} is not a number") from None
-    if not d.is_finite():
-        raise LogFormatError(f"{where}: time {text.strip()!r}; expected finite numbers")
-    return int((d * 1_000_000_000).to_integral_value())
-
-
-def parse_float(text: str, what: str, where: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise LogFormatError(f"{where}: {what} {text.strip()!r} is not a number") from None
-    if not math.isfinite(x):
-        raise LogFormatError(f"{where}: {what} is {text.strip()}; expected finite numbers")
-    return x
-
-
-def parse_int(text: str, what: str, where: str) -> int:
-    s = text.strip()
-    try:
-        return int(s)
-    except ValueError:
-        pass
-    x = parse_float(s, what, where)
-    if x != math.floor(x):
-        raise LogFormatError(f"{where}: {what} {s!r} is not an integer; expected whole ticks")
-    return int(x)
+#: Wheel column names that are positions, not joint names (``ticks1``, ``enc_2``, ``counts3``):
+#: matched to a robot's wheels in order (:func:`calib.io.records.fit_to_robot`).
+POSITIONAL_COLUMN = re.compile(r"^(ticks?|enc(oder)?|counts?)_?\d+$", re.IGNORECASE)
 
 
 # ============================================================================ encoders
 def read_encoders_csv(
     path: PathLike, *, counter_bits: int | None = None
-) -> tuple[tuple[str, ...], NDArray[np.int64], NDArray[np.int64]]:
+) -> tuple[tuple[str, ...], IntArray, IntArray]:
     """Read an ``encoders.csv`` file.
 
     Parameters
@@ -172,69 +137,8 @@ def read_encoders_csv(
     return names, t_ns, unwrap_counter(raw, counter_bits, src)
 
 
-def unwrap_counter(raw: NDArray[np.int64], counter_bits: int | None,
-                   source: str = "<log>") -> NDArray[np.int64]:
-    """Cumulative ticks from counter values that may wrap.
-
-    Parameters
-    ----------
-    raw : ndarray of int64, shape (N, n)
-        Counter values as logged.
-    counter_bits : {16, 32} or None
-        Counter width. With it, every step is taken modulo ``2**bits`` into
-        ``[-2**(bits-1), 2**(bits-1))`` and the first value kept. Without it the values are
-        taken as they are, but a step larger than half a 16-bit (32-bit) range with every value
-        within that range is reported as a wrap.
-
-    Returns
-    -------
-    ndarray of int64, shape (N, n)
-
-    Raises
-    ------
-    LogFormatError
-        A value outside the counter range, or a wrap without ``counter_bits``.
-    """
-    raw = np.asarray(raw, dtype=np.int64)
-    if raw.shape[0] < 2:
-        return raw.copy()
-    step = np.diff(raw, axis=0)
-    if counter_bits is None:
-        for bits in (16, 32):
-            half = 2 ** (bits - 1)
-            lo, hi = raw.min(), raw.max()
-            in_range = lo >= -half and hi < 2 * half
-            big = np.abs(step) > half
-            if in_range and big.any():
-                i, j = np.argwhere(big)[0]
-                raise LogFormatError(
-                    f"{source}: wheel {j + 1} jumps by {int(step[i, j])} ticks between rows "
-                    f"{i + 1} and {i + 2} ({int(raw[i, j])} -> {int(raw[i + 1, j])}), more than "
-                    f"half a {bits}-bit counter's range; if the counter wraps, pass "
-                    f"--counter-bits {bits} (counter_bits={bits})"
-                )
-        return raw.copy()
-    if counter_bits not in (16, 32):
-        raise InputError(f"counter_bits must be 16 or 32, got {counter_bits!r}")
-    full = 2**counter_bits
-    half = full // 2
-    bad = (raw < -half) | (raw >= full)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise LogFormatError(
-            f"{source}: tick value {int(raw[i, j])} at row {i + 1} is outside a {counter_bits}-bit "
-            f"counter's range [{-half}, {full - 1}]; expected --counter-bits to match the counter"
-        )
-    step = (step + half) % full - half
-    out = np.empty_like(raw)
-    out[0] = raw[0]
-    np.cumsum(step, axis=0, out=out[1:])
-    out[1:] += raw[0]
-    return out
-
-
 # ============================================================================ TUM
-def read_tum_ns(path: PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def read_tum_ns(path: PathLike) -> tuple[IntArray, Array]:
     """Read a TUM trajectory: stamps in ns and planar poses with continuous yaw.
 
     Returns
@@ -278,7 +182,7 @@ def read_tum_ns(path: PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]
     return t_ns, v
 
 
-def read_tum(path: PathLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def read_tum(path: PathLike) -> tuple[Array, Array]:
     """Read a TUM trajectory file.
 
     Returns
@@ -322,7 +226,7 @@ def write_tum(path: PathLike, t: ArrayLike, poses: ArrayLike, *, time_origin_ns:
 
 
 # ============================================================================ gyro
-def read_imu_csv(path: PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def read_imu_csv(path: PathLike) -> tuple[IntArray, Array]:
     """Read ``imu.csv`` (``t,gyro_z``): stamps in ns and yaw rates in rad/s, shapes (K,)."""
     p = Path(path)
     buf = StreamBuffer(1, what="gyro", source=str(p), where="line {}")
@@ -373,7 +277,7 @@ def read_csv_run(
     path : path-like
         Folder or encoders CSV file.
     counter_bits : {16, 32}, optional
-        See :func:`unwrap_counter`.
+        See :func:`calib.io.counters.unwrap_counter`.
     ground_truth : path-like, optional
         The TUM trajectory; default looked up beside the encoders file (module notes).
 

@@ -17,7 +17,6 @@ dropped), optional ``sensor_msgs/msg/Imu`` (``angular_velocity.z``), and on outp
 from __future__ import annotations
 
 import math
-import os
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -28,7 +27,6 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
-from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
@@ -36,28 +34,36 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from calib import __version__
 from calib._files import atomic_write
+from calib._typing import Array, IntArray, PathLike
 from calib.errors import (
     InputError,
     LogFormatError,
     MissingTopicError,
     WheelMismatchError,
 )
-from calib.io import (
+from calib.io.records import (
+    NS_PER_S,
     StreamBuffer,
     ns_to_s,
     parse_run_record,
-    quaternion_from_yaw,
     record_strings,
     run_record,
     s_to_ns,
     time_origin_ns,
-    yaw_from_quaternion,
 )
-from calib.io.odometry import OdometryTrack, covariance_6x6
+from calib.odometry.track import OdometryTrack, covariance_6x6
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
+from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
 
-PathLike = str | os.PathLike[str]
+__all__ = [
+    "MCAP_MAGIC",
+    "TYPESTORE",
+    "infer_ticks_per_rev",
+    "read_mcap",
+    "write_mcap",
+    "write_odometry_mcap",
+]
 
 #: The type store every message is (de)serialised with.
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
@@ -82,7 +88,8 @@ try:  # the zstd module rosbags decompresses MCAP chunks with
 except ImportError:  # Python < 3.14
     from backports.zstd import ZstdError
 
-_MAGIC = b"\x89MCAP0\r\n"
+#: The bytes an MCAP file starts and ends with.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a damaged file makes rosbags raise while opening it or decompressing its chunks
 # (RuntimeError: lz4 frame errors).
 _READ_ERRORS = (AnyReaderError, Rosbag2ReaderError, SerdeError, TypesysError, McapError,
@@ -158,12 +165,12 @@ def _check_mcap_file(p: Path) -> None:
         head = fh.read(8)
         fh.seek(max(0, size - 8))
         tail = fh.read(8)
-    if head != _MAGIC:
+    if head != MCAP_MAGIC:
         raise LogFormatError(
             f"{p}: not an MCAP file (it starts with {head[:8]!r}, expected the MCAP magic "
-            f"{_MAGIC!r})"
+            f"{MCAP_MAGIC!r})"
         )
-    if size < 2 * len(_MAGIC) + 37 or tail != _MAGIC:
+    if size < 2 * len(MCAP_MAGIC) + 37 or tail != MCAP_MAGIC:
         raise LogFormatError(
             f"{p}: truncated MCAP file: no footer at the end (was the recording interrupted?); "
             "expected a complete MCAP file ending in the MCAP magic"
@@ -183,7 +190,7 @@ def _read_record(p: Path) -> dict[str, Any] | None:
 
 
 def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
@@ -363,13 +370,13 @@ class _JointReader:
                                     source=self.src, where=f"message {{}} on {self.topic}")
         self.buf.append(_stamp_ns(msg.header.stamp), [float(position[i]) for i in idx], k)
 
-    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    def arrays(self) -> tuple[IntArray, Array]:
         if self.buf is None or self.buf.n == 0:
             raise MissingTopicError(f"{self.src}: no joint states on {self.topic}")
         return self.buf.arrays()
 
 
-def infer_ticks_per_rev(positions: NDArray[np.float64], source: str = "<log>",
+def infer_ticks_per_rev(positions: Array, source: str = "<log>",
                         names: Sequence[str] = ()) -> float:
     """The tick resolution implied by quantised wheel angles.
 
@@ -408,7 +415,7 @@ def infer_ticks_per_rev(positions: NDArray[np.float64], source: str = "<log>",
     return float(round(tpr)) if abs(tpr - round(tpr)) < 1e-6 * tpr else float(tpr)
 
 
-def _quantisation_step(x: NDArray[np.float64]) -> float | None:
+def _quantisation_step(x: Array) -> float | None:
     """The largest step every value of ``x`` is a whole multiple of, or None."""
     d = np.abs(np.diff(x, axis=0)).ravel()
     floor = 1e-12 * max(1.0, float(np.abs(x).max(initial=0.0)))
@@ -431,7 +438,7 @@ def _quantisation_step(x: NDArray[np.float64]) -> float | None:
 class _Stream:
     topic: str
     typename: str
-    stamps_ns: NDArray[np.int64]
+    stamps_ns: IntArray
     build: Callable[[int], Any]
 
 
@@ -441,7 +448,7 @@ def _types() -> dict[str, Any]:
 
 def _header(t_ns: int, frame_id: str) -> Any:
     T = _types()
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    sec, nsec = divmod(int(t_ns), NS_PER_S)
     if not -(2**31) <= sec < 2**31:
         raise InputError(f"stamp {t_ns} ns does not fit a ROS time (int32 seconds)")
     return T["std_msgs/msg/Header"](
@@ -467,7 +474,7 @@ def _run_streams(run: RunLog, tpr: float, topics: Mapping[str, str]) -> list[_St
     angles = run.ticks * (2.0 * np.pi / tpr)
     empty = np.zeros(0)
 
-    def joint(i: int, ns: NDArray[np.int64]) -> Any:
+    def joint(i: int, ns: IntArray) -> Any:
         return T[JOINT_STATE](header=_header(ns[i], ""), name=names,
                               position=angles[i].copy(), velocity=empty, effort=empty)
 

@@ -13,7 +13,6 @@ dropped first-row ticks are kept in ``meta["first_row_ticks"]``).
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,16 +20,27 @@ from typing import Any
 
 import numpy as np
 
+from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
-from calib.io import StreamBuffer, ns_to_s
-from calib.io.csv_io import parse_float, parse_int, parse_time_ns, text_lines
+from calib.io.records import StreamBuffer, ns_to_s
+from calib.io.text import parse_float, parse_int, parse_time_ns, text_lines
 from calib.robot import Robot
 from calib.runlog import RunLog
 
-PathLike = str | os.PathLike[str]
+__all__ = [
+    "METADATA_FILE",
+    "RUN_FILE",
+    "OptiOdomMetadata",
+    "read_metadata",
+    "read_optiodom",
+    "read_optiodom_robot",
+    "read_run_file",
+]
 
-_RUN = re.compile(r"^(?P<id>.+)_run-(?P<nn>\d+)\.csv$")
-_META = re.compile(r"^(?P<id>.+)_metadata\.csv$")
+#: File name of a run, ``<id>_run-NN.csv`` (groups ``id`` and ``nn``).
+RUN_FILE = re.compile(r"^(?P<id>.+)_run-(?P<nn>\d+)\.csv$")
+#: File name of a session's metadata, ``<id>_metadata.csv`` (group ``id``).
+METADATA_FILE = re.compile(r"^(?P<id>.+)_metadata\.csv$")
 _COLUMNS = "time, x_gt, y_gt, theta_gt, ticks1, ticks2, ticks3"
 _PER_RUN = ("gt_ti", "gt_tf", "odo_ti", "odo_tf")
 
@@ -102,7 +112,7 @@ def read_metadata(path: PathLike) -> OptiOdomMetadata:
         A missing or non-numeric field, a robot type other than ``omni3``, wrong counts.
     """
     p = Path(path)
-    m = _META.match(p.name)
+    m = METADATA_FILE.match(p.name)
     if m is None:
         raise LogFormatError(f"{p}: OptiOdom metadata files are named <id>_metadata.csv")
     rows: dict[str, list[str]] = {}
@@ -151,7 +161,7 @@ def read_metadata(path: PathLike) -> OptiOdomMetadata:
 def _session_files(path: Path) -> list[tuple[Path, list[tuple[int, Path]]]]:
     """(metadata file, [(NN, run file)]) per session in a folder, or for one run file."""
     if path.is_file():
-        m = _RUN.match(path.name)
+        m = RUN_FILE.match(path.name)
         if m is None:
             raise LogFormatError(f"{path}: OptiOdom run files are named <id>_run-NN.csv")
         meta = path.parent / f"{m['id']}_metadata.csv"
@@ -160,7 +170,7 @@ def _session_files(path: Path) -> list[tuple[Path, list[tuple[int, Path]]]]:
                 f"{path}: an OptiOdom run file needs its session metadata {meta.name} beside it"
             )
         return [(meta, [(int(m["nn"]), path)])]
-    metas = sorted(f for f in path.iterdir() if _META.match(f.name))
+    metas = sorted(f for f in path.iterdir() if METADATA_FILE.match(f.name))
     if not metas:
         raise LogFormatError(
             f"{path}: OptiOdom session folder without <id>_metadata.csv; expected the metadata "
@@ -168,10 +178,10 @@ def _session_files(path: Path) -> list[tuple[Path, list[tuple[int, Path]]]]:
         )
     out = []
     for meta in metas:
-        sid = _META.match(meta.name)["id"]  # type: ignore[index]
+        sid = METADATA_FILE.match(meta.name)["id"]  # type: ignore[index]
         runs = []
         for f in path.iterdir():
-            m = _RUN.match(f.name)
+            m = RUN_FILE.match(f.name)
             if m is not None and m["id"] == sid:
                 runs.append((int(m["nn"]), f))
         if not runs:
@@ -181,17 +191,27 @@ def _session_files(path: Path) -> list[tuple[Path, list[tuple[int, Path]]]]:
 
 
 def read_optiodom_robot(path: PathLike) -> Robot:
-    """The robot implied by the metadata of the session at ``path``.
+    """The robot an OptiOdom session's metadata implies.
+
+    ``ticks_per_rev = ngear * encRes``, radii ``Di / 2``, arm ``Li``, ``beta = (30, 150, 270)``
+    deg and every ``encoder_sign = -1`` (the :meth:`Robot.optiodom_omni3` template).
 
     Parameters
     ----------
     path : path-like
-        Session folder, metadata file or run file.
+        Session folder, ``<id>_metadata.csv`` or a run file beside it.
+
+    Raises
+    ------
+    LogError
+        If the path does not exist.
+    LogFormatError
+        If it is not an OptiOdom session, or its metadata is invalid.
     """
     p = Path(path)
     if not p.exists():
         raise LogError(f"{p}: no such file or folder")
-    if p.is_file() and _META.match(p.name):
+    if p.is_file() and METADATA_FILE.match(p.name):
         return read_metadata(p).robot()
     sessions = _session_files(p)
     return read_metadata(sessions[0][0]).robot()
@@ -261,7 +281,7 @@ def read_run_file(path: PathLike, wheel_names: tuple[str, ...], ticks_per_rev: f
     cum = np.zeros_like(inc)
     np.cumsum(inc[1:], axis=0, out=cum[1:])
     t = ns_to_s(t_ns, 0)
-    m = _RUN.match(p.name)
+    m = RUN_FILE.match(p.name)
     name = f"{m['id']}_run-{m['nn']}" if m else p.stem
     return RunLog(
         name=name,

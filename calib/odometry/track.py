@@ -1,12 +1,14 @@
 """An odometry estimate to publish as ``nav_msgs/msg/Odometry``: values and covariance layout.
 
-Pure data, no files: :mod:`calib.io.mcap_io` writes it. ROS stores pose and twist covariance as
-6x6 row-major matrices over ``(x, y, z, roll, pitch, yaw)`` (twist: ``vx, vy, vz, wx, wy, wz``);
-a planar estimate has 3x3 covariances over ``(x, y, yaw)``. :func:`covariance_6x6` puts them in
-the x, y and yaw rows and columns and sets the unused diagonal entries (z, roll, pitch) to
-:data:`UNUSED_VARIANCE`, as ROS's planar odometry publishers (``diff_drive_controller``'s default
-``pose_covariance_diagonal``) mark quantities they do not estimate. A zero there would claim
-certainty and a -1 is the ``sensor_msgs/Imu`` convention, not ``nav_msgs/Odometry``'s.
+Plain data, no files and no import of :mod:`calib.io`: the MCAP writer (:mod:`calib.io.mcap_io`)
+imports it, so :mod:`calib.odometry` never depends on the readers. ROS stores pose and twist
+covariance as 6x6 row-major matrices over ``(x, y, z, roll, pitch, yaw)`` (twist:
+``vx, vy, vz, wx, wy, wz``); a planar estimate has 3x3 covariances over ``(x, y, yaw)``.
+:func:`covariance_6x6` puts them in the x, y and yaw rows and columns and sets the unused diagonal
+entries (z, roll, pitch) to :data:`UNUSED_VARIANCE`, as ROS's planar odometry publishers
+(``diff_drive_controller``'s default ``pose_covariance_diagonal``) mark quantities they do not
+estimate. A zero there would claim certainty and a -1 is the ``sensor_msgs/Imu`` convention, not
+``nav_msgs/Odometry``'s.
 """
 
 from __future__ import annotations
@@ -14,11 +16,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from calib._typing import Array
 from calib.errors import InputError
 
-Array = NDArray[np.float64]
+__all__ = ["PLANAR_INDEX", "UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3",
+           "covariance_6x6"]
 
 #: Variance (m^2 or rad^2) of the 6x6 entries a planar estimate leaves out (z, roll, pitch).
 UNUSED_VARIANCE = 1e6

@@ -1,0 +1,224 @@
+"""The entry points of :mod:`calib.io`: read any log, write a run or an odometry estimate.
+
+:func:`read_logs` and :func:`read_log` detect each path's format (:mod:`calib.io.detect`), call
+the format's reader and fit the result to a robot (:func:`calib.io.records.fit_to_robot`);
+:func:`write_log` and :func:`write_odometry` pick the writer from the format or the suffix. The
+readers and writers themselves live in :mod:`calib.io.mcap_io`, :mod:`calib.io.csv_io` and
+:mod:`calib.io.optiodom`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+from numpy.typing import ArrayLike
+
+from calib._typing import PathLike
+from calib.errors import InputError
+from calib.io import csv_io, mcap_io, optiodom
+from calib.io.counters import check_counter_bits
+from calib.io.detect import detect_format
+from calib.io.records import fit_to_robot, order_for_robot
+from calib.odometry.track import OdometryTrack
+from calib.robot import DEFAULT_TOPICS, Robot
+from calib.runlog import RunLog
+
+__all__ = ["read_log", "read_logs", "write_log", "write_odometry"]
+
+
+def read_logs(
+    paths: PathLike | Iterable[PathLike],
+    robot: Robot | None = None,
+    *,
+    topics: Mapping[str, str] | None = None,
+    counter_bits: int | None = None,
+    ground_truth: PathLike | None = None,
+) -> list[RunLog]:
+    """Read every run of one or more logs, detecting each format.
+
+    Parameters
+    ----------
+    paths : path-like or iterable of path-like
+        Logs as accepted by :func:`calib.io.detect.detect_format`. An OptiOdom session gives one
+        run per run file.
+    robot : Robot, optional
+        Wheel names, tick resolution and topic names. Without one, MCAP joint positions are
+        turned back into ticks with the resolution inferred from their quantisation step (said
+        in ``meta["ticks_per_rev_source"]``).
+    topics : mapping, optional
+        Topic overrides with keys ``joints``, ``pose``, ``imu``; a topic named here must exist.
+    counter_bits : {16, 32}, optional
+        Unwrap CSV tick counters of this width.
+    ground_truth : path-like, optional
+        TUM trajectory for a CSV log (default: the ``.tum`` file beside ``encoders.csv``).
+
+    Returns
+    -------
+    list of RunLog
+
+    Raises
+    ------
+    InputError
+        For bad options (``counter_bits``, ``topics`` keys, a ground-truth file for a log that
+        is not CSV).
+    LogError
+        Or a subclass (:class:`LogFormatError`, :class:`MissingTopicError`,
+        :class:`TimestampError`, :class:`WheelMismatchError`) for bad input.
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    check_counter_bits(counter_bits)
+    if topics is not None:
+        unknown = set(topics) - set(DEFAULT_TOPICS)
+        if unknown:
+            raise InputError(f"unknown topic keys {sorted(unknown)}; expected joints, pose, imu")
+    runs: list[RunLog] = []
+    for path in paths:
+        fmt = detect_format(path)
+        if ground_truth is not None and fmt != "csv":
+            raise InputError(f"{path}: a separate ground-truth file applies to CSV logs only, "
+                             f"this is {fmt}")
+        if fmt in ("mcap", "rosbag2"):
+            runs.append(mcap_io.read_mcap(path, robot, topics=topics))
+        elif fmt == "optiodom":
+            runs.extend(fit_to_robot(r, robot, positional=True)
+                        for r in optiodom.read_optiodom(path))
+        else:
+            run = csv_io.read_csv_run(path, counter_bits=counter_bits, ground_truth=ground_truth)
+            positional = all(csv_io.POSITIONAL_COLUMN.match(n) for n in run.wheel_names)
+            runs.append(fit_to_robot(run, robot, positional=positional))
+    return runs
+
+
+def read_log(
+    path: PathLike,
+    robot: Robot | None = None,
+    *,
+    topics: Mapping[str, str] | None = None,
+    counter_bits: int | None = None,
+    ground_truth: PathLike | None = None,
+) -> RunLog:
+    """Read a log that holds exactly one run; see :func:`read_logs` for the arguments.
+
+    Returns
+    -------
+    RunLog
+
+    Raises
+    ------
+    InputError
+        If the log holds several runs (an OptiOdom session): use :func:`read_logs`.
+    """
+    runs = read_logs([path], robot, topics=topics, counter_bits=counter_bits,
+                     ground_truth=ground_truth)
+    if len(runs) != 1:
+        raise InputError(f"{path}: holds {len(runs)} runs, expected one; use read_logs")
+    return runs[0]
+
+
+def write_log(
+    path: PathLike,
+    run: RunLog,
+    robot: Robot | None = None,
+    fmt: str | None = None,
+    *,
+    topics: Mapping[str, str] | None = None,
+    odometry: OdometryTrack | None = None,
+) -> list[Path]:
+    """Write one run, whole or not at all (each file atomically).
+
+    Parameters
+    ----------
+    path : path-like
+        ``*.mcap`` for MCAP; a folder for CSV (``encoders.csv``, ``groundtruth.tum``,
+        ``imu.csv`` if there is gyro data, ``omnical.json``).
+    run : RunLog
+    robot : Robot, optional
+        Tick resolution (MCAP positions are ``ticks * 2pi / ticks_per_rev``), wheel order and
+        topic names; without one the run's own ``ticks_per_rev`` is used.
+    fmt : {"mcap", "csv"}, optional
+        Default: ``mcap`` for a ``.mcap`` suffix, else ``csv``.
+    topics : mapping, optional
+        Topic overrides (``joints``, ``pose``, ``imu``, ``odom``) for MCAP.
+    odometry : calib.odometry.OdometryTrack, optional
+        An odometry estimate on the run's time base, written on ``/odom`` (MCAP only).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    InputError
+        For an unknown format, or odometry with CSV output.
+    WheelMismatchError
+        If the run's wheel names are not the robot's.
+    """
+    fmt = fmt or ("mcap" if Path(path).suffix == ".mcap" else "csv")
+    if robot is not None:
+        run = order_for_robot(run, robot)
+    if fmt == "mcap":
+        return [mcap_io.write_mcap(path, run, robot, topics=topics, odometry=odometry)]
+    if fmt == "csv":
+        if odometry is not None:
+            raise InputError("odometry can only be written to MCAP (or with write_odometry)")
+        return csv_io.write_csv_run(path, run)
+    raise InputError(f"unknown output format {fmt!r}: expected 'mcap' or 'csv'")
+
+
+def write_odometry(
+    path: PathLike,
+    t: ArrayLike,
+    poses: ArrayLike,
+    twists: ArrayLike,
+    pose_cov: ArrayLike,
+    twist_cov: ArrayLike,
+    *,
+    topic: str = "/odom",
+    frame_id: str = "odom",
+    child_frame_id: str = "base_link",
+    time_origin_ns: int = 0,
+) -> Path:
+    """Write an odometry estimate as ``nav_msgs/msg/Odometry`` (MCAP) or a TUM file (``.tum``).
+
+    The 3x3 covariances over ``(x, y, yaw)`` fill the x, y, yaw rows and columns of ROS's 6x6
+    row-major covariance over ``(x, y, z, roll, pitch, yaw)``; the unused diagonal entries
+    (z, roll, pitch) are :data:`calib.odometry.UNUSED_VARIANCE` (1e6), the convention of ROS's
+    planar odometry publishers for "not estimated". The TUM form drops the covariances.
+
+    Parameters
+    ----------
+    path : path-like
+        ``*.mcap`` or ``*.tum``.
+    t : array_like, shape (N,)
+        Stamps in s (strictly increasing), relative to ``time_origin_ns``.
+    poses : array_like, shape (N, 3)
+        ``(x, y, theta)`` in m, m, rad in the ``frame_id`` frame.
+    twists : array_like, shape (N, 3)
+        Body twists ``(vx, vy, omega)`` in m/s, m/s, rad/s in the ``child_frame_id`` frame.
+    pose_cov, twist_cov : array_like, shape (N, 3, 3)
+        Symmetric positive semi-definite covariances in m^2, m^2 rad, rad^2 (twist: per s^2).
+    topic, frame_id, child_frame_id : str
+    time_origin_ns : int
+        Added to every stamp (see :mod:`calib.io` on time).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        For another suffix, or values that are not a valid :class:`OdometryTrack`.
+    """
+    track = OdometryTrack(t, poses, twists, pose_cov, twist_cov, topic=topic, frame_id=frame_id,
+                          child_frame_id=child_frame_id)
+    p = Path(path)
+    if p.suffix == ".tum":
+        return csv_io.write_tum(p, track.t, track.pose, time_origin_ns=time_origin_ns)
+    if p.suffix != ".mcap":
+        raise InputError(f"{p}: odometry files must end in .mcap or .tum")
+    return mcap_io.write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)

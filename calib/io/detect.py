@@ -1,0 +1,92 @@
+"""Which log format a path holds: :func:`detect_format` and :data:`FORMATS`.
+
+The tests look at what is on disk, in this order: a folder with ``metadata.yaml`` is a rosbag2
+bag, one with an OptiOdom ``<id>_metadata.csv`` an OptiOdom session, one with ``encoders.csv`` a
+CSV run; a file starting with the MCAP magic (or named ``.mcap``) is MCAP, one starting with the
+SQLite header (or named ``.db3``) a rosbag2 storage file, an ``<id>_run-NN.csv`` an OptiOdom run
+and any other ``.csv`` a CSV encoders file. The file-name patterns and magic bytes are the
+format modules' own constants.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from calib._typing import PathLike
+from calib.errors import LogError, LogFormatError
+from calib.io.csv_io import ENCODERS
+from calib.io.mcap_io import MCAP_MAGIC
+from calib.io.optiodom import METADATA_FILE, RUN_FILE
+
+__all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "detect_format"]
+
+#: Formats :func:`detect_format` tells apart.
+FORMATS = ("mcap", "rosbag2", "optiodom", "csv")
+
+#: The file that makes a folder a rosbag2 bag.
+ROSBAG2_METADATA = "metadata.yaml"
+
+#: The header of an SQLite file (rosbag2's ``.db3`` storage).
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def detect_format(path: PathLike) -> str:
+    """The log format of ``path``: one of :data:`FORMATS`.
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.mcap`` (or ``.db3``) file, a rosbag2 folder (``metadata.yaml``), an OptiOdom session
+        folder or run file, a CSV folder (``encoders.csv``) or an encoders CSV file.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    LogError
+        If the path does not exist.
+    LogFormatError
+        If it is empty or none of the formats.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise LogError(f"{p}: no such file or folder")
+    if p.is_dir():
+        if (p / ROSBAG2_METADATA).is_file():
+            return "rosbag2"
+        if any(METADATA_FILE.match(f.name) for f in p.iterdir()):
+            return "optiodom"
+        if (p / ENCODERS).is_file():
+            return "csv"
+        if any(RUN_FILE.match(f.name) for f in p.iterdir()):
+            raise LogFormatError(
+                f"{p}: OptiOdom run files but no <id>_metadata.csv; an OptiOdom session folder "
+                "needs its metadata file (ngear, encRes, Li, Di, ...)"
+            )
+        raise LogFormatError(
+            f"{p}: not a log folder: expected metadata.yaml (rosbag2), <id>_metadata.csv "
+            "(OptiOdom session) or encoders.csv (CSV)"
+        )
+    if p.stat().st_size == 0:
+        raise LogFormatError(f"{p}: empty file; expected an MCAP file, a CSV or an OptiOdom run")
+    with p.open("rb") as fh:
+        head = fh.read(16)
+    if head.startswith(MCAP_MAGIC) or p.suffix == ".mcap":
+        return "mcap"
+    if head.startswith(SQLITE_MAGIC) or p.suffix == ".db3":
+        return "rosbag2"
+    if RUN_FILE.match(p.name):
+        return "optiodom"
+    if p.suffix.lower() == ".csv":
+        return "csv"
+    if p.suffix.lower() in (".tum", ".txt"):
+        raise LogFormatError(
+            f"{p}: a TUM file holds only ground truth; give the encoders.csv (or its folder) and "
+            "this file as --ground-truth"
+        )
+    raise LogFormatError(
+        f"{p}: unknown log format: expected .mcap, .db3, a rosbag2 folder, an OptiOdom session "
+        "folder or run file, or a CSV folder with encoders.csv"
+    )
