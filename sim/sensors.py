@@ -8,8 +8,9 @@
   matters only where raw counters are stored, i.e. CSV: the setting travels in
   ``RunLog.meta["counter_bits"]``, and ``omnical simulate --format csv`` writes what the
   register holds (:func:`wrap_counter`, unsigned); ``calib.io``'s CSV reader unwraps it when
-  given ``counter_bits`` (``--counter-bits``), as CONVENTIONS section 3 says. MCAP joint
-  positions are angles and never wrap.
+  given ``counter_bits`` (``--counter-bits``), as CONVENTIONS section 3 says, with
+  :func:`calib.io.counters.unwrap_counter` (importable here too). MCAP joint positions are
+  angles and never wrap.
 - **Mocap** reports the pose of the mocap body, ``base * extrinsic`` (the truth calibration's
   ``mocap_extrinsic``), at ``rate_hz``. A sample stamped ``t`` measures the pose at
   ``t - latency_s`` (a clock offset looks the same), with independent normal noise of standard
@@ -32,10 +33,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from calib import se2
+from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
+from calib.io.counters import unwrap_counter as unwrap_counter  # re-exported by sim
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
 from sim.kinematic import (
@@ -49,8 +52,6 @@ from sim.kinematic import (
 )
 from sim.trajectories import Trajectory
 from sim.truth import as_calibration
-
-Array = NDArray[np.float64]
 
 MODES = ("kinematic", "dynamic")
 
@@ -220,14 +221,14 @@ class SimResult:
     truth_pose_t: Array
     truth_pose: Array
     truth_mocap_pose: Array
-    outlier: NDArray[np.bool_]
+    outlier: BoolArray
     truth_enc_pose: Array
     true_angle: Array
     gyro_true: Array
 
 
 # --------------------------------------------------------------------------- counters
-def wrap_counter(ticks: ArrayLike, bits: int, signed: bool = False) -> NDArray[np.int64]:
+def wrap_counter(ticks: ArrayLike, bits: int, signed: bool = False) -> IntArray:
     """What a ``bits``-wide counter register holds for cumulative ticks.
 
     Parameters
@@ -254,27 +255,6 @@ def wrap_counter(ticks: ArrayLike, bits: int, signed: bool = False) -> NDArray[n
     if signed:
         raw = np.where(raw >= m // 2, raw - m, raw)
     return raw
-
-
-def unwrap_counter(raw: ArrayLike, bits: int) -> NDArray[np.int64]:
-    """Cumulative ticks from a wrapping register (steps below half the range), axis 0 = time.
-
-    Parameters
-    ----------
-    raw : array_like of int, shape (N, ...)
-        Register values.
-    bits : int
-        Register width.
-
-    Returns
-    -------
-    ndarray of int64, shape (N, ...)
-        Starting at ``raw[0]``.
-    """
-    r = np.asarray(raw).astype(np.int64)
-    m = np.int64(1) << bits
-    d = np.mod(np.diff(r, axis=0) + m // 2, m) - m // 2
-    return np.concatenate([r[:1], r[:1] + np.cumsum(d, axis=0)], axis=0)
 
 
 # --------------------------------------------------------------------------- the run
