@@ -10,12 +10,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from calib.errors import LogFormatError, WheelMismatchError
+from calib.errors import InputError, LogFormatError, WheelMismatchError
 from calib.io import read_log, read_tum, write_log, write_tum
 from calib.io.counters import unwrap_counter
 from calib.io.text import parse_time_ns
 from calib.robot import Robot
 from calib.runlog import RunLog
+from sim.sensors import unwrap_counter as sim_unwrap_counter
+from sim.sensors import wrap_counter
 
 
 def write_encoders(folder: Path, names: list[str], t: list[str], ticks: np.ndarray) -> Path:
@@ -90,6 +92,32 @@ def test_counter_unwrapping(bits: int, signed: bool, rng: np.random.Generator) -
 def test_big_steps_of_a_wide_counter_are_no_wrap() -> None:
     raw = np.array([[0], [40_000], [2**33]])  # beyond 16 and 32 bits: values out of range
     np.testing.assert_array_equal(unwrap_counter(raw, None), raw)
+
+
+@pytest.mark.parametrize("bits", [16, 32])
+def test_unwrap_inverts_the_simulated_register_for_any_shape(bits: int,
+                                                              rng: np.random.Generator) -> None:
+    # sim.sensors.unwrap_counter is this function, so the simulator's register round trips
+    assert sim_unwrap_counter is unwrap_counter
+    ticks = np.cumsum(rng.integers(-9000, 9000, (300, 2, 3)), axis=0) * (2 ** (bits - 16))
+    assert np.abs(ticks).max() > 2**bits  # wraps several times
+    for signed in (False, True):
+        raw = wrap_counter(ticks, bits, signed=signed)
+        out = unwrap_counter(raw, bits)
+        assert out.shape == ticks.shape and out.dtype == np.int64
+        np.testing.assert_array_equal(out - out[0], ticks - ticks[0])
+        np.testing.assert_array_equal(unwrap_counter(raw[:, 0, 1], bits),
+                                      out[:, 0, 1])  # 1-D: one wheel
+    np.testing.assert_array_equal(unwrap_counter(np.array([[5, 6]]), 16), [[5, 6]])
+
+
+def test_unwrap_rejects_other_widths_and_out_of_range_values() -> None:
+    raw = np.array([[0], [1]])
+    for bits in (8, 64):
+        with pytest.raises(InputError, match="counter_bits must be 16 or 32"):
+            unwrap_counter(raw, bits)
+    with pytest.raises(LogFormatError, match=r"tick value 70000 at row 2 is outside a 16-bit"):
+        unwrap_counter(np.array([[0], [70000]]), 16, "run.csv")
 
 
 def test_unwrapped_csv_run(tmp_path: Path) -> None:
