@@ -17,15 +17,19 @@ from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from calib import kinematics
 from calib._files import atomic_write
+from calib._json import to_json_types
+from calib._typing import Array, PathLike
 from calib.errors import RobotFileError
 
 ROBOT_FORMAT = "omnical-robot/1"
 CALIBRATION_FORMAT = "omnical-calibration/1"
 DEFAULT_TOPICS = {"joints": "/joint_states", "pose": "/mocap/pose", "imu": "/imu"}
+#: Names of the built-in robots (:meth:`Robot.preset`).
+PRESETS = ("omr4", "optiodom-omni3")
 
 
 @dataclass(frozen=True)
@@ -112,7 +116,7 @@ class Robot:
     @classmethod
     def preset(cls, name: str) -> Robot:
         """A named preset: ``omr4`` or ``optiodom-omni3``."""
-        presets = {"omr4": cls.nominal_omr4, "optiodom-omni3": cls.optiodom_omni3}
+        presets = dict(zip(PRESETS, (cls.nominal_omr4, cls.optiodom_omni3), strict=True))
         if name not in presets:
             raise RobotFileError(
                 f"unknown robot preset {name!r}: expected a YAML file or one of {sorted(presets)}"
@@ -125,7 +129,7 @@ class Robot:
         return _parse_robot(data, source)
 
     @classmethod
-    def from_yaml(cls, path: str | os.PathLike[str]) -> Robot:
+    def from_yaml(cls, path: PathLike) -> Robot:
         """Read a robot file or a calibration file (only the robot part is kept)."""
         return cls.from_dict(_read_yaml(path), str(path))
 
@@ -141,35 +145,35 @@ class Robot:
         return tuple(w.name for w in self.wheels)
 
     @property
-    def beta(self) -> NDArray[np.float64]:
+    def beta(self) -> Array:
         """Nominal drive directions in rad, shape (n,)."""
         return np.radians([w.beta_deg for w in self.wheels])
 
     @property
-    def skew(self) -> NDArray[np.float64]:
+    def skew(self) -> Array:
         """Skew angles in rad, shape (n,)."""
         return np.radians([w.skew_deg for w in self.wheels])
 
     @property
-    def radius(self) -> NDArray[np.float64]:
+    def radius(self) -> Array:
         """Wheel radii in m, shape (n,)."""
         return np.array([w.radius_m for w in self.wheels])
 
     @property
-    def arm(self) -> NDArray[np.float64]:
+    def arm(self) -> Array:
         """Arms in m, shape (n,)."""
         return np.array([w.arm_m for w in self.wheels])
 
     @property
-    def encoder_sign(self) -> NDArray[np.float64]:
+    def encoder_sign(self) -> Array:
         """Encoder signs (+1/-1), shape (n,)."""
         return np.array([float(w.encoder_sign) for w in self.wheels])
 
-    def wheel_matrix(self) -> NDArray[np.float64]:
+    def wheel_matrix(self) -> Array:
         """The wheel matrix W, shape (n, 3): wheel rates in rad/s = W @ (vx, vy, omega)."""
         return kinematics.wheel_matrix(self.beta, self.skew, self.radius, self.arm)
 
-    def params(self, model: str | kinematics.ParamModel = "shared") -> NDArray[np.float64]:
+    def params(self, model: str | kinematics.ParamModel = "shared") -> Array:
         """The parameter vector of a model (skews in rad, lengths in m)."""
         m = _model(model, self.n_wheels)
         return m.reduce(self.skew, self.radius, self.arm)
@@ -200,7 +204,7 @@ class Robot:
                        "imu": self.topics.imu},
         }
 
-    def write(self, path: str | os.PathLike[str]) -> None:
+    def write(self, path: PathLike) -> None:
         """Write the robot file, whole or not at all."""
         _write_yaml(path, self.to_dict())
 
@@ -239,12 +243,12 @@ class Calibration:
     model: str = "shared"
     std: tuple[dict[str, float], ...] | None = None
     covariance_order: tuple[str, ...] = ()
-    covariance: NDArray[np.float64] | None = None
+    covariance: Array | None = None
     mocap_extrinsic: MocapExtrinsic = field(default_factory=MocapExtrinsic)
     fit: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_yaml(cls, path: str | os.PathLike[str]) -> Calibration:
+    def from_yaml(cls, path: PathLike) -> Calibration:
         """Read a calibration file (a robot file reads as a calibration without uncertainty)."""
         data = _read_yaml(path)
         return cls.from_dict(data, str(path))
@@ -309,15 +313,15 @@ class Calibration:
             d["covariance"] = {"order": list(self.covariance_order),
                                "matrix": [[_num(v) for v in row] for row in self.covariance]}
         if self.fit:
-            d["fit"] = _plain(self.fit)
+            d["fit"] = to_json_types(self.fit)
         return d
 
-    def write(self, path: str | os.PathLike[str]) -> None:
+    def write(self, path: PathLike) -> None:
         """Write the calibration file, whole or not at all."""
         _write_yaml(path, self.to_dict())
 
 
-def load_robot(spec: str | os.PathLike[str]) -> Robot:
+def load_robot(spec: PathLike) -> Robot:
     """A robot from a YAML path (robot or calibration file) or a preset name.
 
     Raises
@@ -326,7 +330,7 @@ def load_robot(spec: str | os.PathLike[str]) -> Robot:
         When the file is missing, unreadable or invalid, naming the field at fault.
     """
     s = str(spec)
-    if not os.path.exists(s) and s in ("omr4", "optiodom-omni3"):
+    if not os.path.exists(s) and s in PRESETS:
         return Robot.preset(s)
     return Robot.from_yaml(s)
 
@@ -348,26 +352,13 @@ def _num(v: Any) -> Any:
     return f
 
 
-def _plain(obj: Any) -> Any:
-    """Numpy scalars and arrays to plain Python, recursively."""
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    return obj
-
-
 def _wheel_dict(w: Wheel) -> dict[str, Any]:
     return {"name": w.name, "beta_deg": float(w.beta_deg), "encoder_sign": int(w.encoder_sign),
             "radius_m": float(w.radius_m), "arm_m": float(w.arm_m),
             "skew_deg": float(w.skew_deg)}
 
 
-def _read_yaml(path: str | os.PathLike[str]) -> Mapping[str, Any]:
+def _read_yaml(path: PathLike) -> Mapping[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise RobotFileError(f"{p}: no such robot file")
@@ -384,9 +375,9 @@ def _read_yaml(path: str | os.PathLike[str]) -> Mapping[str, Any]:
     return data
 
 
-def _write_yaml(path: str | os.PathLike[str], data: Mapping[str, Any]) -> None:
+def _write_yaml(path: PathLike, data: Mapping[str, Any]) -> None:
     with atomic_write(path) as fh:
-        yaml.safe_dump(_plain(data), fh, sort_keys=False, default_flow_style=None, width=100)
+        yaml.safe_dump(to_json_types(data), fh, sort_keys=False, default_flow_style=None, width=100)
 
 
 def _float(d: Mapping[str, Any], key: str, where: str, *, default: float | None = None,

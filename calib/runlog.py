@@ -11,11 +11,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from calib._typing import Array
 from calib.errors import LogFormatError, TimestampError, WheelMismatchError
-
-Array = NDArray[np.float64]
 
 
 def _check_stamps(t: Array, what: str, source: str) -> None:

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from calib.errors import RobotFileError
-from calib.robot import Calibration, MocapExtrinsic, Robot, load_robot
+from calib.robot import PRESETS, Calibration, MocapExtrinsic, Robot, load_robot
 
 
 def test_presets():
@@ -103,3 +103,26 @@ def test_params_round_trip_per_wheel():
     robot = Robot.nominal_omr4()
     p = np.array([0.01, 0.02, -0.01, 0.039, 0.04, 0.041, 0.2, 0.201, 0.199])
     np.testing.assert_allclose(robot.with_params("per-wheel", p).params("per-wheel"), p)
+
+
+def test_every_preset_name_loads():
+    assert [load_robot(name).name for name in PRESETS] == list(PRESETS)
+
+
+def test_fit_record_with_numpy_values_nan_and_paths_round_trips(tmp_path):
+    cal = Calibration(
+        Robot.nominal_omr4(), "shared",
+        fit={"std_inflation": {"skew_1": np.float32(1.5)}, "outliers": np.array([3, 7]),
+             "clock_offsets_s": (np.float64(0.01), float("nan")), "log": tmp_path / "run.mcap",
+             "converged": np.bool_(True)},
+    )
+    d = cal.to_dict()
+    assert d["fit"]["outliers"] == [3, 7] and type(d["fit"]["outliers"][0]) is int
+    assert d["fit"]["log"] == str(tmp_path / "run.mcap") and d["fit"]["converged"] is True
+    path = tmp_path / "c.yaml"
+    cal.write(path)
+    back = Calibration.from_yaml(path).fit
+    assert back["std_inflation"] == {"skew_1": 1.5} and back["outliers"] == [3, 7]
+    assert back["clock_offsets_s"][0] == 0.01 and np.isnan(back["clock_offsets_s"][1])
+    with pytest.raises(TypeError, match="not JSON serialisable"):
+        Calibration(Robot.nominal_omr4(), "shared", fit={"bad": {1, 2}}).to_dict()
