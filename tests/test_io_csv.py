@@ -197,3 +197,17 @@ def test_csv_round_trip_property(run: RunLog) -> None:
     np.testing.assert_array_equal(back.gyro_z, run.gyro_z)
     np.testing.assert_array_equal(back.gt_pose[:, :2], run.gt_pose[:, :2])
     np.testing.assert_allclose(back.gt_pose[:, 2], run.gt_pose[:, 2], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("out", ["run", "run.mcap"])
+def test_free_form_meta_persists_as_json_types(tmp_path: Path, out: str) -> None:
+    meta = {"arr": np.arange(3), "scalar": np.float32(0.25), "path": tmp_path / "x.yaml",
+            "pair": (1, np.int64(2)), "gap": float("nan"), "odd": {1, 2},
+            "warnings": ["derived: not persisted"], "counter_bits": 16}
+    run = RunLog("m", ("a", "b", "c"), [0.0, 0.1], [[0, 0, 0], [1, 2, 3]], 2048.0, meta=meta)
+    write_log(tmp_path / out, run)
+    back = read_log(tmp_path / out).meta
+    assert back["arr"] == [0, 1, 2] and back["scalar"] == 0.25 and back["pair"] == [1, 2]
+    assert back["path"] == str(tmp_path / "x.yaml") and back["odd"] == "{1, 2}"
+    assert np.isnan(back["gap"])
+    assert "derived: not persisted" not in back["warnings"] and "counter_bits" not in back
