@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from calib.errors import InputError, LogFormatError, WheelMismatchError
 from calib.io import read_log, read_tum, write_log, write_tum
 from calib.io.counters import unwrap_counter
-from calib.io.text import parse_time_ns
+from calib.io.text import first_line, parse_time_ns, split_rows, text_lines
 from calib.robot import Robot
 from calib.runlog import RunLog
 from sim.sensors import unwrap_counter as sim_unwrap_counter
@@ -211,3 +211,16 @@ def test_free_form_meta_persists_as_json_types(tmp_path: Path, out: str) -> None
     assert back["path"] == str(tmp_path / "x.yaml") and back["odd"] == "{1, 2}"
     assert np.isnan(back["gap"])
     assert "derived: not persisted" not in back["warnings"] and "counter_bits" not in back
+
+
+def test_split_rows_skips_blanks_and_comments_and_names_the_line(tmp_path: Path) -> None:
+    p = tmp_path / "t.txt"
+    p.write_text("# c\n\n 1  2 3\n  # indented comment\n4 5 6\r\n7 8\n", newline="")
+    lines = text_lines(p)
+    rows = split_rows(p, lines, 3, "rows must have 3 entries", sep=None, comment="#")
+    assert next(rows) == (3, ["1", "2", "3"], f"{p}: line 3")
+    assert next(rows) == (5, ["4", "5", "6"], f"{p}: line 5")
+    with pytest.raises(LogFormatError, match=r"rows must have 3 entries, got 2 at line 6$"):
+        next(rows)
+    assert first_line(text_lines(p)) == (1, "# c")
+    assert first_line(iter([(1, " "), (2, "")])) is None

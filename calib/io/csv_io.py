@@ -45,7 +45,14 @@ from calib.io.records import (
     s_to_ns,
     time_origin_ns,
 )
-from calib.io.text import parse_float, parse_int, parse_time_ns, text_lines
+from calib.io.text import (
+    first_line,
+    parse_float,
+    parse_int,
+    parse_time_ns,
+    split_rows,
+    text_lines,
+)
 from calib.runlog import RunLog
 from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
 
@@ -105,7 +112,7 @@ def read_encoders_csv(
     p = Path(path)
     src = str(p)
     lines = text_lines(p)
-    header = next(((k, line) for k, line in lines if line.strip()), None)
+    header = first_line(lines)
     if header is None:
         raise LogFormatError(f"{p}: empty file; expected a header t,<wheel names...> and rows")
     cols = [c.strip() for c in header[1].split(",")]
@@ -119,16 +126,8 @@ def read_encoders_csv(
         raise LogFormatError(f"{p}: wheel names in the header must be distinct, got {list(names)}")
     n = len(names)
     buf = StreamBuffer(n, what="encoder", source=src, where="line {}", dtype=np.int64)
-    for k, line in lines:
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        where = f"{p}: line {k}"
-        if len(parts) != n + 1:
-            raise LogFormatError(
-                f"{p}: encoder CSV rows must have {n + 1} entries (t and {n} wheels as in the "
-                f"header), got {len(parts)} at line {k}"
-            )
+    rule = f"encoder CSV rows must have {n + 1} entries (t and {n} wheels as in the header)"
+    for k, parts, where in split_rows(p, lines, n + 1, rule):
         t = parse_time_ns(parts[0], where)
         buf.append(t, [parse_int(x, "tick count", where) for x in parts[1:]], k)
     t_ns, raw = buf.arrays()
@@ -157,17 +156,8 @@ def read_tum_ns(path: PathLike) -> tuple[IntArray, Array]:
     p = Path(path)
     src = str(p)
     buf = StreamBuffer(3, what="ground-truth", source=src, where="line {}")
-    for k, line in text_lines(p):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.split()
-        if len(parts) != 8:
-            raise LogFormatError(
-                f"{p}: TUM trajectory files must have 8 entries per row (t x y z qx qy qz qw), "
-                f"got {len(parts)} at line {k}"
-            )
-        where = f"{p}: line {k}"
+    rule = "TUM trajectory files must have 8 entries per row (t x y z qx qy qz qw)"
+    for k, parts, where in split_rows(p, text_lines(p), 8, rule, sep=None, comment="#"):
         t = parse_time_ns(parts[0], where)
         x, y, _z, qx, qy, qz, qw = (parse_float(v, "value", where) for v in parts[1:])
         try:
@@ -231,17 +221,11 @@ def read_imu_csv(path: PathLike) -> tuple[IntArray, Array]:
     p = Path(path)
     buf = StreamBuffer(1, what="gyro", source=str(p), where="line {}")
     lines = text_lines(p)
-    header = next(((k, line) for k, line in lines if line.strip()), None)
+    header = first_line(lines)
     if header is None or [c.strip() for c in header[1].split(",")] != ["t", "gyro_z"]:
         raise LogFormatError(f"{p}: gyro CSV files must start with the header t,gyro_z")
-    for k, line in lines:
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        where = f"{p}: line {k}"
-        if len(parts) != 2:
-            raise LogFormatError(f"{p}: gyro CSV rows must have 2 entries (t, gyro_z), got "
-                                 f"{len(parts)} at line {k}")
+    rule = "gyro CSV rows must have 2 entries (t, gyro_z)"
+    for k, parts, where in split_rows(p, lines, 2, rule):
         buf.append(parse_time_ns(parts[0], where), (parse_float(parts[1], "gyro_z", where),), k)
     t_ns, v = buf.arrays()
     return t_ns, v[:, 0]

@@ -23,7 +23,7 @@ import numpy as np
 from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.records import StreamBuffer, ns_to_s
-from calib.io.text import parse_float, parse_int, parse_time_ns, text_lines
+from calib.io.text import parse_float, parse_int, parse_time_ns, split_rows, text_lines
 from calib.robot import Robot
 from calib.runlog import RunLog
 
@@ -261,16 +261,8 @@ def read_run_file(path: PathLike, wheel_names: tuple[str, ...], ticks_per_rev: f
     p = Path(path)
     src = str(p)
     buf = StreamBuffer(6, what="OptiOdom", source=src, where="line {}")
-    for k, line in text_lines(p):
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        if len(parts) != 7:
-            raise LogFormatError(
-                f"{p}: OptiOdom run rows must have 7 entries ({_COLUMNS}), got {len(parts)} at "
-                f"line {k}"
-            )
-        where = f"{p}: line {k}"
+    rule = f"OptiOdom run rows must have 7 entries ({_COLUMNS})"
+    for k, parts, where in split_rows(p, text_lines(p), 7, rule):
         pose = [parse_float(v, "pose value", where) for v in parts[1:4]]
         ticks = [float(parse_int(v, "tick count", where)) for v in parts[4:]]
         buf.append(parse_time_ns(parts[0], where), pose + ticks, k)

@@ -1,20 +1,22 @@
 """Line-oriented text parsing shared by the CSV + TUM and OptiOdom readers.
 
-Numbered lines of a UTF-8 file, and numbers parsed with a message that says where and what was
-expected: stamps as exact decimals to integer nanoseconds, finite floats, whole tick counts.
+Numbered lines of a UTF-8 file, the header and the rows of fixed width, and numbers parsed with a
+message that says where and what was expected: stamps as exact decimals to integer nanoseconds,
+finite floats, whole tick counts.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
 from calib.errors import LogError, LogFormatError
 from calib.io.records import NS_PER_S
 
-__all__ = ["parse_float", "parse_int", "parse_time_ns", "text_lines"]
+__all__ = ["first_line", "parse_float", "parse_int", "parse_time_ns", "split_rows",
+           "text_lines"]
 
 
 def text_lines(path: Path) -> Iterator[tuple[int, str]]:
@@ -36,6 +38,52 @@ def text_lines(path: Path) -> Iterator[tuple[int, str]]:
             from exc
     except OSError as exc:
         raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+
+
+def first_line(lines: Iterable[tuple[int, str]]) -> tuple[int, str] | None:
+    """The first non-blank numbered line (a header), consuming ``lines`` up to it, or None."""
+    return next(((k, line) for k, line in lines if line.strip()), None)
+
+
+def split_rows(path: Path, lines: Iterable[tuple[int, str]], n_fields: int, expected: str, *,
+               sep: str | None = ",", comment: str | None = None,
+               ) -> Iterator[tuple[int, list[str], str]]:
+    """The non-blank rows of a table, each split into exactly ``n_fields`` fields.
+
+    Parameters
+    ----------
+    path : Path
+        For messages.
+    lines : iterable of (int, str)
+        Numbered lines (:func:`text_lines`, possibly after the header).
+    n_fields : int
+        Fields every row must have.
+    expected : str
+        The message's rule, e.g. ``"gyro CSV rows must have 2 entries (t, gyro_z)"``; the error
+        adds ``", got <count> at line <k>"``.
+    sep : str or None
+        Field separator; None splits on runs of whitespace.
+    comment : str, optional
+        Rows starting with it (after leading blanks) are skipped.
+
+    Yields
+    ------
+    (k, fields, where) : (int, list of str, str)
+        Line number, the fields (not stripped) and ``"<path>: line <k>"`` for messages.
+
+    Raises
+    ------
+    LogFormatError
+        For a row with another number of fields.
+    """
+    for k, line in lines:
+        s = line.strip()
+        if not s or (comment is not None and s.startswith(comment)):
+            continue
+        parts = line.split(sep)
+        if len(parts) != n_fields:
+            raise LogFormatError(f"{path}: {expected}, got {len(parts)} at line {k}")
+        yield k, parts, f"{path}: line {k}"
 
 
 def parse_time_ns(text: str, where: str) -> int:
