@@ -21,7 +21,7 @@ from calib.io import csv_io, mcap_io, optiodom
 from calib.io.counters import check_counter_bits
 from calib.io.detect import detect_format
 from calib.io.records import fit_to_robot, order_for_robot
-from calib.odometry.track import OdometryTrack
+from calib.odometry.track import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, OdometryTrack
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
 
@@ -177,9 +177,9 @@ def write_odometry(
     pose_cov: ArrayLike,
     twist_cov: ArrayLike,
     *,
-    topic: str = "/odom",
-    frame_id: str = "odom",
-    child_frame_id: str = "base_link",
+    topic: str = ODOM_TOPIC,
+    frame_id: str = ODOM_FRAME,
+    child_frame_id: str = BASE_FRAME,
     time_origin_ns: int = 0,
 ) -> Path:
     """Write an odometry estimate as ``nav_msgs/msg/Odometry`` (MCAP) or a TUM file (``.tum``).
@@ -202,6 +202,7 @@ def write_odometry(
     pose_cov, twist_cov : array_like, shape (N, 3, 3)
         Symmetric positive semi-definite covariances in m^2, m^2 rad, rad^2 (twist: per s^2).
     topic, frame_id, child_frame_id : str
+        Default ``/odom``, ``odom``, ``base_link``.
     time_origin_ns : int
         Added to every stamp (see :mod:`calib.io` on time).
 

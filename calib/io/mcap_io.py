@@ -51,7 +51,7 @@ from calib.io.records import (
     s_to_ns,
     time_origin_ns,
 )
-from calib.odometry.track import OdometryTrack, covariance_6x6
+from calib.odometry.track import BASE_FRAME, OdometryTrack, covariance_6x6
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
 from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
@@ -75,7 +75,6 @@ ODOMETRY = "nav_msgs/msg/Odometry"
 
 #: Frame ids of the written messages.
 WORLD_FRAME = "world"
-BASE_FRAME = "base_link"
 
 #: Uncompressed bytes per MCAP chunk the writer aims at (the mcap library's default).
 CHUNK_SIZE = 1 << 20
@@ -142,10 +141,7 @@ def read_mcap(
     kind = "rosbag2" if p.is_dir() or p.suffix == ".db3" else "mcap"
     if kind == "mcap":
         _check_mcap_file(p)
-    names = dict(DEFAULT_TOPICS)
-    if robot is not None:
-        names.update(joints=robot.topics.joints, pose=robot.topics.pose, imu=robot.topics.imu)
-    names.update(topics or {})
+    names = _topic_names(robot, topics)
     required = {"joints", *(topics or {})}
     record = _read_record(p) if kind == "mcap" else None
     try:
@@ -154,6 +150,15 @@ def read_mcap(
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{src}: corrupt {kind} log ({exc}); expected a readable ROS 2 "
                              "bag with CDR messages") from exc
+
+
+def _topic_names(robot: Robot | None, topics: Mapping[str, str] | None) -> dict[str, str]:
+    """Topic per stream key: the defaults, then the robot's, then the overrides."""
+    names = dict(DEFAULT_TOPICS)
+    if robot is not None:
+        names.update(joints=robot.topics.joints, pose=robot.topics.pose, imu=robot.topics.imu)
+    names.update(topics or {})
+    return names
 
 
 def _check_mcap_file(p: Path) -> None:
@@ -612,10 +617,7 @@ def write_mcap(
             f"{run.source}: writing MCAP joint positions needs ticks_per_rev; pass a robot "
             "(--robot)"
         )
-    names = dict(DEFAULT_TOPICS)
-    if robot is not None:
-        names.update(joints=robot.topics.joints, pose=robot.topics.pose, imu=robot.topics.imu)
-    names.update(topics or {})
+    names = _topic_names(robot, topics)
     streams = _run_streams(run, float(tpr), names)
     if odometry is not None:
         origin = int(run.meta.get("time_origin_ns", 0))

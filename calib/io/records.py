@@ -156,12 +156,12 @@ def time_origin_ns(first_stamps_ns: Iterable[int]) -> int:
 
 def ns_to_s(t_ns: IntArray, origin_ns: int) -> Array:
     """Seconds since ``origin_ns``, correctly rounded, shape as ``t_ns``."""
-    return (t_ns - np.int64(origin_ns)) / 1e9
+    return (t_ns - np.int64(origin_ns)) / NS_PER_S
 
 
 def s_to_ns(t_s: ArrayLike, origin_ns: int) -> IntArray:
     """Integer ns (origin added back) from seconds, rounded to the nearest ns."""
-    return np.rint(np.asarray(t_s, dtype=float) * 1e9).astype(np.int64) + np.int64(origin_ns)
+    return np.rint(np.asarray(t_s, dtype=float) * NS_PER_S).astype(np.int64) + np.int64(origin_ns)
 
 
 def format_ns(t_ns: int) -> str:

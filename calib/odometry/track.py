@@ -21,8 +21,13 @@ from numpy.typing import ArrayLike
 from calib._typing import Array
 from calib.errors import InputError
 
-__all__ = ["PLANAR_INDEX", "UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3",
-           "covariance_6x6"]
+__all__ = ["BASE_FRAME", "ODOM_FRAME", "ODOM_TOPIC", "PLANAR_INDEX", "UNUSED_VARIANCE",
+           "OdometryTrack", "covariance_3x3", "covariance_6x6"]
+
+#: Default topic, frame and child frame of an odometry track (REP-105 names).
+ODOM_TOPIC = "/odom"
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
 
 #: Variance (m^2 or rad^2) of the 6x6 entries a planar estimate leaves out (z, roll, pitch).
 UNUSED_VARIANCE = 1e6
@@ -96,8 +101,8 @@ class OdometryTrack:
     child_frame_id: str
 
     def __init__(self, t: ArrayLike, pose: ArrayLike, twist: ArrayLike, pose_cov: ArrayLike,
-                 twist_cov: ArrayLike, *, topic: str = "/odom", frame_id: str = "odom",
-                 child_frame_id: str = "base_link") -> None:
+                 twist_cov: ArrayLike, *, topic: str = ODOM_TOPIC, frame_id: str = ODOM_FRAME,
+                 child_frame_id: str = BASE_FRAME) -> None:
         tt = np.asarray(t, dtype=float)
         if tt.ndim != 1 or tt.size == 0:
             raise InputError(f"odometry stamps must have shape (N,) with N > 0, got {tt.shape}")
