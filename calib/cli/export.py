@@ -1,0 +1,181 @@
+"""``omnical export CALIB.yaml --to omni-wheel-drive-controller -o PARAMS.yaml [--logs LOG...]``.
+
+Writes the ROS 2 parameter file of ros2_controllers' ``omni_wheel_drive_controller`` fitted to a
+calibration (see :mod:`calib.export` for the mapping, the fit and the covariances) and reports
+what the controller's model cannot express: the joints the robot description must reverse, the
+skews, radii and arms it drops, and the leftover dead-reckoning difference from the full
+calibration on the calibration logs (``--logs``) or on a reference motion. A summary on stderr,
+or with ``--json`` a JSON document on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from calib import __version__
+from calib._files import atomic_write
+from calib.cli.common import emit_json
+from calib.errors import InputError, RobotFileError
+from calib.export import (
+    CONTROLLER_TYPE,
+    DEFAULT_CONTROLLER_NAME,
+    TARGETS,
+    ControllerFit,
+    ExportOptions,
+    check_exportable,
+    export,
+)
+from calib.io import read_logs
+from calib.robot import Calibration
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``export`` subcommand."""
+    p = sub.add_parser(
+        "export", help="export a calibration to a ROS 2 controller's parameter file",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("calibration", metavar="CALIB.yaml", help="calibration (or robot) file")
+    p.add_argument("--to", required=True, metavar="TARGET",
+                   help=f"export target: {', '.join(TARGETS)}")
+    p.add_argument("-o", "--output", required=True, metavar="PARAMS.yaml",
+                   help="ROS 2 parameter file to write")
+    p.add_argument("--logs", nargs="+", metavar="LOG",
+                   help="the calibration logs: fit and leftover on them (default: a reference "
+                        "motion)")
+    p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
+                   help=f"the controller's node name (default {DEFAULT_CONTROLLER_NAME})")
+    p.add_argument("--rate-hz", type=float, default=100.0,
+                   help="the controller manager's update rate (Hz), default 100")
+    p.add_argument("--horizon-s", type=float, default=10.0,
+                   help="horizon of the pose covariance (s), default 10")
+    p.add_argument("--reference-speed", type=float, default=0.5, metavar="M_S",
+                   help="speed of the reference motion without --logs (m/s), default 0.5")
+    p.add_argument("--reference-yaw-rate", type=float, default=1.0, metavar="RAD_S",
+                   help="yaw rate of the reference motion without --logs (rad/s), default 1")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.set_defaults(func=run)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return a.resolve() == b.resolve()
+
+
+def noise_slip(path: str | os.PathLike[str]) -> float | None:
+    """The calibration file's ``noise.slip`` (relative slip std per 1 ms), if it has one.
+
+    Raises
+    ------
+    RobotFileError
+        If ``noise`` or ``noise.slip`` is present but malformed.
+    """
+    data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    noise = data.get("noise") if isinstance(data, dict) else None
+    if noise is None:
+        return None
+    if not isinstance(noise, dict):
+        raise RobotFileError(f"{path}: field 'noise' must be a mapping")
+    slip = noise.get("slip")
+    if slip is None:
+        return None
+    if isinstance(slip, bool) or not isinstance(slip, (int, float)) or not (
+            math.isfinite(slip) and slip >= 0):
+        raise RobotFileError(f"{path}: field 'noise.slip' must be a non-negative number, "
+                             f"got {slip!r}")
+    return float(slip)
+
+
+def _header(fit: ControllerFit, source: str, robot_name: str, controller: str) -> str:
+    rev = ", ".join(fit.reversed_joints) or "none"
+    s = fit.leftover_summary
+    where = "the calibration logs" if fit.motion_source == "logs" else "a reference motion"
+    return (
+        f"# omni_wheel_drive_controller parameters exported by omnical {__version__} from "
+        f"{source} (robot {robot_name}).\n"
+        f"# controller_manager: ros__parameters: {controller}: type: {CONTROLLER_TYPE}\n"
+        f"# Joints to reverse for this controller (URDF joint axis and hardware interface "
+        f"sign): {rev}\n"
+        f"# Leftover against the full calibration on {where}: mean final position "
+        f"{s['mean_final_position_m']:.4g} m (max {s['max_final_position_m']:.4g} m), mean final "
+        f"heading {s['mean_final_heading_deg']:.4g} deg.\n"
+    )
+
+
+def _summary(fit: ControllerFit, out: Path) -> str:
+    p = fit.params
+    lines = [
+        f"export: wrote {out} (omni_wheel_drive_controller)",
+        f"  wheel_names {list(p.wheel_names)}, wheel_offset {p.wheel_offset_rad:+.6f} rad "
+        f"({math.degrees(p.wheel_offset_rad):+.3f} deg)",
+        f"  robot_radius {p.robot_radius_m * 1e3:.3f} mm, wheel_radius "
+        f"{p.wheel_radius_m * 1e3:.4f} mm",
+        "  reverse these joints (URDF axis and hardware interface sign): "
+        + (", ".join(fit.reversed_joints) or "none"),
+    ]
+    n_motion = len(fit.leftover)
+    where = (f"{n_motion} logged run{'s' if n_motion != 1 else ''}"
+             if fit.motion_source == "logs" else f"a reference motion ({n_motion} pieces)")
+    lines.append(f"  fit on {where}: RMS velocity error {fit.rms_velocity_error_m_s * 1e3:.3f} "
+                 f"mm/s of {fit.rms_speed_m_s * 1e3:.1f} mm/s")
+    lines.append("  dropped by the controller's model (per wheel):")
+    for d in fit.dropped:
+        lines.append(f"    {d['name']}: skew {d['skew_deg']:+.3f} deg, drive direction off by "
+                     f"{d['direction_residual_deg']:+.3f} deg, radius "
+                     f"{d['radius_residual_mm']:+.4f} mm, arm {d['arm_residual_mm']:+.3f} mm")
+    s = fit.leftover_summary
+    lines.append(
+        f"  leftover (controller vs calibration dead reckoning): final position mean "
+        f"{s['mean_final_position_m']:.4f} m, max {s['max_final_position_m']:.4f} m "
+        f"({100 * s['mean_final_position_per_path']:.2f} % of path); mean position "
+        f"{s['mean_mean_position_m']:.4f} m; final heading mean {s['mean_final_heading_deg']:.3f}"
+        f" deg, max {s['max_final_heading_deg']:.3f} deg")
+    c = fit.covariance_parts
+    lines.append(
+        f"  covariance ({c['parameter_source']}, {c['rate_hz']:g} Hz, pose after "
+        f"{c['horizon_s']:g} s): pose sd x/y {math.sqrt(p.pose_variance[0]):.4g} m, yaw "
+        f"{math.degrees(math.sqrt(p.pose_variance[5])):.4g} deg; twist sd vx "
+        f"{math.sqrt(p.twist_variance[0]):.4g} m/s, vy {math.sqrt(p.twist_variance[1]):.4g} m/s,"
+        f" omega {math.sqrt(p.twist_variance[5]):.4g} rad/s")
+    lines += [f"  warning: {w}" for w in fit.warnings]
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``omnical export``."""
+    src = Path(args.calibration)
+    out = Path(args.output)
+    if str(out.parent) and not out.parent.is_dir():
+        raise InputError(f"{out}: the output folder does not exist")
+    for other in [src, *map(Path, args.logs or ())]:
+        if _same_file(out, other):
+            raise InputError(f"{out}: refusing to overwrite an input file")
+    calibration = Calibration.from_yaml(src)
+    check_exportable(calibration, args.to)
+    options = ExportOptions(
+        controller_name=args.controller_name, rate_hz=args.rate_hz, horizon_s=args.horizon_s,
+        slip=noise_slip(src), reference_speed_m_s=args.reference_speed,
+        reference_yaw_rate_rad_s=args.reference_yaw_rate)
+    runs = read_logs(args.logs, calibration.robot) if args.logs else []
+    fit = export(calibration, args.to, runs, options)
+    params = fit.params.ros_parameters(options.controller_name)
+    _write(out, _header(fit, str(src), calibration.robot.name, options.controller_name), params)
+    if args.json:
+        doc: dict[str, Any] = {"output": str(out), **fit.as_dict(options.controller_name)}
+        emit_json(doc)
+    else:
+        sys.stderr.write(_summary(fit, out))
+    return 0
+
+
+def _write(out: Path, header: str, params: dict[str, Any]) -> None:
+    with atomic_write(out) as fh:
+        fh.write(header)
+        yaml.safe_dump(params, fh, sort_keys=False, default_flow_style=None, width=100)
