@@ -13,14 +13,12 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from calib import kinematics, se2
+from calib._typing import Array
 from calib.errors import EstimationError
 from calib.robot import Robot
 from calib.runlog import RunLog
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -44,13 +42,29 @@ class RunErrors:
 def dead_reckon_run(run: RunLog, robot: Robot) -> tuple[Array, Array, Array]:
     """Dead-reckon a run at its ground-truth stamps inside the encoder span.
 
+    The ticks are taken at the ground-truth stamps and integrated by
+    :func:`calib.kinematics.dead_reckon` from the first ground-truth pose.
+
+    Parameters
+    ----------
+    run : RunLog
+        A run with encoders and ground truth.
+    robot : Robot
+        The robot (or calibration) whose wheel matrix and tick resolution integrate the ticks.
+
     Returns
     -------
     t : ndarray, shape (M,)
+        Ground-truth stamps, s.
     estimate : ndarray, shape (M, 3)
         Dead-reckoned poses, starting at the first ground-truth pose (heading unwrapped).
     truth : ndarray, shape (M, 3)
         Ground-truth poses (heading unwrapped).
+
+    Raises
+    ------
+    EstimationError
+        If the run has no ground truth or it does not overlap the encoder time.
     """
     if not run.has_ground_truth:
         raise EstimationError(f"{run.source}: run {run.name!r} has no ground truth to compare")
@@ -62,19 +76,29 @@ def dead_reckon_run(run: RunLog, robot: Robot) -> tuple[Array, Array, Array]:
     t = run.gt_t[keep]
     truth = run.gt_pose[keep].copy()
     truth[:, 2] = np.unwrap(truth[:, 2])
-    ticks = run.ticks_at(t)
-    phi = kinematics.ticks_to_angles(np.diff(ticks, axis=0), robot.ticks_per_rev,
-                                     robot.encoder_sign)
-    inc = kinematics.forward_kinematics(robot.wheel_matrix(), phi)
-    est = se2.integrate(truth[0], inc)
-    est[:, 2] = truth[0, 2] + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
+    est = kinematics.dead_reckon(robot.wheel_matrix(), np.diff(run.ticks_at(t), axis=0),
+                                 robot.ticks_per_rev, robot.encoder_sign, start=truth[0],
+                                 continuous_heading=True)
     return t, est, truth
+
+
+def position_errors(estimate: Array, truth: Array) -> Array:
+    """Distance between estimated and true positions per pose, m.
+
+    Parameters
+    ----------
+    estimate, truth : ndarray, shape (M, 3)
+
+    Returns
+    -------
+    ndarray, shape (M,)
+    """
+    return np.hypot(*(estimate[:, :2] - truth[:, :2]).T)
 
 
 def ape_rmse(estimate: Array, truth: Array) -> float:
     """evo's APE, translation part, no alignment: RMSE of the position differences (m)."""
-    d = estimate[:, :2] - truth[:, :2]
-    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+    return float(np.sqrt(np.mean(position_errors(estimate, truth) ** 2)))
 
 
 def rpe_rmse(estimate: Array, truth: Array, delta: int = 1) -> float:
@@ -87,11 +111,6 @@ def rpe_rmse(estimate: Array, truth: Array, delta: int = 1) -> float:
     return float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1))))
 
 
-def evaluate_run(run: RunLog, robot: Robot, rpe_delta: int = 1) -> RunErrors:
-    """All error measures of one run."""
-    return track_errors(run.name, *dead_reckon_run(run, robot), rpe_delta=rpe_delta)
-
-
 def track_errors(name: str, t: Array, est: Array, truth: Array, rpe_delta: int = 1) -> RunErrors:
     """All error measures of a dead-reckoned track against its ground truth.
 
@@ -102,8 +121,13 @@ def track_errors(name: str, t: Array, est: Array, truth: Array, rpe_delta: int =
     est, truth : ndarray, shape (M, 3)
         As :func:`dead_reckon_run` returns them.
     rpe_delta : int
+        RPE frame distance.
+
+    Returns
+    -------
+    RunErrors
     """
-    pos = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+    pos = position_errors(est, truth)
     length = float(np.sum(np.hypot(*np.diff(truth[:, :2], axis=0).T)))
     return RunErrors(
         name=name, duration_s=float(t[-1] - t[0]), path_length_m=length,

@@ -23,13 +23,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from calib import se2
+from calib._typing import MODEL_NAMES, Array
 
-Array = NDArray[np.float64]
-
-MODELS = ("shared", "per-wheel")
+#: The parameter models (the names of :data:`calib._typing.MODEL_NAMES`).
+MODELS = MODEL_NAMES
 
 
 def wheel_matrix(beta: ArrayLike, alpha: ArrayLike, radius: ArrayLike, arm: ArrayLike) -> Array:
@@ -194,11 +194,13 @@ def dead_reckon(
     ticks_per_rev: float,
     encoder_sign: ArrayLike,
     start: ArrayLike = (0.0, 0.0, 0.0),
+    continuous_heading: bool = False,
 ) -> Array:
     """Integrate tick increments into poses with exact SE(2) arcs.
 
     Each sample's wheel angle increments are mapped to a body displacement by the forward
     kinematics (constant twist over the sample) and composed with :func:`calib.se2.integrate`.
+    This is the one dead reckoner of the package.
 
     Parameters
     ----------
@@ -209,13 +211,23 @@ def dead_reckon(
     encoder_sign : array_like, shape (n,)
     start : array_like, shape (3,)
         Start pose in the world frame.
+    continuous_heading : bool
+        Return the heading as the start heading plus the running sum of the increments
+        (unwrapped, comparable with an unwrapped ground truth) instead of wrapped to
+        ``[-pi, pi)``.
 
     Returns
     -------
     ndarray, shape (N + 1, 3)
+        The start pose followed by the pose after each sample (m, m, rad).
     """
     phi = ticks_to_angles(tick_increments, ticks_per_rev, encoder_sign)
-    return se2.integrate(start, forward_kinematics(w_matrix, phi))
+    inc = forward_kinematics(w_matrix, phi)
+    poses = se2.integrate(start, inc)
+    if continuous_heading:
+        heading0 = np.asarray(start, dtype=float).reshape(3)[2]
+        poses[:, 2] = heading0 + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
+    return poses
 
 
 @dataclass(frozen=True)

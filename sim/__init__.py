@@ -3,6 +3,8 @@
 ``sim`` imports ``calib``, never the reverse. The one-call entry point is
 :func:`sim.sensors.simulate_run` (re-exported here)::
 
+    import numpy as np
+    from calib.robot import Robot
     from sim import draw_truth, exciting, simulate_run
     rng = np.random.default_rng(1)
     nominal = Robot.nominal_omr4()
@@ -10,9 +12,27 @@
     res = simulate_run(nominal, truth, exciting(rng, 60.0), 60.0, rng)
     res.log                                          # a calib.runlog.RunLog
 
-Modules: :mod:`sim.trajectories` (commands), :mod:`sim.kinematic` (the kinematic mode, slip),
-:mod:`sim.sensors` (encoders, mocap, gyro, :func:`simulate_run`), :mod:`sim.truth` (drawing a
-true robot), :mod:`sim.cli_simulate` (``omnical simulate``).
+Modules
+-------
+Motion and sensors:
+
+- :mod:`sim.trajectories`: commanded motions (the seed's waypoint form, calibration motions);
+- :mod:`sim.kinematic`: the kinematic mode (the true robot on SE(2), wheel slip, roller ripple);
+- :mod:`sim.dynamic`: the dynamic mode (motors, gearheads, wheels and platform, seed section 3),
+  with the drive-train presets of :mod:`sim.motor`;
+- :mod:`sim.statespace`: the platform's state-space model (seed section 4.1);
+- :mod:`sim.sensors`: encoders, mocap and gyro on the motion, and :func:`simulate_run`;
+- :mod:`sim.truth`: drawing a true robot around a nominal one.
+
+Studies:
+
+- :mod:`sim.validation`: the standard scenario and the estimation-error study over seeds;
+- :mod:`sim.power`: the drives' power study (seed Fig. 6), presented by :mod:`sim.power_report`
+  (summary, ``power_grid.csv``, ``power.png``).
+
+Command line (:mod:`sim.cli`, plugged into ``omnical`` through the ``omnical.commands`` entry
+points): :mod:`sim.cli.simulate` (``omnical simulate``) and :mod:`sim.cli.power`
+(``omnical power``).
 """
 
 from sim.kinematic import Motion, SlipSettings, simulate_kinematic

@@ -30,17 +30,17 @@ thermally, the speed and voltage limits are hard. The study reports which one bi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
 from calib.robot import Robot
 from sim.dynamic import DynamicParams
 from sim.motor import RPM
-
-Array = NDArray[np.float64]
 
 #: Design targets of the seed (section 5): 10 km/h and 2 m/s^2.
 TARGET_SPEED_MPS = 10.0 / 3.6
@@ -48,6 +48,10 @@ TARGET_ACCEL_MPS2 = 2.0
 
 LIMIT_NAMES = ("motor torque", "gear input speed", "gear output torque", "motor power",
                "supply voltage")
+#: Key of each limit's demand in :attr:`DesignVerdict.worst` (its unit in the name), in
+#: :data:`LIMIT_NAMES` order.
+VALUE_KEYS = ("motor_torque_mnm", "motor_speed_rpm", "gear_output_torque_nm", "motor_power_w",
+              "voltage_v")
 #: Indices of the limits that cannot be exceeded even briefly (speed, voltage); the others are
 #: continuous (thermal) ratings a short acceleration may overstep.
 HARD_LIMITS = (1, 4)
@@ -212,19 +216,14 @@ class PowerStudy:
         return self.ratios.max(axis=-2)
 
     @property
-    def binding_limit(self) -> NDArray[np.int_]:
+    def binding_limit(self) -> IntArray:
         """Index into :data:`LIMIT_NAMES` of the largest ratio, shape (S, A, D)."""
         return self.limit_ratio.argmax(axis=-1)
 
     @property
-    def admissible(self) -> NDArray[np.bool_]:
+    def admissible(self) -> BoolArray:
         """True where no limit is exceeded, shape (S, A, D)."""
         return self.worst_ratio <= 1.0
-
-    @property
-    def admissible_hard(self) -> NDArray[np.bool_]:
-        """True where the hard limits (:data:`HARD_LIMITS`) hold, shape (S, A, D)."""
-        return self.limit_ratio[..., list(HARD_LIMITS)].max(axis=-1) <= 1.0
 
 
 def _grid(values: ArrayLike | None, default: Array, what: str) -> Array:
@@ -281,8 +280,10 @@ class DesignVerdict:
     limit_ratio : ndarray, shape (D, 5)
         Worst wheel's demand over each limit, per direction.
     worst : dict
-        Per limit name: the largest demand over directions and wheels (``value``, in the
-        limit's unit), its ``ratio``, ``margin = 1 - ratio`` and the ``direction_deg``.
+        Per limit name: the largest demand over directions and wheels (under its
+        :data:`VALUE_KEYS` key, torque in mN m), its ``ratio``, ``margin = 1 - ratio``, the
+        ``direction_deg`` and the ``wheel``; under ``"electrical power"`` the largest
+        ``electrical_power_w`` and ``current_a``.
     best_direction_deg : float
         Direction with the smallest worst ratio.
     """
@@ -295,12 +296,12 @@ class DesignVerdict:
     best_direction_deg: float
 
     @property
-    def admissible(self) -> NDArray[np.bool_]:
+    def admissible(self) -> BoolArray:
         """Per direction, shape (D,)."""
         return self.limit_ratio.max(axis=-1) <= 1.0
 
     @property
-    def admissible_hard(self) -> NDArray[np.bool_]:
+    def admissible_hard(self) -> BoolArray:
         """Per direction, only the hard limits (speed, voltage), shape (D,)."""
         return self.limit_ratio[:, list(HARD_LIMITS)].max(axis=-1) <= 1.0
 
@@ -308,11 +309,6 @@ class DesignVerdict:
     def feasible_in_all_directions(self) -> bool:
         """No limit exceeded in any direction."""
         return bool(np.all(self.admissible))
-
-    @property
-    def admissible_directions_deg(self) -> Array:
-        """Directions in which no limit is exceeded, deg."""
-        return self.directions_deg[self.admissible]
 
     def direction_ranges(self, hard_only: bool = False) -> list[tuple[float, float]]:
         """Admissible directions as closed ranges ``(from_deg, to_deg)`` on the sampled grid."""
@@ -343,10 +339,6 @@ class DesignVerdict:
             "best_direction_worst_ratio": float(self.limit_ratio.max(axis=-1).min()),
             "worst_case": self.worst,
         }
-
-
-_UNITS = ("motor_torque_mnm", "motor_speed_rpm", "gear_output_torque_nm", "motor_power_w",
-          "voltage_v")
 
 
 def design_verdict(
@@ -388,7 +380,7 @@ def design_verdict(
         flat = int(np.argmax(ratios[..., j]))
         di, wi = np.unravel_index(flat, ratios.shape[:2])
         r = float(ratios[di, wi, j])
-        worst[name] = {_UNITS[j]: float(values[di, wi, j]), "ratio": r, "margin": 1.0 - r,
+        worst[name] = {VALUE_KEYS[j]: float(values[di, wi, j]), "ratio": r, "margin": 1.0 - r,
                        "direction_deg": float(d[di]), "wheel": int(wi)}
     worst["electrical power"] = {"electrical_power_w": float(np.max(demand.electrical_power_w)),
                                  "current_a": float(np.max(np.abs(demand.motor_current_a)))}
@@ -396,7 +388,7 @@ def design_verdict(
     return DesignVerdict(float(speed_mps), float(accel_mps2), d, per_dir, worst, best)
 
 
-def _bisect_admissible(ratio_of, n: int, resolution: float) -> Array:
+def _bisect_admissible(ratio_of: Callable[[Array], Array], n: int, resolution: float) -> Array:
     lo, hi = np.zeros(n), np.full(n, 20.0)
     ok0 = ratio_of(lo) <= 1.0
     while np.max(hi - lo) > resolution:

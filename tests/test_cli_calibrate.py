@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
+from dataclasses import replace
+from pathlib import Path
 
+import matplotlib.image
 import numpy as np
 import pytest
 import yaml
 
 from calib.cli.main import main
+from calib.estimate import EstimationOptions, NoiseModel, calibrate
 from calib.evaluate import ape_rmse, dead_reckon_run, rpe_rmse
-from calib.io import read_log
+from calib.io import read_log, read_logs, read_optiodom_robot, write_log
+from calib.robot import Robot
 
 TRAIN = ("square/221220201934", "circular/221220201701")
 TEST = ("joystick/221220202228", "circular/221220201643", "circular/221220201716")
@@ -55,11 +61,19 @@ def sim_log(tmp_path_factory):
     return log
 
 
+def png_size(path: Path) -> tuple[int, int]:
+    """Width and height of a PNG from its IHDR chunk, after checking the signature."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR", path
+    return struct.unpack(">II", head[16:24])
+
+
 def test_calibrate_synthetic_log_with_report(sim_log, tmp_path, capsys):
     out = tmp_path / "cal.yaml"
+    rep = tmp_path / "rep"
     capsys.readouterr()
     code = main(["calibrate", str(sim_log), "--robot", "omr4", "-o", str(out), "--json",
-                 "--report", str(tmp_path / "rep"), "--quiet"])
+                 "--report", str(rep), "--quiet"])
     assert code == 0
     data = json.loads(capsys.readouterr().out)
     assert data["format"] == "omnical-calibration/1"
@@ -68,9 +82,42 @@ def test_calibrate_synthetic_log_with_report(sim_log, tmp_path, capsys):
     for w, t in zip(data["wheels"], truth["wheels"], strict=True):
         assert abs(w["skew_deg"] - t["skew_deg"]) < 5 * w["std"]["skew_deg"] + 1e-9
     assert len(data["covariance"]["order"]) == 5
-    for name in ("trajectories.png", "residuals.png", "run_errors.png", "identifiability.md",
-                 "summary.json"):
-        assert (tmp_path / "rep" / name).stat().st_size > 0
+
+    # summary.json: the calibration file plus per-run errors, the same ones evaluate reports.
+    summary = json.loads((rep / "summary.json").read_text())
+    per_run = summary.pop("per_run")
+    assert summary == data
+    assert main(["evaluate", str(sim_log), "--robot", str(out), "--baseline", "omr4",
+                 "--json"]) == 0
+    evaluated = json.loads(capsys.readouterr().out)
+    (row,) = per_run
+    for label, block in (("calibrated", "calibrated"), ("nominal", "baseline")):
+        ours, theirs = dict(row[label]), dict(evaluated[block]["runs"][0])
+        assert ours.pop("name") == theirs.pop("name") == "run"
+        assert ours == pytest.approx(theirs, rel=1e-9)  # the robot went through YAML
+    assert row["calibrated"]["final_position_m"] < 0.2 * row["nominal"]["final_position_m"]
+
+    # identifiability.md: one row per estimated parameter, the condition number, weak directions.
+    text = (rep / "identifiability.md").read_text()
+    header, rule, *rows = text.split("\n\n")[1].splitlines()
+    assert (header, rule) == ("| parameter | std (natural units) |", "|---|---|")
+    assert [r.split("|")[1].strip() for r in rows] == data["covariance"]["order"]
+    assert all(float(r.split("|")[2]) < 1.0 for r in rows)  # every parameter determined
+    fit = data["fit"]
+    assert f"Condition number (natural units): {fit['condition_number']:.3g}\n" in text
+    for weak in fit["weak_directions"]:
+        assert f"- weakly observable: {weak}" in text
+
+    # The figures: valid PNGs of a sensible size that are not blank.
+    for name in ("trajectories.png", "residuals.png", "run_errors.png"):
+        width, height = png_size(rep / name)
+        assert 300 <= width <= 2000 and 250 <= height <= 2000, (name, width, height)
+        pixels = matplotlib.image.imread(rep / name)
+        assert pixels.shape[:2] == (height, width)
+        assert np.ptp(pixels[..., :3]) > 0.5, name  # dark lines on a white background
+    assert sorted(p.name for p in rep.iterdir()) == [
+        "identifiability.md", "residuals.png", "run_errors.png", "summary.json",
+        "trajectories.png"]
 
 
 def test_straight_line_exits_1_and_writes_nothing(tmp_path, capsys):
@@ -85,11 +132,6 @@ def test_straight_line_exits_1_and_writes_nothing(tmp_path, capsys):
 
 
 def test_no_overlap_exits_2(sim_log, tmp_path, capsys):
-    from dataclasses import replace
-
-    from calib.io import write_log
-    from calib.robot import Robot
-
     run = read_log(sim_log, Robot.nominal_omr4())
     moved = replace(run, gt_t=run.gt_t + 500.0)
     path = tmp_path / "moved.mcap"
@@ -101,11 +143,6 @@ def test_no_overlap_exits_2(sim_log, tmp_path, capsys):
 
 
 def test_too_short_exits_1(sim_log, tmp_path, capsys):
-    from dataclasses import replace
-
-    from calib.io import write_log
-    from calib.robot import Robot
-
     run = read_log(sim_log, Robot.nominal_omr4())
     short = replace(run, gt_t=run.gt_t[:10], gt_pose=run.gt_pose[:10])
     path = tmp_path / "short.mcap"
@@ -133,10 +170,8 @@ def test_bad_arguments_exit_2(sim_log, argv, message, capsys):
 
 
 def test_evaluate_metrics_match_evo(sim_log, tmp_path):
-    from evo.core import metrics
+    from evo.core import metrics  # GPL-3.0 dev-only cross-check, never imported by the package
     from evo.core.trajectory import PoseTrajectory3D
-
-    from calib.robot import Robot
 
     robot = Robot.nominal_omr4()
     run = read_log(sim_log, robot)
@@ -175,11 +210,6 @@ def test_evaluate_tum_output_and_subprocess(sim_log, tmp_path):
 def test_real_robot_uncertainty_is_honest_across_estimators(optiodom_dir):
     """On the real robot the runs disagree beyond the white-noise model; the run-to-run check
     inflates the graph's std so that graph and windowed estimates agree within it."""
-    from calib.estimate.api import calibrate
-    from calib.estimate.problem import EstimationOptions
-    from calib.estimate.residuals import NoiseModel
-    from calib.io import read_logs, read_optiodom_robot
-
     robot = read_optiodom_robot(optiodom_dir / TRAIN[0])
     runs = read_logs([optiodom_dir / s for s in TRAIN], robot)
     opts = EstimationOptions(model="per-wheel", noise=NoiseModel(1e-3, 0.3, 0.05))

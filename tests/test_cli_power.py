@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from calib.cli.main import main
-from sim.cli_power import CSV_COLUMNS, CSV_NAME, PNG_NAME
+from sim.power_report import CSV_COLUMNS, CSV_NAME, PNG_NAME
 
 COARSE = ["--speed-step", "0.5", "--accel-step", "0.5", "--direction-step", "30"]
 

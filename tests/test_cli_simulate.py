@@ -15,7 +15,7 @@ from calib.cli.main import main
 from calib.errors import InputError
 from calib.io import read_log
 from calib.robot import Calibration, Robot
-from sim.cli_simulate import read_waypoints, truth_path
+from sim.cli.simulate import read_waypoints, truth_path
 
 
 def simulate(*args: str) -> int:

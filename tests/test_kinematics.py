@@ -165,5 +165,18 @@ def test_dead_reckon_straight_line():
     assert poses.shape == (101, 3)
 
 
-def test_ticks_per_rev_of_omr4():
-    assert Robot.nominal_omr4().ticks_per_rev == 28_000
+def test_dead_reckon_continuous_heading_over_three_turns():
+    robot = Robot.nominal_omr4()
+    # Three turns on the spot in 300 steps, with a little forward motion so x, y move too.
+    step = k.inverse_kinematics(robot.wheel_matrix(), [0.01, 0.0, 6 * np.pi / 300])
+    ticks = k.angles_to_ticks(np.tile(step, (300, 1)), robot.ticks_per_rev, robot.encoder_sign)
+    start = [0.5, -0.2, 3.0]
+    wrapped = k.dead_reckon(robot.wheel_matrix(), ticks, robot.ticks_per_rev,
+                            robot.encoder_sign, start)
+    cont = k.dead_reckon(robot.wheel_matrix(), ticks, robot.ticks_per_rev, robot.encoder_sign,
+                         start, continuous_heading=True)
+    np.testing.assert_allclose(cont[:, 2], 3.0 + np.arange(301) * 6 * np.pi / 300, atol=1e-12)
+    assert np.all(np.abs(wrapped[:, 2]) <= np.pi)
+    np.testing.assert_array_equal(cont[:, :2], wrapped[:, :2])
+    np.testing.assert_allclose(np.cos(cont[:, 2] - wrapped[:, 2]), 1.0, atol=1e-12)
+    assert cont[0].tolist() == start

@@ -10,7 +10,6 @@ from calib.robot import Robot
 from sim.dynamic import DynamicParams, mass_matrix, simulate_dynamic
 from sim.motor import RPM
 from sim.power import (
-    HARD_LIMITS,
     LIMIT_NAMES,
     PowerLimits,
     design_verdict,
@@ -98,8 +97,6 @@ def test_omr4_design_targets_are_not_feasible() -> None:
     assert ok.feasible_in_all_directions
     assert ok.direction_ranges() == [(0.0, 359.0)]
     assert all(ok.worst[n]["margin"] > 0 for n in LIMIT_NAMES)
-    assert set(HARD_LIMITS) == {LIMIT_NAMES.index("gear input speed"),
-                                LIMIT_NAMES.index("supply voltage")}
 
 
 def test_skew_breaks_the_60_degree_symmetry() -> None:

@@ -1,59 +1,180 @@
-"""Helpers shared by the subcommands: JSON output, progress on stderr, robot arguments."""
+"""What the subcommands share: log and estimation arguments, robot loading, JSON, progress.
+
+Every subcommand module imports its shared pieces from here and never from another subcommand
+(as evo's ``main_ape`` and ``main_rpe`` share ``common_ape_rpe``):
+
+- :func:`add_log_arguments` / :func:`add_read_options` and :func:`log_read_options`: the LOG
+  paths and the reader options (robot, topics, counter width, ground truth);
+- :func:`robot_argument`, :func:`robot_for_log` and :func:`load_logs`: the robot of ``--robot``
+  or of an OptiOdom session's metadata, and the runs of the logs;
+- :func:`add_estimation_arguments` and :func:`estimation_options`: the parameter model, back
+  end, noise model and robust loss of the estimators;
+- :func:`check_output_folder`, :func:`emit_json` and :class:`Progress`.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
-import math
 import sys
-import time
+from pathlib import Path
 from typing import Any
 
-import numpy as np
+from calib._json import to_json_types
+from calib._typing import ESTIMATOR_NAMES, LOSS_NAMES, MODEL_NAMES, PathLike
+from calib.errors import InputError
+from calib.estimate import EstimationOptions, NoiseModel, SolverParams
+from calib.io import detect_format, read_logs, read_optiodom_robot
+from calib.robot import Robot, load_robot
+from calib.runlog import RunLog
+
+#: Help of the LOG arguments of the commands that read logs.
+LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run file "
+             "(OptiOdom logs take their robot from the metadata without --robot)")
 
 
-def _default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+# ---------------------------------------------------------------------- logs and robots
+def add_read_options(p: argparse.ArgumentParser) -> None:
+    """The reader options every command that reads logs shares (robot, topics, counters)."""
+    p.add_argument("--robot", metavar="R",
+                   help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
+    p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
+    p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
+    p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")
+    p.add_argument("--counter-bits", type=int, choices=(16, 32),
+                   help="unwrap CSV tick counters of this width")
+    p.add_argument("--ground-truth", metavar="TUM", help="TUM ground truth of a CSV log")
 
 
-def _finite(obj: Any) -> Any:
-    """NaN and infinities become null, so the output is strict JSON."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    if isinstance(obj, (float, np.floating)) and not math.isfinite(float(obj)):
-        return None
-    return obj
+def add_log_arguments(p: argparse.ArgumentParser, logs_help: str = LOGS_HELP) -> None:
+    """The ``LOG...`` positional arguments followed by :func:`add_read_options`."""
+    p.add_argument("logs", nargs="+", metavar="LOG", help=logs_help)
+    add_read_options(p)
+
+
+def log_read_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments of :func:`calib.io.read_logs` from the options of
+    :func:`add_read_options` (everything but the robot)."""
+    topics = {k: v for k, v in (("joints", args.joints_topic), ("pose", args.pose_topic),
+                                ("imu", args.imu_topic)) if v}
+    return {"topics": topics or None, "counter_bits": args.counter_bits,
+            "ground_truth": args.ground_truth}
+
+
+def robot_argument(args: argparse.Namespace) -> Robot | None:
+    """The robot named by ``--robot``, if any."""
+    return load_robot(args.robot) if args.robot else None
+
+
+def robot_for_log(args: argparse.Namespace, first_log: PathLike) -> Robot | None:
+    """``--robot``, else the robot an OptiOdom log's metadata implies, else None."""
+    robot = robot_argument(args)
+    if robot is None and detect_format(first_log) == "optiodom":
+        robot = read_optiodom_robot(first_log)
+    return robot
+
+
+def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
+    """The robot (:func:`robot_for_log` of the first LOG) and every run of ``args.logs``.
+
+    Raises
+    ------
+    InputError
+        If neither ``--robot`` nor OptiOdom metadata gives a robot.
+    """
+    robot = robot_for_log(args, args.logs[0])
+    if robot is None:
+        raise InputError("--robot is required for logs other than OptiOdom sessions")
+    return robot, read_logs(args.logs, robot, **log_read_options(args))
+
+
+# ---------------------------------------------------------------------- estimation
+def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
+    """Parameter model, back end, noise model and robust loss (:func:`estimation_options`).
+
+    The defaults are those of :class:`calib.estimate.EstimationOptions`, its
+    :class:`calib.estimate.SolverParams` and :class:`calib.estimate.NoiseModel`.
+    """
+    opts, noise = EstimationOptions(), NoiseModel()
+    p.add_argument("--model", choices=MODEL_NAMES, default=opts.model,
+                   help="shared: 3 skews, one r, one L; per-wheel: skew, r, L per wheel")
+    p.add_argument("--estimator", choices=ESTIMATOR_NAMES, default="graph",
+                   help="graph (GTSAM factor graph, default), lsq (scipy least squares, same "
+                        "objective) or windowed (mocap windows of --window-s, robust on real "
+                        "robots)")
+    p.add_argument("--window-s", type=float, default=opts.window_s,
+                   help="window length of the windowed estimator (s), default %(default)g")
+    p.add_argument("--marker-offset", action="store_true",
+                   help="also estimate the mocap marker position in the base frame")
+    p.add_argument("--clock-offset", action="store_true",
+                   help="also estimate a clock offset per run between encoders and mocap")
+    p.add_argument("--mocap-sigma-mm", type=float, default=noise.sigma_pos_m * 1e3,
+                   help="mocap position noise std (mm), default %(default)g")
+    p.add_argument("--mocap-sigma-deg", type=float, default=noise.sigma_yaw_deg,
+                   help="mocap yaw noise std (deg), default %(default)g")
+    p.add_argument("--slip", type=float, default=noise.slip_sigma,
+                   help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
+                        "default %(default)g")
+    p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,
+                   help="robust loss: cauchy (Huber first, then Cauchy; default) or huber")
+    p.add_argument("--max-iterations", type=int, default=opts.solver.max_iterations,
+                   help="iteration limit of the optimiser (default %(default)d)")
+
+
+def estimation_options(args: argparse.Namespace) -> EstimationOptions:
+    """The options of :func:`add_estimation_arguments`, checked.
+
+    Raises
+    ------
+    InputError
+        If a noise standard deviation is not in (0, 1000), or an option the estimator
+        rejects (window length, iteration limit).
+    """
+    for name in ("mocap_sigma_mm", "mocap_sigma_deg", "slip"):
+        v = getattr(args, name)
+        if not (v > 0 and v < 1e3):
+            raise InputError(f"--{name.replace('_', '-')} must be positive, got {v}")
+    return EstimationOptions(
+        model=args.model, marker_offset=args.marker_offset, clock_offset=args.clock_offset,
+        noise=NoiseModel(args.mocap_sigma_mm * 1e-3, args.mocap_sigma_deg, args.slip),
+        window_s=args.window_s, loss=args.loss,
+        solver=SolverParams(max_iterations=args.max_iterations),
+    )
+
+
+# ---------------------------------------------------------------------- output
+def check_output_folder(path: PathLike) -> Path:
+    """``path`` as a Path, after checking that the folder it goes into exists.
+
+    Raises
+    ------
+    InputError
+        If the parent folder of ``path`` does not exist.
+    """
+    out = Path(path)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{out}: the output folder {parent} does not exist")
+    return out
 
 
 def emit_json(obj: Any) -> None:
-    """Print ``obj`` as strict JSON on stdout."""
-    sys.stdout.write(json.dumps(_finite(obj), default=_default, indent=2) + "\n")
+    """Print ``obj`` as strict JSON on stdout (NaN and infinities as null).
+
+    Raises
+    ------
+    TypeError
+        If ``obj`` holds a value :func:`calib._json.to_json_types` does not know.
+    """
+    text = json.dumps(to_json_types(obj, nonfinite="null"), indent=2, allow_nan=False)
+    sys.stdout.write(text + "\n")
 
 
 class Progress:
-    """Progress lines on stderr, at most one every ``interval_s`` seconds."""
+    """Progress lines on stderr, unless ``quiet``."""
 
-    def __init__(self, what: str, total: int | None = None, interval_s: float = 1.0,
-                 quiet: bool = False) -> None:
-        self.what, self.total, self.interval, self.quiet = what, total, interval_s, quiet
-        self._last = 0.0
-        self._t0 = time.monotonic()
-
-    def update(self, done: int, note: str = "") -> None:
-        """Report ``done`` of ``total`` items if the interval has passed."""
-        now = time.monotonic()
-        if self.quiet or now - self._last < self.interval:
-            return
-        self._last = now
-        frac = f"{done}/{self.total}" if self.total else str(done)
-        sys.stderr.write(f"{self.what}: {frac} {note} ({now - self._t0:.1f} s)\n")
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet
 
     def log(self, message: str) -> None:
         """One line on stderr."""

@@ -20,8 +20,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from calib.cli.common import Progress, emit_json
-from calib.cli.info import add_log_arguments, log_read_options, robot_for_log
+from calib.cli.common import Progress, add_read_options, emit_json, log_read_options, robot_for_log
 from calib.errors import InputError
 from calib.io import read_logs, write_log
 
@@ -40,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="output .mcap file or folder")
     p.add_argument("--format", choices=("mcap", "csv"),
                    help="output format (default: mcap for a .mcap OUT, else csv)")
-    add_log_arguments(p)
+    add_read_options(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary of what was written")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -87,7 +86,7 @@ def output_paths(out: str | os.PathLike[str], run_names: Sequence[str], fmt: str
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical convert``."""
-    progress = Progress("convert", quiet=args.quiet)
+    progress = Progress(quiet=args.quiet)
     robot = robot_for_log(args, args.input)
     if robot is not None and not args.robot:
         progress.log(f"robot from the OptiOdom metadata: {robot.ticks_per_rev:g} ticks/rev")

@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from calib.cli.calibrate import add_log_arguments, load_inputs
-from calib.cli.common import emit_json
+from calib.cli.common import add_log_arguments, emit_json, load_logs
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
+from calib.io import write_tum
 from calib.robot import load_robot
 
 _COLS = (("final_position_m", "final m"), ("max_position_m", "max m"),
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--robot is required: the calibration (or robot) file to evaluate")
     if args.rpe_delta < 1:
         raise InputError("--rpe-delta must be at least 1")
-    robot, runs = load_inputs(args)
+    robot, runs = load_logs(args)
     robots = {"calibrated": robot}
     if args.baseline:
         robots["baseline"] = load_robot(args.baseline)
@@ -47,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
                 for r, x in zip(runs, tr, strict=True)]
         report[label] = {"summary": summarise(errs), "runs": [e.as_dict() for e in errs]}
     if args.tum:
-        from calib.io.csv_io import write_tum
-
         folder = Path(args.tum)
         folder.mkdir(parents=True, exist_ok=True)
         for k, r in enumerate(runs):

@@ -18,9 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib.cli.common import emit_json
-from calib.io import DERIVED_META, detect_format, read_logs, read_optiodom_robot
-from calib.robot import Robot, load_robot
+from calib.cli.common import add_log_arguments, emit_json, log_read_options, robot_argument
+from calib.io import DERIVED_META, read_logs
 from calib.runlog import RunLog
 
 
@@ -33,43 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "CSV folders): per run the wheel names, duration, rate and gaps of each stream, the "
         "encoder/ground-truth overlap and the tick resolution.",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="log file or folder")
-    add_log_arguments(p)
+    add_log_arguments(p, logs_help="log file or folder")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of a table")
     p.set_defaults(func=run)
-
-
-def add_log_arguments(p: argparse.ArgumentParser) -> None:
-    """The options every command that reads logs shares (robot, topics, counters)."""
-    p.add_argument("--robot", metavar="R",
-                   help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
-    p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
-    p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
-    p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")
-    p.add_argument("--counter-bits", type=int, choices=(16, 32),
-                   help="unwrap CSV tick counters of this width")
-    p.add_argument("--ground-truth", metavar="TUM", help="TUM ground truth of a CSV log")
-
-
-def log_read_options(args: argparse.Namespace) -> dict[str, Any]:
-    """Keyword arguments of :func:`calib.io.read_logs` from the shared options."""
-    topics = {k: v for k, v in (("joints", args.joints_topic), ("pose", args.pose_topic),
-                                ("imu", args.imu_topic)) if v}
-    return {"topics": topics or None, "counter_bits": args.counter_bits,
-            "ground_truth": args.ground_truth}
-
-
-def robot_argument(args: argparse.Namespace) -> Robot | None:
-    """The robot named by ``--robot``, if any."""
-    return load_robot(args.robot) if args.robot else None
-
-
-def robot_for_log(args: argparse.Namespace, first_log: str) -> Robot | None:
-    """``--robot``, else the robot an OptiOdom log's metadata implies, else None."""
-    robot = robot_argument(args)
-    if robot is None and detect_format(first_log) == "optiodom":
-        robot = read_optiodom_robot(first_log)
-    return robot
 
 
 def stream_stats(t: ArrayLike) -> dict[str, Any]:

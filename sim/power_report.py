@@ -1,123 +1,61 @@
-"""``omnical power --robot R -o DIR [--json]``: the drives' power study (seed Fig. 6).
+"""Tables, figure and summary of the power study (:mod:`sim.power`) for ``omnical power``.
 
-Evaluates the motor, gear and supply demands of every wheel over a grid of speed,
-acceleration and direction of travel (:mod:`sim.power`) and writes into DIR:
+- :func:`summarise`: the verdict and supporting figures as a plain mapping (the ``--json``
+  document), :func:`format_summary` the same as text;
+- :func:`write_csv` (``power_grid.csv``, :data:`CSV_COLUMNS`): one row per grid point with the
+  worst wheel's figures, the ratio to each limit and whether the point is admissible;
+- :func:`write_png` (``power.png``): worst-wheel mechanical power and load ratio over speed x
+  acceleration (in the worst direction), the load ratio over direction x speed when cruising,
+  and each limit's ratio over direction at the design point; inadmissible regions hatched, the
+  design targets marked.
 
-- ``power.png``: worst-wheel mechanical power and load ratio over speed x acceleration (in the
-  worst direction), the load ratio over direction x speed when cruising, and each
-  limit's ratio over direction at the design point; inadmissible regions hatched, the design
-  targets (10 km/h, 2 m/s^2) marked;
-- ``power_grid.csv``: one row per grid point with the worst wheel's figures, the ratio to each
-  limit and whether the point is admissible.
-
-It prints whether the design targets are feasible and in which directions, with the worst-case
-motor torque, speed and power at the design point and the margin to each limit (``--json``: the
-same as JSON). Files are written whole or not at all. Exit 0 whatever the verdict; 2 on bad
-input.
+Files are written whole or not at all. The study itself is computed by :mod:`sim.power`; this
+module only presents it, as :mod:`calib.report` does for a calibration.
 """
 
 from __future__ import annotations
 
-import argparse
-import io
-import math
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from calib._files import atomic_write
-from calib.cli.common import emit_json
-from calib.errors import InputError
-from calib.robot import Robot, load_robot
+from calib._typing import Array, PathLike
+from calib.report import pyplot, save_png
+from calib.robot import Robot
 from sim.dynamic import DynamicParams
 from sim.power import (
     HARD_LIMITS,
     LIMIT_NAMES,
-    TARGET_ACCEL_MPS2,
-    TARGET_SPEED_MPS,
+    VALUE_KEYS,
     DesignVerdict,
     PowerStudy,
     design_verdict,
     max_admissible_accel,
     max_admissible_speed,
-    power_study,
 )
 
 PNG_NAME = "power.png"
-_VALUE_KEYS = ("motor_torque_mnm", "motor_speed_rpm", "gear_output_torque_nm", "motor_power_w",
-               "voltage_v")
 CSV_NAME = "power_grid.csv"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``power`` subcommand to the ``omnical`` parser."""
-    p = subparsers.add_parser(
-        "power", help="power study of the drives: can the robot reach its speed/acceleration?",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--robot", required=True, metavar="R",
-                   help="robot or calibration YAML, or a preset (omr4)")
-    p.add_argument("-o", "--output", required=True, metavar="DIR",
-                   help="folder for power.png and power_grid.csv (created if missing)")
-    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p.add_argument("--speed-max", type=float, default=3.0, metavar="MPS",
-                   help="largest speed of the grid, m/s (default 3)")
-    p.add_argument("--accel-max", type=float, default=3.0, metavar="MPS2",
-                   help="largest acceleration of the grid, m/s^2 (default 3)")
-    p.add_argument("--speed-step", type=float, default=0.1, metavar="MPS",
-                   help="speed step, m/s (default 0.1)")
-    p.add_argument("--accel-step", type=float, default=0.1, metavar="MPS2",
-                   help="acceleration step, m/s^2 (default 0.1)")
-    p.add_argument("--direction-step", type=float, default=5.0, metavar="DEG",
-                   help="direction step, deg (default 5)")
-    p.add_argument("--target-speed", type=float, default=TARGET_SPEED_MPS, metavar="MPS",
-                   help="design speed, m/s (default 10 km/h = 2.78 m/s)")
-    p.add_argument("--target-accel", type=float, default=TARGET_ACCEL_MPS2, metavar="MPS2",
-                   help="design acceleration, m/s^2 (default 2)")
-    p.set_defaults(func=run)
+def write_files(folder: PathLike, study: PowerStudy, verdict: DesignVerdict,
+                robot_name: str) -> dict[str, str]:
+    """Write :data:`CSV_NAME` and :data:`PNG_NAME` into ``folder`` (created if missing).
 
-
-def _axis(top: float, step: float, what: str) -> np.ndarray:
-    if not (math.isfinite(top) and math.isfinite(step) and top > 0 and 0 < step <= top):
-        raise InputError(f"{what}: need a positive maximum and 0 < step <= maximum")
-    count = math.floor(top / step + 1e-9) + 1
-    if count > 2001:
-        raise InputError(f"{what}: at most 2001 grid values, got {count}")
-    return np.round(np.arange(count) * step, 10)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the study for ``args`` (see :func:`register`); return the exit code."""
-    robot = load_robot(args.robot)
-    params = DynamicParams.omr4()
-    speeds = _axis(args.speed_max, args.speed_step, "--speed-max/--speed-step")
-    accels = _axis(args.accel_max, args.accel_step, "--accel-max/--accel-step")
-    if not (math.isfinite(args.direction_step) and 0 < args.direction_step <= 90):
-        raise InputError("--direction-step must be in (0, 90] deg")
-    directions = np.arange(0.0, 360.0 - 1e-9, args.direction_step)
-    for name, v in (("--target-speed", args.target_speed), ("--target-accel", args.target_accel)):
-        if not (math.isfinite(v) and v >= 0):
-            raise InputError(f"{name} must be a finite number >= 0")
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-
-    study = power_study(robot, params, speeds, accels, directions)
-    verdict = design_verdict(robot, params, args.target_speed, args.target_accel)
-    summary = summarise(robot, params, study, verdict)
+    Returns
+    -------
+    dict
+        ``{"png": path, "csv": path}`` as strings (the ``files`` entry of the summary).
+    """
+    out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(study, out / CSV_NAME)
-    write_png(study, verdict, out / PNG_NAME, robot.name)
-    summary["files"] = {"png": str(out / PNG_NAME), "csv": str(out / CSV_NAME)}
-    if args.json:
-        emit_json(summary)
-    else:
-        sys.stdout.write(format_summary(summary))
-    return 0
+    write_png(study, verdict, out / PNG_NAME, robot_name)
+    return {"png": str(out / PNG_NAME), "csv": str(out / CSV_NAME)}
 
 
-# ---------------------------------------------------------------------- summary
 def summarise(robot: Robot, params: DynamicParams, study: PowerStudy,
               verdict: DesignVerdict) -> dict[str, Any]:
     """The verdict and supporting figures as a plain mapping (the ``--json`` document)."""
@@ -184,7 +122,7 @@ def format_summary(s: dict[str, Any]) -> str:
         f"{dp['accel_mps2']:.2f} m/s^2", dp))
     lines.append("  worst case over directions and wheels (margin = 1 - demand/limit):")
     limits = s["limits"]
-    for name, key, unit, scale in zip(LIMIT_NAMES, _VALUE_KEYS, ("mNm", "rpm", "Nm", "W", "V"),
+    for name, key, unit, scale in zip(LIMIT_NAMES, VALUE_KEYS, ("mNm", "rpm", "Nm", "W", "V"),
                                       (1e3, 1.0, 1.0, 1.0, 1.0), strict=True):
         w = dp["worst_case"][name]
         lines.append(f"    {name:<19s} {w[key]:9.1f} {unit:<4s} (limit {limits[name] * scale:g}, "
@@ -207,7 +145,6 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# ---------------------------------------------------------------------- files
 CSV_COLUMNS = ("speed_mps", "accel_mps2", "direction_deg", "worst_wheel", "motor_speed_rpm",
                "motor_torque_mnm", "motor_current_a", "motor_voltage_v", "electrical_power_w",
                "mechanical_power_w", "gear_output_torque_nm",
@@ -215,7 +152,7 @@ CSV_COLUMNS = ("speed_mps", "accel_mps2", "direction_deg", "worst_wheel", "motor
                "worst_ratio", "binding_limit", "admissible")
 
 
-def grid_table(study: PowerStudy) -> np.ndarray:
+def grid_table(study: PowerStudy) -> Array:
     """The CSV rows as a float array, shape (S*A*D, len(CSV_COLUMNS)).
 
     Per grid point the figures of the worst wheel (largest ratio), the worst-wheel ratio per
@@ -226,7 +163,7 @@ def grid_table(study: PowerStudy) -> np.ndarray:
                           indexing="ij")
     wheel = study.ratios.max(axis=-1).argmax(axis=-1)  # (S, A, D)
 
-    def pick(x: np.ndarray) -> np.ndarray:
+    def pick(x: Array) -> Array:
         return np.take_along_axis(x, wheel[..., None], axis=-1)[..., 0]
 
     cols = [s, a, k, wheel.astype(float), pick(d.motor_speed_rpm),
@@ -237,21 +174,17 @@ def grid_table(study: PowerStudy) -> np.ndarray:
     return np.stack([c.ravel() for c in cols], axis=-1)
 
 
-def write_csv(study: PowerStudy, path: Path) -> None:
+def write_csv(study: PowerStudy, path: PathLike) -> None:
     """Write :func:`grid_table` with a header line, atomically."""
-    buf = io.StringIO()
-    np.savetxt(buf, grid_table(study), delimiter=",", fmt="%.5g",
-               header=",".join(CSV_COLUMNS), comments="")
     with atomic_write(path) as fh:
-        fh.write(buf.getvalue())
+        np.savetxt(fh, grid_table(study), delimiter=",", fmt="%.5g",
+                   header=",".join(CSV_COLUMNS), comments="")
 
 
-def write_png(study: PowerStudy, verdict: DesignVerdict, path: Path, robot_name: str) -> None:
+def write_png(study: PowerStudy, verdict: DesignVerdict, path: PathLike, robot_name: str) -> None:
     """Four-panel figure (module docstring), atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
+    # Not at the top: matplotlib would slow every omnical start (calib.report.pyplot).
     from matplotlib.colors import BoundaryNorm
 
     v, a = study.speeds_mps, study.accels_mps2
@@ -271,7 +204,7 @@ def write_png(study: PowerStudy, verdict: DesignVerdict, path: Path, robot_name:
         ax.axhline(y, color="k", ls="--", lw=1)
         ax.plot([x], [y], marker="*", ms=16, color="white", mec="k", zorder=5)
 
-    def hatch(ax: Any, x: np.ndarray, y: np.ndarray, ratio: np.ndarray) -> None:
+    def hatch(ax: Any, x: Array, y: Array, ratio: Array) -> None:
         ax.contourf(x, y, ratio, levels=[1.0, np.inf], colors="none", hatches=["///"])
         ax.contour(x, y, ratio, levels=[1.0], colors="k", linewidths=1.6)
 
@@ -324,8 +257,4 @@ def write_png(study: PowerStudy, verdict: DesignVerdict, path: Path, robot_name:
               title="solid: hard limit, dashed: continuous rating", title_fontsize=9)
     ax.grid(alpha=0.3)
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    with atomic_write(path, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path, dpi=110)

@@ -11,15 +11,16 @@ from __future__ import annotations
 import argparse
 import math
 import re
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from calib.cli.common import emit_json
+from calib._typing import Array, PathLike
+from calib.cli.common import Progress, check_output_folder, emit_json
 from calib.errors import InputError
+from calib.io import write_log
 from calib.robot import Calibration, load_robot
 from calib.runlog import RunLog
 from sim.kinematic import DRIVES, SlipSettings
@@ -116,7 +117,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def read_waypoints(path: str | Path) -> np.ndarray:
+def read_waypoints(path: PathLike) -> Array:
     """Waypoint rows ``[x, y, v, omega]`` from a text file (comma or space separated).
 
     A first line that is not numeric is taken as a header; ``#`` starts a comment.
@@ -181,7 +182,7 @@ def log_to_write(log: RunLog, fmt: str) -> RunLog:
     return replace(log, ticks=wrap_counter(log.ticks, int(bits)).astype(float))
 
 
-def truth_path(output: str | Path) -> Path:
+def truth_path(output: PathLike) -> Path:
     """Where the drawn truth goes: ``RUN.truth.yaml`` beside the log ``RUN.mcap`` or ``RUN/``."""
     out = Path(output)
     stem = out.stem if out.suffix == ".mcap" else out.name
@@ -194,18 +195,17 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--duration must be positive, got {args.duration}")
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
+    progress = Progress(quiet=args.quiet)
     out = Path(args.output)
     fmt = args.fmt or ("mcap" if out.suffix == ".mcap" else "csv")
     if fmt == "mcap" and out.suffix != ".mcap":
         raise InputError(f"{out}: an MCAP log must end in .mcap")
     if fmt == "csv" and out.suffix == ".mcap":
         raise InputError(f"{out}: a CSV log is a folder, not a .mcap file")
-    if fmt == "mcap" and args.counter_bits and not args.quiet:
-        sys.stderr.write("simulate: note: --counter-bits only changes CSV counters; MCAP joint "
-                         "positions are unwrapped angles\n")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"{out}: the output folder {parent} does not exist")
+    if fmt == "mcap" and args.counter_bits:
+        progress.log("simulate: note: --counter-bits only changes CSV counters; MCAP joint "
+                     "positions are unwrapped angles")
+    check_output_folder(out)
     nominal = load_robot(args.robot)
     sensors, slip = _settings(args)
     truth_rng, traj_rng, sim_rng = (np.random.default_rng(s)
@@ -221,21 +221,17 @@ def run(args: argparse.Namespace) -> int:
         traj: Trajectory = waypoints(read_waypoints(args.waypoints))
     else:
         traj = make_trajectory(args.trajectory, args.duration, traj_rng)
-    if not args.quiet:
-        sys.stderr.write(f"simulate: {traj.name}, {args.duration:g} s, {args.mode} mode, "
-                         f"seed {args.seed}\n")
+    progress.log(f"simulate: {traj.name}, {args.duration:g} s, {args.mode} mode, "
+                 f"seed {args.seed}")
     res = simulate_run(nominal, truth, traj, args.duration, sim_rng, sensors, slip,
                         mode=args.mode, drive=args.drive, step_hz=args.step_hz,
                         name=out.stem if out.suffix == ".mcap" else out.name)
-    from calib.io import write_log
-
     files = [Path(f) for f in write_log(out, log_to_write(res.log, fmt), nominal, fmt)]
     if truth_file is not None:
         truth.write(truth_file)
         files.append(truth_file)
-    if not args.quiet:
-        for f in files:
-            sys.stderr.write(f"simulate: wrote {f}\n")
+    for f in files:
+        progress.log(f"simulate: wrote {f}")
     if args.json:
         emit_json(summary(res, files, args.seed, truth_file is not None))
     return 0
