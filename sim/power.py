@@ -388,12 +388,27 @@ def design_verdict(
     return DesignVerdict(float(speed_mps), float(accel_mps2), d, per_dir, worst, best)
 
 
-def _bisect_admissible(ratio_of: Callable[[Array], Array], n: int, resolution: float) -> Array:
-    lo, hi = np.zeros(n), np.full(n, 20.0)
-    ok0 = ratio_of(lo) <= 1.0
+def _max_admissible(
+    robot: Robot, params: DynamicParams | None, limits: PowerLimits | None,
+    directions_deg: ArrayLike, hard_only: bool, resolution: float,
+    demand: Callable[[Array, Array, DynamicParams], WheelDemand],
+) -> Array:
+    """Bisect per direction for the largest value ``x`` in [0, 20] whose ``demand(x, phi,
+    params)`` stays within the limits (only :data:`HARD_LIMITS` with ``hard_only``); 0 where
+    even ``x = 0`` does not."""
+    params = DynamicParams.omr4() if params is None else params
+    limits = PowerLimits.from_params(params) if limits is None else limits
+    phi = np.radians(np.asarray(directions_deg, dtype=float).ravel())
+    cols = list(HARD_LIMITS) if hard_only else list(range(len(LIMIT_NAMES)))
+
+    def admissible(x: Array) -> BoolArray:
+        return demand(x, phi, params).ratios(limits)[..., cols].max(axis=(-1, -2)) <= 1.0
+
+    lo, hi = np.zeros(phi.size), np.full(phi.size, 20.0)
+    ok0 = admissible(lo)
     while np.max(hi - lo) > resolution:
         mid = 0.5 * (lo + hi)
-        good = ratio_of(mid) <= 1.0
+        good = admissible(mid)
         lo = np.where(good, mid, lo)
         hi = np.where(good, hi, mid)
     return np.where(ok0, lo, 0.0)
@@ -418,16 +433,9 @@ def max_admissible_speed(
     -------
     ndarray, shape (D,)
     """
-    params = DynamicParams.omr4() if params is None else params
-    limits = PowerLimits.from_params(params) if limits is None else limits
-    phi = np.radians(np.asarray(directions_deg, dtype=float).ravel())
-    cols = list(HARD_LIMITS) if hard_only else list(range(len(LIMIT_NAMES)))
-
-    def worst(v: Array) -> Array:
-        r = wheel_demand(v, accel_mps2, phi, robot, params).ratios(limits)
-        return r[..., cols].max(axis=(-1, -2))
-
-    return _bisect_admissible(worst, phi.size, resolution)
+    return _max_admissible(
+        robot, params, limits, directions_deg, hard_only, resolution,
+        lambda v, phi, prm: wheel_demand(v, accel_mps2, phi, robot, prm))
 
 
 def max_admissible_accel(
@@ -446,13 +454,6 @@ def max_admissible_accel(
     ndarray, shape (D,)
         0 where the speed alone is inadmissible.
     """
-    params = DynamicParams.omr4() if params is None else params
-    limits = PowerLimits.from_params(params) if limits is None else limits
-    phi = np.radians(np.asarray(directions_deg, dtype=float).ravel())
-    cols = list(HARD_LIMITS) if hard_only else list(range(len(LIMIT_NAMES)))
-
-    def worst(a: Array) -> Array:
-        r = wheel_demand(speed_mps, a, phi, robot, params).ratios(limits)
-        return r[..., cols].max(axis=(-1, -2))
-
-    return _bisect_admissible(worst, phi.size, resolution)
+    return _max_admissible(
+        robot, params, limits, directions_deg, hard_only, resolution,
+        lambda a, phi, prm: wheel_demand(speed_mps, a, phi, robot, prm))
