@@ -12,6 +12,9 @@ ticks x 2pi / ticks_per_rev in the counter's sign, ``header.stamp`` the sample t
 dropped), optional ``sensor_msgs/msg/Imu`` (``angular_velocity.z``), and on output
 ``nav_msgs/msg/Odometry`` on ``/odom``. A writer also stores an ``omnical`` metadata record
 (run name, wheel names, ticks_per_rev, the run's meta) that the reader uses when present.
+
+Stamps, the time origin and that record come from :mod:`calib.io.records`, quaternion/yaw from
+:mod:`calib.se2`, the ``/odom`` track from :mod:`calib.odometry.track`.
 """
 
 from __future__ import annotations

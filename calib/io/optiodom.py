@@ -9,6 +9,9 @@ mocap pose (m, m, rad, continuous heading) and the ticks counted in the cycle th
 row. The first row is the start: its pose is the start pose and the ticks it carries were
 counted before it, so the cumulative ticks are 0 there and sum the later rows' increments (the
 dropped first-row ticks are kept in ``meta["first_row_ticks"]``).
+
+:data:`RUN_FILE` and :data:`METADATA_FILE` are the file-name patterns :mod:`calib.io.detect`
+recognises a session by; lines and numbers are parsed with :mod:`calib.io.text`.
 """
 
 from __future__ import annotations
