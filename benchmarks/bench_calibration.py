@@ -6,6 +6,7 @@ Prints per-estimator RMSE over seeds beside the Cramer-Rao bound, the ratio of r
 empirical spread, and calibration times for 1, 2, 4 and 8 minute logs.
 
     python benchmarks/bench_calibration.py [--seeds 50] [--duration 120] [--no-speed]
+        [--estimators graph lsq windowed]
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ import argparse
 import time
 
 import numpy as np
+from scipy.optimize import least_squares
 
-from calib.estimate.api import calibrate
-from calib.estimate.problem import EstimationOptions
+from calib.estimate import ESTIMATORS, EstimationOptions, calibrate
+from calib.estimate.api import initial_guess
+from calib.estimate.lsq import Objective
+from calib.estimate.problem import prepare_runs
 from calib.robot import Robot
 from sim.validation import REPORT_NAMES, run_seed, standard_scenario, summarise
 
@@ -35,6 +39,8 @@ def main() -> None:
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--speed-only", action="store_true", help="skip the seeds")
     ap.add_argument("--quick", action="store_true", help="5 seeds, 60 s")
+    ap.add_argument("--estimators", nargs="+", choices=ESTIMATORS, default=list(ESTIMATORS),
+                    help="back ends of the accuracy study (graph and lsq give the ratio)")
     a = ap.parse_args()
     if a.quick:
         a.seeds, a.duration = 5, 60.0
@@ -43,7 +49,7 @@ def main() -> None:
         speed()
         return
     results = {}
-    for est in ("graph", "lsq"):
+    for est in a.estimators:
         outcomes = []
         for seed in range(a.seeds):
             outcomes.append(run_seed(seed, a.duration, est))
@@ -51,14 +57,16 @@ def main() -> None:
         results[est] = (summarise(outcomes), float(np.mean([o.seconds for o in outcomes])))
     print(f"\n{a.seeds} seeds, {a.duration:.0f} s runs")
     print(f"{'':12}" + "".join(f"{n:>13}" for n in REPORT_NAMES))
-    print(f"{'CRB std':12}" + "".join(f"{v:13.5f}" for v in results["graph"][0]["crb"]))
+    first = next(iter(results.values()))[0]
+    print(f"{'CRB std':12}" + "".join(f"{v:13.5f}" for v in first["crb"]))
     for est, (s, secs) in results.items():
         print(f"{est + ' RMSE':12}" + "".join(f"{v:13.5f}" for v in s["rmse"]))
         print(f"{'  /CRB':12}" + "".join(f"{v:13.2f}" for v in s["rmse_over_crb"]))
         print(f"{'  rep/emp':12}" + "".join(f"{v:13.2f}" for v in s["reported_over_empirical"]))
         print(f"  mean time {secs:.2f} s")
-    ratio = results["lsq"][0]["rmse"] / results["graph"][0]["rmse"]
-    print(f"{'lsq/graph':12}" + "".join(f"{v:13.2f}" for v in ratio))
+    if {"graph", "lsq"} <= results.keys():
+        ratio = results["lsq"][0]["rmse"] / results["graph"][0]["rmse"]
+        print(f"{'lsq/graph':12}" + "".join(f"{v:13.2f}" for v in ratio))
     if a.no_speed:
         return
     fd_baseline()
@@ -82,13 +90,12 @@ def speed(repeats: int = 3) -> None:
 
 
 def fd_baseline(max_nfev: int = 100) -> None:
-    """The graph's objective on a 2 minute log, scipy least_squares with FD Jacobian vs ours."""
-    from scipy.optimize import least_squares
+    """The graph's objective on a 2 minute log, scipy least_squares with FD Jacobian vs ours.
 
-    from calib.estimate.api import initial_guess
-    from calib.estimate.lsq import objective
-    from calib.estimate.problem import prepare_runs
-
+    The baseline minimises :class:`calib.estimate.lsq.Objective` (the factor graph's objective
+    over calibration and poses, the whitening frozen at the start) with a finite-difference
+    Jacobian on its sparsity pattern, as one would without analytic Jacobians.
+    """
     truth, res = scenario(202, 120.0)
     opts = EstimationOptions(loss="huber")
     t0 = time.perf_counter()
@@ -96,7 +103,7 @@ def fd_baseline(max_nfev: int = 100) -> None:
     t_ours = time.perf_counter() - t0
     runs, layout = prepare_runs([res.log], NOMINAL, opts)
     p0 = initial_guess(runs, layout, NOMINAL)
-    obj = objective(runs, layout, p0, NOMINAL.beta, opts)
+    obj = Objective(runs, layout, p0, NOMINAL.beta, opts)
     z0 = obj.initial(p0)
     sparsity = obj.sparsity(z0)
     t0 = time.perf_counter()

@@ -19,11 +19,17 @@ from functools import partial
 import gtsam
 import numpy as np
 
+from calib.estimate import EstimationOptions, SolverParams
 from calib.estimate.api import initial_guess
 from calib.estimate.graph import CAL, pose_key, solve_graph
-from calib.estimate.problem import EstimationOptions, prepare_runs
-from calib.estimate.residuals import body_increments, window_prediction
-from calib.estimate.terms import base_poses, odometry_terms, right_chart
+from calib.estimate.problem import prepare_runs
+from calib.estimate.terms import (
+    base_poses,
+    body_increments,
+    odometry_terms,
+    right_chart,
+    window_prediction,
+)
 from calib.robot import Robot
 from calib.se2 import between, between_jacobian, wrap_angle
 from sim.kinematic import SlipSettings
@@ -58,7 +64,8 @@ def main() -> None:
     rng = np.random.default_rng(5)
     res = simulate_run(NOMINAL, NOMINAL, exciting(rng, duration_s=a.seconds), a.seconds, rng,
                        SensorSettings(), SlipSettings(slip_sigma=0.01))
-    opts = EstimationOptions(robust_k=np.inf, loss="huber", max_iterations=20)
+    opts = EstimationOptions(robust_k=np.inf, loss="huber",
+                             solver=SolverParams(max_iterations=20))
     runs, layout = prepare_runs([res.log], NOMINAL, opts)
     run = runs[0]
     p0 = initial_guess(runs, layout, NOMINAL)

@@ -13,9 +13,7 @@ import argparse
 
 import numpy as np
 
-from calib.estimate.api import calibrate
-from calib.estimate.problem import EstimationOptions
-from calib.estimate.residuals import NoiseModel
+from calib.estimate import EstimationOptions, NoiseModel, calibrate
 from calib.robot import Robot
 from sim.validation import naive_fit, standard_scenario
 

@@ -8,22 +8,25 @@ notebooks and the tests use these functions so they all mean the same scenario.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
-from calib.estimate.api import calibrate, cramer_rao_bound
-from calib.estimate.problem import EstimationOptions
+from calib import kinematics
+from calib._typing import Array, EstimatorName
+from calib.estimate import EstimationOptions, calibrate, cramer_rao_bound
 from calib.robot import Robot
+from calib.runlog import RunLog
 from sim.kinematic import SlipSettings
 from sim.sensors import SensorSettings, SimResult, simulate_run
 from sim.trajectories import exciting
 from sim.truth import draw_truth
 
-Array = NDArray[np.float64]
 #: From internal units (rad, m) to report units (deg, um, um) of the shared model.
 REPORT_UNITS = np.array([np.degrees(1.0)] * 3 + [1e6, 1e6])
 REPORT_NAMES = ("skew_1 deg", "skew_2 deg", "skew_3 deg", "r um", "L um")
@@ -59,10 +62,9 @@ class SeedOutcome:
     seconds: float
 
 
-def run_seed(seed: int, duration_s: float = 120.0, estimator: str = "graph") -> SeedOutcome:
+def run_seed(seed: int, duration_s: float = 120.0,
+             estimator: EstimatorName = "graph") -> SeedOutcome:
     """Simulate, calibrate and bound one seed of the standard scenario."""
-    import time
-
     nominal, truth, res = standard_scenario(seed, duration_s)
     crb, _ = cramer_rao_bound([res.log], truth, EstimationOptions(), [res.truth_pose])
     t0 = time.perf_counter()
@@ -73,28 +75,38 @@ def run_seed(seed: int, duration_s: float = 120.0, estimator: str = "graph") -> 
                        np.sqrt(np.diag(crb)), dt)
 
 
-def error_study(seeds: Iterable[int], duration_s: float = 120.0, estimator: str = "graph",
+def error_study(seeds: Iterable[int], duration_s: float = 120.0,
+                estimator: EstimatorName = "graph",
                 mapper: Callable[..., Iterable[Any]] = map) -> list[SeedOutcome]:
     """:func:`run_seed` over seeds; ``mapper`` may be an executor's ``map`` (or dask's)."""
-    from functools import partial
-
     return list(mapper(partial(run_seed, duration_s=duration_s, estimator=estimator),
                        list(seeds)))
 
 
 def summarise(outcomes: list[SeedOutcome]) -> dict[str, Array]:
-    """RMSE, mean CRB, RMSE / CRB and reported / empirical spread, in report units."""
+    """The figures of an error study, in report units (deg, um, um).
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``crb`` (mean CRB std), ``rmse_over_crb`` and ``reported_over_empirical``
+        (mean reported std over the spread of the errors), each shape (5,);
+        ``normalised_errors`` (error / reported std, shape (seeds, 5)); and
+        ``mean_squared_normalised_error``, shape (): about 1 when the reported std is honest,
+        4 when it is half what it should be.
+    """
     err = np.array([o.error for o in outcomes]) * REPORT_UNITS
     rep = np.array([o.reported_std for o in outcomes]) * REPORT_UNITS
     crb = np.array([o.crb_std for o in outcomes]) * REPORT_UNITS
     rmse = np.sqrt(np.mean(err**2, axis=0))
     spread = np.std(err, axis=0, ddof=1) if len(outcomes) > 1 else np.full(5, np.nan)
+    z = err / rep
     return {"rmse": rmse, "crb": crb.mean(axis=0), "rmse_over_crb": rmse / crb.mean(axis=0),
             "reported_over_empirical": rep.mean(axis=0) / spread,
-            "normalised_errors": err / rep}
+            "normalised_errors": z, "mean_squared_normalised_error": np.asarray(np.mean(z**2))}
 
 
-def naive_fit(log: Any, nominal: Robot) -> Array:
+def naive_fit(log: RunLog, nominal: Robot) -> Array:
     """The one-off-script baseline: fit the shared model to the whole dead-reckoned path.
 
     Each run is dead-reckoned from its first mocap pose and the parameters are fitted to the
@@ -112,10 +124,6 @@ def naive_fit(log: Any, nominal: Robot) -> Array:
     ndarray, shape (5,)
         Shared-model parameters (rad, m).
     """
-    from scipy.optimize import least_squares
-
-    from calib import kinematics
-
     inc = np.diff(log.ticks_at(log.gt_t), axis=0)
 
     def resid(p: Array) -> Array:

@@ -1,4 +1,4 @@
-"""Estimators: one suite over both back ends; recover planted parameters; Jacobians; bad input.
+"""Estimators: one suite over every back end; recover planted parameters; Jacobians; bad input.
 
 Synthetic runs are short (30 s) so the suite stays fast; the accuracy figures of the issue are
 measured by ``benchmarks/bench_calibration.py``.
@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from calib.errors import EstimateUnreliable, EstimationError
-from calib.estimate.api import calibrate, cramer_rao_bound
-from calib.estimate.problem import EstimationOptions, RunData, prepare_runs
-from calib.estimate.residuals import NoiseModel
+from calib.estimate import ESTIMATORS, EstimationOptions, calibrate, cramer_rao_bound
+from calib.estimate.consistency import cluster_inflation
+from calib.estimate.problem import prepare_runs
+from calib.estimate.robust import robust_cost, robust_weights, scipy_loss
 from calib.estimate.terms import base_poses, odometry_terms
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
@@ -38,7 +39,14 @@ def scenario():
     return truth, res
 
 
-@pytest.mark.parametrize("estimator", ["graph", "lsq"])
+#: How far each back end may be from the truth on the 30 s scenario: skew in deg, r and L
+#: relative. The factor-graph objective (graph, lsq) has a skew std of about 0.006 deg there,
+#: windowed about 0.08 deg; an absolute bound also catches a std inflated to hide an error.
+TOLERANCE = {"graph": (0.03, 1e-3, 1e-3), "lsq": (0.03, 1e-3, 1e-3),
+             "windowed": (0.2, 3e-3, 5e-3)}
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_recovers_planted_parameters_within_predicted_std(scenario, estimator):
     truth, res = scenario
     result = calibrate([res.log], NOMINAL, EstimationOptions(), estimator)
@@ -49,8 +57,13 @@ def test_recovers_planted_parameters_within_predicted_std(scenario, estimator):
     # The noise model matches the simulation, so the residuals are consistent.
     assert 0.8 < result.solution.variance_factor < 1.3
     cal = result.calibration
-    assert cal.model == "shared" and cal.std is not None
-    assert abs(cal.robot.wheels[0].skew_deg - truth.wheels[0].skew_deg) < 0.05
+    assert cal.model == "shared" and cal.fit["estimator"] == estimator
+    tol_skew, tol_r, tol_arm = TOLERANCE[estimator]
+    skew_err = [c.skew_deg - t.skew_deg for c, t in zip(cal.robot.wheels, truth.wheels,
+                                                        strict=True)]
+    assert np.all(np.abs(skew_err) < tol_skew), skew_err
+    assert abs(cal.robot.radius[0] / truth.radius[0] - 1) < tol_r
+    assert abs(cal.robot.arm[0] / truth.arm[0] - 1) < tol_arm
 
 
 def test_backends_agree_and_match_the_cramer_rao_bound(scenario):
@@ -117,22 +130,21 @@ def _degenerate(traj, seconds):
     return res.log
 
 
-@pytest.mark.parametrize("estimator", ["graph", "lsq"])
+@pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_straight_line_is_not_identifiable(estimator):
     log = _degenerate(line(length_m=3.0, speed_mps=0.3), 12.0)
     with pytest.raises(EstimateUnreliable, match="too little rotation to separate L"):
         calibrate([log], NOMINAL, estimator=estimator)
-    assert EstimateUnreliable.exit_code == 1
 
 
-@pytest.mark.parametrize("estimator", ["graph", "lsq"])
+@pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_pure_rotation_is_not_identifiable(estimator):
     log = _degenerate(rotation(turns=2.0, yaw_rate_radps=1.0), 14.0)
     with pytest.raises(EstimateUnreliable, match="pure rotation"):
         calibrate([log], NOMINAL, estimator=estimator)
 
 
-@pytest.mark.parametrize("estimator", ["graph", "lsq"])
+@pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_no_overlap_is_an_input_error_and_too_short_unreliable(scenario, estimator):
     _, res = scenario
     shifted = replace(res.log, gt_t=res.log.gt_t + 1000.0)
@@ -143,9 +155,12 @@ def test_no_overlap_is_an_input_error_and_too_short_unreliable(scenario, estimat
         calibrate([short], NOMINAL, estimator=estimator)
     with pytest.raises(EstimationError, match="no runs"):
         calibrate([], NOMINAL, estimator=estimator)
+    blind = replace(res.log, gt_t=np.zeros(0), gt_pose=np.zeros((0, 3)))
+    with pytest.raises(EstimationError, match="no ground-truth poses"):
+        calibrate([blind], NOMINAL, estimator=estimator)
 
 
-@pytest.mark.parametrize("estimator", ["graph", "lsq"])
+@pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_flipped_encoder_sign_is_named(scenario, estimator):
     _, res = scenario
     wheels = list(NOMINAL.wheels)
@@ -156,15 +171,14 @@ def test_flipped_encoder_sign_is_named(scenario, estimator):
 
 def test_runs_are_checked_against_robot(scenario):
     _, res = scenario
-    data = RunData.from_log(res.log, NOMINAL)
-    assert data.n_windows == res.log.gt_t.size - 1
-    assert NoiseModel().mocap_sigmas()[0] == 0.5e-3
+    four = replace(res.log, wheel_names=(*res.log.wheel_names, "extra"),
+                   ticks=np.hstack([res.log.ticks, res.log.ticks[:, :1]]))
+    with pytest.raises(EstimationError, match="has 4 wheels, the robot 3"):
+        calibrate([four], NOMINAL)
 
 
 @pytest.mark.parametrize("loss", ["huber", "cauchy"])
 def test_robust_loss_weights_are_its_derivative(loss):
-    from calib.estimate.residuals import robust_cost, robust_weights, scipy_loss
-
     k = 3.0
     s = np.array([0.1, 1.0, 2.9, 3.1, 5.0, 40.0])
     h = 1e-6
@@ -185,8 +199,6 @@ def test_robust_loss_weights_are_its_derivative(loss):
 
 
 def test_cluster_inflation_finds_runs_that_disagree(rng):
-    from calib.estimate.consistency import cluster_inflation
-
     # Scores drawn as the noise model says (cov(g_r) = I_r): no inflation with many runs.
     p, runs = 3, 400
     base = np.diag([4.0, 1.0, 9.0])
@@ -204,10 +216,6 @@ def test_cluster_inflation_finds_runs_that_disagree(rng):
 def test_run_to_run_check_agrees_across_back_ends(rng):
     # Eight honest runs: GTSAM's elimination and scipy.sparse give the same per-run scores, so
     # the same inflation; and honest data are not inflated by much.
-    from sim.kinematic import SlipSettings
-    from sim.sensors import SensorSettings, simulate_run
-    from sim.trajectories import exciting
-
     truth = shared_truth(rng)
     logs = [simulate_run(NOMINAL, truth, exciting(rng, duration_s=15.0), 15.0, rng,
                          SensorSettings(), SlipSettings(slip_sigma=0.01), name=f"r{k}").log

@@ -5,9 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.estimate.api import calibrate
-from calib.estimate.problem import EstimationOptions
-from calib.estimate.residuals import NoiseModel
+from calib.estimate import EstimationOptions, NoiseModel, calibrate
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
 from sim.sensors import MocapSettings, SensorSettings, simulate_run

@@ -1,9 +1,9 @@
 """``calibrate``: runs and a nominal robot in, a calibration with honest uncertainty out.
 
 Pipeline: prepare the runs (:mod:`calib.estimate.problem`), the linear initialiser
-(:mod:`calib.estimate.initial`), one back end (``lsq`` or ``graph``) from that start, then the
-identifiability analysis at the estimate. :func:`cramer_rao_bound` evaluates the graph's
-information at the true values of a noise-free scenario.
+(:mod:`calib.estimate.initial`), one back end of :data:`calib.estimate.backends.BACKENDS` from
+that start, then the identifiability analysis at the estimate. :func:`cramer_rao_bound`
+evaluates the graph's information at the true values of a scenario.
 """
 
 from __future__ import annotations
@@ -13,22 +13,20 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from calib import kinematics
+from calib._typing import Array, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
-from calib.estimate import graph as graph_backend
+from calib.estimate.backends import BACKENDS, ESTIMATORS
+from calib.estimate.graph import marginal_covariance
 from calib.estimate.identifiability import Identifiability, analyse, motion_summary
 from calib.estimate.initial import geometry_from_forward, linear_forward_matrix
-from calib.estimate.lsq import solve_lsq, solve_windowed
-from calib.estimate.problem import EstimationOptions, Layout, RunData, prepare_runs
-from calib.estimate.residuals import ROBUST_LOSSES
+from calib.estimate.options import EstimationOptions
+from calib.estimate.problem import Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
 from calib.robot import Calibration, MocapExtrinsic, Robot
 from calib.runlog import RunLog
 
-Array = NDArray[np.float64]
-ESTIMATORS = ("graph", "lsq", "windowed")
+__all__ = ["ESTIMATORS", "CalibrationResult", "calibrate", "cramer_rao_bound", "initial_guess"]
 
 
 @dataclass(frozen=True)
@@ -91,7 +89,17 @@ def _check_excitation(runs: Sequence[RunData]) -> None:
 
 def initial_guess(runs: Sequence[RunData], layout: Layout, robot: Robot,
                   window_s: float = 0.5) -> Array:
-    """The linear initialiser's full vector (marker and clock offsets start at 0)."""
+    """The linear initialiser's full vector, shape (P,) (marker and clock offsets start at 0).
+
+    Parameters
+    ----------
+    runs : sequence of RunData
+    layout : Layout
+    robot : Robot
+        Nominal robot (its drive directions name the wheels).
+    window_s : float
+        Window length of the linear fit, s.
+    """
     fmat = linear_forward_matrix(runs, window_s)
     alpha, radius, arm = geometry_from_forward(fmat, robot.beta)
     p = np.zeros(layout.size)
@@ -99,7 +107,7 @@ def initial_guess(runs: Sequence[RunData], layout: Layout, robot: Robot,
     return p
 
 
-def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: str,
+def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: EstimatorName,
                     runs: Sequence[RunData], ident: Identifiability) -> Calibration:
     model = layout.model
     p = sol.p
@@ -146,7 +154,7 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: str,
 
 def calibrate(
     logs: Sequence[RunLog], robot: Robot, options: EstimationOptions | None = None,
-    estimator: str = "graph", log: Callable[[str], None] = lambda m: None,
+    estimator: EstimatorName = "graph", log: Callable[[str], None] = lambda m: None,
 ) -> CalibrationResult:
     """Estimate the robot's skews, radii and arms from logged runs with ground truth.
 
@@ -158,9 +166,10 @@ def calibrate(
         Nominal robot (drive directions, encoder signs, ticks per revolution).
     options : EstimationOptions, optional
     estimator : {"graph", "lsq", "windowed"}
-        ``windowed`` fixes the poses to the mocap and fits relative poses over windows of
-        ``options.window_s``: less efficient on clean data, more robust to unmodelled,
-        time-correlated errors of real robots.
+        The back end (:data:`calib.estimate.backends.BACKENDS`). ``windowed`` fixes the poses
+        to the mocap and fits relative poses over windows of ``options.window_s``: less
+        efficient on clean data, more robust to unmodelled, time-correlated errors of real
+        robots.
     log : callable
         Receives progress lines.
 
@@ -168,11 +177,19 @@ def calibrate(
     -------
     CalibrationResult
         Check :attr:`CalibrationResult.reliable` before trusting the numbers.
+
+    Raises
+    ------
+    InputError
+        For an unknown estimator.
+    EstimationError
+        For runs this robot or the estimators cannot work on (wheel count, no ground truth, no
+        overlap, a flipped encoder sign).
+    EstimateUnreliable
+        For runs too short or too poorly excited to determine the model.
     """
     options = options or EstimationOptions()
-    if options.loss not in ROBUST_LOSSES:
-        raise InputError(f"unknown loss {options.loss!r}: expected one of {ROBUST_LOSSES}")
-    if estimator not in ESTIMATORS:
+    if estimator not in BACKENDS:
         raise InputError(f"unknown estimator {estimator!r}: expected one of {ESTIMATORS}")
     for r in logs:
         if r.n_wheels != robot.n_wheels:
@@ -185,12 +202,7 @@ def calibrate(
     _check_excitation(runs)
     p0 = initial_guess(runs, layout, robot, options.window_s)
     initial = robot.with_params(layout.model, p0[: layout.n_model])
-    if estimator == "lsq":
-        sol = solve_lsq(runs, layout, p0, robot.beta, options, log)
-    elif estimator == "windowed":
-        sol = solve_windowed(runs, layout, p0, robot.beta, options, log)
-    else:
-        sol = graph_backend.solve_graph(runs, layout, p0, robot.beta, options, log)
+    sol = BACKENDS[estimator](runs, layout, p0, robot.beta, options, log)
     ident = analyse(sol.information, layout, sol.p, runs)
     cal = _to_calibration(robot, layout, sol, estimator, runs, ident)
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
@@ -228,10 +240,5 @@ def cramer_rao_bound(
                 zip(runs, true_poses, strict=True)]
     p = np.zeros(layout.size)
     p[: layout.n_model] = truth.params(layout.model)
-    cov = graph_backend.marginal_covariance(runs, layout, p, truth.beta, options)
+    cov = marginal_covariance(runs, layout, p, truth.beta, options)
     return cov, layout.names
-
-
-def model_of(name: str, robot: Robot) -> kinematics.ParamModel:
-    """The parameter model called ``name`` for this robot."""
-    return kinematics.ParamModel.named(name, robot.n_wheels)

@@ -12,9 +12,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from calib._typing import Array
 
 #: Fewest runs for the run-to-run (cluster) covariance check; fewer give too noisy a scatter.
 MIN_CLUSTER_RUNS = 8

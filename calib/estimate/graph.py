@@ -1,18 +1,18 @@
-"""The GTSAM factor graph: Pose2 variables at the mocap stamps plus one calibration variable.
+"""The ``graph`` back end: Pose2 variables at the mocap stamps plus one calibration variable.
 
 Factors: a prior per mocap pose (``X * M - Z``, with the marker offset ``M`` from the
 calibration variable when it is estimated) and, between consecutive poses, an odometry factor
-whose prediction depends on the calibration through the tick increments; its noise comes from
-tick quantisation and the wheel-slip model (:mod:`calib.estimate.residuals`).
+whose prediction depends on the calibration through the tick increments
+(:mod:`calib.estimate.terms`); its noise comes from tick quantisation and the wheel-slip model
+(:mod:`calib.estimate.noise`).
 
-GTSAM's own optimisers copy the whole ``Values`` into every Python ``CustomFactor`` call, which
-makes a large graph quadratically slow. So the linearisation is vectorised in numpy (the same
-residual and Jacobian code as the least-squares path), each factor becomes a whitened
-``gtsam.JacobianFactor`` on the keys it touches, and Levenberg-Marquardt is driven from Python:
-GTSAM eliminates the sparse linear system at every step (multifrontal, COLAMD ordering) and
-``gtsam.Marginals`` gives the calibration covariance at the optimum. Measured by
-``benchmarks/bench_gtsam_customfactor.py`` on 4000 poses: CustomFactors with GTSAM's
-``LevenbergMarquardtOptimizer`` 17.3 s, this design 0.35 s, estimates within 0.16 sigma.
+GTSAM's own optimisers call a Python ``CustomFactor`` once per factor and iteration, which
+makes a large graph slow (``benchmarks/bench_gtsam_customfactor.py`` measures it against this
+design; the README quotes the figure). So the linearisation is vectorised in numpy (the same
+residual and Jacobian code as ``lsq``), each factor becomes a whitened ``gtsam.JacobianFactor``
+on the keys it touches, and Levenberg-Marquardt is driven from Python: GTSAM eliminates the
+sparse linear system at every step (sequential elimination, poses in chain order, the
+calibration last) and ``gtsam.Marginals`` gives the calibration covariance at the optimum.
 """
 
 from __future__ import annotations
@@ -24,14 +24,16 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from numpy.typing import NDArray
 
+from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable
-from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation, run_scales
+from calib.estimate.consistency import run_scales
+from calib.estimate.noise import NoiseModel, whiten
+from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
-from calib.estimate.problem import EstimationOptions, Layout, RunData
-from calib.estimate.residuals import NoiseModel, robust_cost, robust_weights, whiten
-from calib.estimate.solution import Solution
+from calib.estimate.problem import Layout, RunData
+from calib.estimate.robust import loss_phases, robust_cost, robust_weights
+from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import (
     base_poses,
     mocap_terms,
@@ -40,7 +42,6 @@ from calib.estimate.terms import (
     right_chart,
 )
 
-Array = NDArray[np.float64]
 CAL = gtsam.symbol("c", 0)
 #: Poses per proxy of the calibration variable (see :func:`_gaussian_graph`).
 SEGMENT = 500
@@ -60,8 +61,8 @@ class _Linear:
     ob: Array
     oc: Array
     orhs: Array
-    o_ka: NDArray[np.int64]
-    o_kb: NDArray[np.int64]
+    o_ka: IntArray
+    o_kb: IntArray
     # mocap priors: (M, 3, 3) pose block, (M, 3, P) calibration block, (M, 3) rhs
     ma: Array
     mc: Array
@@ -75,7 +76,7 @@ class _Linear:
     n_factors: int
 
 
-def _robust(norm: Array, k: float, loss: str) -> tuple[Array, float, float, int]:
+def _robust(norm: Array, k: float, loss: LossName) -> tuple[Array, float, float, int]:
     """Row scale sqrt(w) (shape (W, 1, 1)), robust cost, weighted chi^2 and outlier count."""
     w = robust_weights(norm, k, loss)
     return (np.sqrt(w)[:, None, None], robust_cost(norm, k, loss), float(np.sum(w * norm**2)),
@@ -85,7 +86,7 @@ def _robust(norm: Array, k: float, loss: str) -> tuple[Array, float, float, int]
 def _linearize(
     runs: Sequence[RunData], layout: Layout, p: Array, poses: list[Array], beta: Array,
     noise: NoiseModel, robust_k: float, run_scale: Array, offsets: list[int],
-    loss: str = "huber",
+    loss: LossName = "huber",
 ) -> _Linear:
     sig_inv = 1.0 / noise.mocap_sigmas()
     oa, ob, oc, orhs, ka, kb, ma, mc, mrhs = ([] for _ in range(9))
@@ -138,10 +139,10 @@ def _gaussian_graph(lin: _Linear, n_poses: int, damping: float = 0.0) -> gtsam.G
     """The whitened linear system as a ``GaussianFactorGraph``.
 
     GTSAM's elimination is quadratic in the number of factors that share one variable (its
-    variable index of the calibration key is rescanned at every step: measured 0.07 s, 0.75 s
-    and 2.8 s for 6k, 24k and 48k poses). So each segment of ``SEGMENT`` poses gets its own
-    copy ``s_j`` of the calibration, tied to the calibration key by a hard (constrained) equality
-    factor; the solution is identical and the cost linear (0.04, 0.32, 0.59 s).
+    variable index of the calibration key is rescanned at every step). So each segment of
+    ``SEGMENT`` poses gets its own copy ``s_j`` of the calibration, tied to the calibration key
+    by a hard (constrained) equality factor; the solution is identical and the cost linear in
+    the number of poses.
     """
     unit3 = gtsam.noiseModel.Unit.Create(3)
     gfg = gtsam.GaussianFactorGraph()
@@ -245,40 +246,49 @@ def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
 ) -> Solution:
-    """Maximum-likelihood calibration and poses by Levenberg-Marquardt over the factor graph."""
+    """Maximum-likelihood calibration and poses by Levenberg-Marquardt over the factor graph.
+
+    One iteration solves the damped linear system once; an accepted step lowers the robust
+    cost and the damping, a rejected one raises the damping. The loss phases of
+    :func:`calib.estimate.robust.loss_phases` run in turn, each until converged; the run
+    consistency check down-weights odd runs once, when the fit has settled.
+    """
     t_start = time.perf_counter()
+    sp = options.solver
     noise = options.noise
     p = np.asarray(p0, dtype=float).copy()
     poses = [base_poses(r, layout, p)[0] for r in runs]
     offsets = list(np.cumsum([0] + [r.gt_t.size for r in runs])[:-1])
     n_poses = sum(r.gt_t.size for r in runs)
     run_scale = np.ones(len(runs))
-    lam = 1e-4
+    lam = sp.initial_damping
     status, message, it = "max-iterations", "iteration limit reached", 0
     t_lin = t_solve = 0.0
-    # Huber first (convex, safe from the linear start), then, if asked, Cauchy from there.
-    phases = ["huber"] + (["cauchy"] if options.loss == "cauchy" else [])
+    phases = loss_phases(options.loss)
     phase = 0
-    loss = phases[0]
-    lin = _linearize(runs, layout, p, poses, beta, noise, options.robust_k, run_scale, offsets,
-                     loss)
+
+    def linearize(p: Array, poses: list[Array]) -> _Linear:
+        return _linearize(runs, layout, p, poses, beta, noise, options.robust_k, run_scale,
+                          offsets, phases[phase])
+
+    lin = linearize(p, poses)
     checked_runs = False
     sd_marg: Array | None = None
     # Eliminate the poses along each run's chain, segment by segment, the calibration last:
-    # linear fill-in (COLAMD, GTSAM's default, is slower on this arrow-shaped graph). Sequential
-    # elimination scales better here than multifrontal (1 -> 8 min: 7.5x against 9.3x).
+    # linear fill-in (COLAMD, GTSAM's default, is slower on this arrow-shaped graph), and
+    # sequential elimination scales better here than multifrontal.
     ordering = _pose_ordering(n_poses)
     ordering.push_back(CAL)
-    pose_keys = [pose_key(i) for i in range(n_poses)]
-    for it in range(1, options.max_iterations + 1):
+    pose_keys = list(_pose_keys(n_poses))
+    for it in range(1, sp.max_iterations + 1):
         t0 = time.perf_counter()
         gfg = _gaussian_graph(lin, n_poses, lam)
         t1 = time.perf_counter()
         try:
             delta = gfg.eliminateSequential(ordering).optimize()
         except RuntimeError:  # indeterminant at this damping: damp more
-            lam *= 10.0
-            if lam > 1e8:
+            lam *= sp.damping_factor
+            if lam > sp.max_damping:
                 status, message = "failed", "the linear system stays singular"
                 break
             continue
@@ -288,106 +298,85 @@ def solve_graph(
                      for k, run in enumerate(runs)]
         p_new = p + dc
         t2 = time.perf_counter()
-        lin_new = _linearize(runs, layout, p_new, new_poses, beta, noise, options.robust_k,
-                             run_scale, offsets, loss)
+        lin_new = linearize(p_new, new_poses)
         t_lin += time.perf_counter() - t2 + (t1 - t0)
         t_solve += t2 - t1
-        if lin_new.cost <= lin.cost:
-            rel = (lin.cost - lin_new.cost) / max(lin.cost, 1e-300)
-            p, poses, lin = p_new, new_poses, lin_new
-            lam = max(lam / 10.0, 1e-9)
-            log(f"graph: iteration {it}: cost {lin.cost:.6g} (lambda {lam:.1e})")
-            # Converged when the cost has settled or the calibration step is tiny (2 %) compared
-            # with the calibration's marginal standard deviation, taken once from GTSAM.
-            if sd_marg is None:
-                try:
-                    c0 = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses,
-                                                 layout.size)
-                    sd_marg = np.sqrt(np.maximum(np.diag(c0), 1e-300))
-                except RuntimeError:
-                    sd_marg = np.full(layout.size, np.inf)
-            small_step = bool(np.all(np.abs(dc) <= 0.02 * sd_marg))
-            # A Huber phase that only starts the Cauchy one needs less precision.
-            tol = 1e-4 if phase + 1 < len(phases) else 1e-6
-            converged = rel < tol or small_step
-            # The run consistency check: once the fit has settled a little (or converged),
-            # runs far less consistent than the median run are down-weighted, once.
-            if not checked_runs and len(runs) > 1 and (converged or it >= 3):
-                checked_runs = True
-                new_scale = run_scales(lin.chi2_run, options.run_outlier_ratio)
-                if np.any(new_scale > 1.0):
-                    run_scale = new_scale
-                    names = [runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]
-                    log(f"graph: down-weighting runs {names}")
-                    lin = _linearize(runs, layout, p, poses, beta, noise, options.robust_k,
-                                     run_scale, offsets, loss)
-                    continue
-            if converged and phase + 1 < len(phases):
-                phase += 1
-                loss = phases[phase]
-                log(f"graph: switching to the {loss} loss")
-                lin = _linearize(runs, layout, p, poses, beta, noise, options.robust_k,
-                                 run_scale, offsets, loss)
-                continue
-            if converged:
-                status, message = "converged", f"relative cost change {rel:.1e}"
-                break
-        else:
-            lam *= 10.0
+        if lin_new.cost > lin.cost:
+            lam *= sp.damping_factor
             log(f"graph: iteration {it}: step rejected (lambda {lam:.1e})")
-            if lam > 1e8:
+            if lam > sp.max_damping:
                 status, message = "failed", "Levenberg-Marquardt could not reduce the cost"
                 break
+            continue
+        rel = (lin.cost - lin_new.cost) / max(lin.cost, 1e-300)
+        p, poses, lin = p_new, new_poses, lin_new
+        lam = max(lam / sp.damping_factor, sp.min_damping)
+        log(f"graph: iteration {it}: cost {lin.cost:.6g} (lambda {lam:.1e})")
+        # Converged when the cost has settled or the calibration step is tiny compared with
+        # the calibration's marginal standard deviation, taken once from GTSAM.
+        if sd_marg is None:
+            try:
+                c0 = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses,
+                                             layout.size)
+                sd_marg = np.sqrt(np.maximum(np.diag(c0), 1e-300))
+            except RuntimeError:
+                sd_marg = np.full(layout.size, np.inf)
+        small_step = bool(np.all(np.abs(dc) <= sp.step_tol_sigma * sd_marg))
+        last_phase = phase + 1 == len(phases)
+        converged = rel < (sp.cost_tol if last_phase else sp.start_cost_tol) or small_step
+        # The run consistency check: once the fit has settled a little (or converged), runs
+        # far less consistent than the median run are down-weighted, once.
+        if not checked_runs and len(runs) > 1 and (converged or it >= sp.run_check_iteration):
+            checked_runs = True
+            new_scale = run_scales(lin.chi2_run, options.run_outlier_ratio)
+            if np.any(new_scale > 1.0):
+                run_scale = new_scale
+                names = [runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]
+                log(f"graph: down-weighting runs {names}")
+                lin = linearize(p, poses)
+                continue
+        if converged and not last_phase:
+            phase += 1
+            log(f"graph: switching to the {phases[phase]} loss")
+            lin = linearize(p, poses)
+            continue
+        if converged:
+            status, message = "converged", f"relative cost change {rel:.1e}"
+            break
     # Covariance of the calibration variable at the optimum (no damping).
-    gfg = _gaussian_graph(lin, n_poses, 0.0)
     try:
-        cov = _calibration_covariance(gfg, n_poses, layout.size)
+        cov = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, layout.size)
     except RuntimeError as exc:  # an indeterminant system: a gauge the data cannot fix
         raise EstimateUnreliable(
             "the factor graph is singular at the estimate: some parameters form a gauge the "
             f"data cannot fix (for instance per-wheel arms with --marker-offset) ({exc})"
         ) from None
-    info = np.asarray(np.linalg.pinv(cov), dtype=np.float64)
-    n_res = 3 * lin.n_factors
-    n_par = 3 * n_poses + layout.size
-    vf = float(lin.weighted_chi2 / max(n_res - n_par, 1))
-    cov = cov * max(vf, 1.0)
-    inflation = np.ones(layout.size)
-    if len(runs) >= MIN_CLUSTER_RUNS:
-        # Honest uncertainty across runs: inflate where the runs disagree beyond the model.
-        infos, scores = _run_scores(lin, runs)
-        inflation = cluster_inflation(infos, scores, cov)
-        cov = cov * np.outer(inflation, inflation)
-        if np.any(inflation > 1.0):
-            log(f"graph: runs disagree beyond the noise model; std inflated by up to "
-                f"{inflation.max():.1f}x")
-    chi = {r.name: c for r, c in zip(runs, lin.chi2_run, strict=True)}
-    down = tuple(r.name for r, s in zip(runs, run_scale, strict=True) if s > 1.0)
-    return Solution(
-        p=p, covariance=cov, information=info,
-        success=status == "converged", status=status, message=message, iterations=it,
-        cost=lin.cost, variance_factor=vf, run_chi2=chi, downweighted_runs=down,
-        outlier_fraction=lin.n_down / max(lin.n_factors, 1),
-        extra={"seconds": time.perf_counter() - t_start, "seconds_linearize": t_lin,
-               "seconds_solve": t_solve, "poses": poses, "n_poses": n_poses,
-               "n_factors": lin.n_factors, "std_inflation": inflation,
+    fit = Fit(
+        p=p, information=np.asarray(np.linalg.pinv(cov), dtype=np.float64),
+        weighted_chi2=lin.weighted_chi2,
+        dof=3 * lin.n_factors - (3 * n_poses + layout.size), run_chi2=lin.chi2_run,
+        run_scale=run_scale, run_scores=lambda: _run_scores(lin, runs), status=status,
+        message=message, iterations=it, cost=lin.cost,
+        outlier_fraction=lin.n_down / max(lin.n_factors, 1), covariance=cov,
+        extra={"seconds_linearize": t_lin, "seconds_solve": t_solve, "poses": poses,
+               "n_poses": n_poses, "n_factors": lin.n_factors,
                "outliers": outlier_report(runs, lin.odo_norms, lin.moc_norms,
                                           options.robust_k)},
     )
+    return finish("graph", fit, runs, t_start, log)
 
 
 def marginal_covariance(
     runs: Sequence[RunData], layout: Layout, p: Array, beta: Array, options: EstimationOptions,
-    poses: Sequence[Array] | None = None,
 ) -> Array:
-    """Covariance of the calibration variable from the graph linearised at ``p`` and ``poses``.
+    """Covariance of the calibration variable from the graph linearised at ``p``, shape (P, P).
 
-    Without ``poses`` the base poses implied by the mocap poses are used. No optimisation.
+    The poses are the base poses implied by the runs' mocap poses; plain least squares (the
+    bound has no outliers), no optimisation. Raises RuntimeError when the system is singular.
     """
-    if poses is None:
-        poses = [base_poses(r, layout, p)[0] for r in runs]
+    poses = [base_poses(r, layout, p)[0] for r in runs]
     offsets = list(np.cumsum([0] + [r.gt_t.size for r in runs])[:-1])
     n_poses = sum(r.gt_t.size for r in runs)
-    lin = _linearize(runs, layout, p, list(poses), beta, options.noise, np.inf,
-                     np.ones(len(runs)), offsets)  # least squares: the bound has no outliers
+    lin = _linearize(runs, layout, p, poses, beta, options.noise, np.inf, np.ones(len(runs)),
+                     offsets)
     return _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, layout.size)

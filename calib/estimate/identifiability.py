@@ -12,11 +12,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from calib._typing import Array
 from calib.estimate.problem import Layout, RunData
-
-Array = NDArray[np.float64]
 
 MAX_CONDITION = 1e10
 

@@ -11,12 +11,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.problem import RunData, window_group
-
-Array = NDArray[np.float64]
 
 
 def linear_forward_matrix(runs: Sequence[RunData], window_s: float = 0.5) -> Array:

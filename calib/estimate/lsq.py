@@ -1,130 +1,76 @@
-"""Nonlinear least squares with scipy: the full objective, and a windowed variant.
+"""The ``lsq`` back end: the factor graph's objective, minimised with scipy.
 
-:func:`solve_lsq` minimises exactly the factor graph's objective (poses at the mocap stamps and
-the calibration as unknowns, same residuals and analytic Jacobians from
-:mod:`calib.estimate.terms`) with ``scipy.optimize.least_squares`` on a sparse Jacobian and a
-Huber loss. :func:`objective` exposes that residual function and its sparsity pattern (the
-benchmark solves it with finite differences as a baseline).
-
-:func:`solve_windowed` is a cheaper, classic formulation in which the poses are not
-variables: each window of about ``window_s`` runs from one mocap pose to another, and its
-residual compares the mocap relative pose with the one the ticks predict (the same
-:func:`calib.estimate.terms.odometry_terms`). The residual covariance adds the mocap noise of
-both ends to the propagated tick noise; the whitening is refreshed once the parameters have
-moved, and runs whose residuals are far larger than the others are down-weighted.
+:class:`Objective` is exactly the objective of :mod:`calib.estimate.graph` as a flat residual
+function of the calibration and the poses at the mocap stamps (same residuals and analytic
+Jacobians from :mod:`calib.estimate.terms`, sparse). :func:`solve_lsq` eliminates the poses by
+variable projection and minimises over the calibration with ``scipy.optimize.least_squares``
+(:func:`least_squares_pass`, shared with :mod:`calib.estimate.windowed`).
 """
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
+from scipy.sparse import csc_matrix, csr_matrix, diags
+from scipy.sparse.linalg import splu
 
-from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation, run_scales
+from calib._typing import Array, LossName
+from calib.estimate.consistency import run_scales
+from calib.estimate.noise import whiten
+from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
-from calib.estimate.problem import EstimationOptions, Layout, RunData, window_group
-from calib.estimate.residuals import robust_weights, scipy_loss, whiten
-from calib.estimate.solution import Solution
-from calib.estimate.terms import base_poses, odometry_terms
+from calib.estimate.problem import Layout, RunData
+from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
+from calib.estimate.solution import Fit, Solution, finish
+from calib.estimate.terms import base_poses, mocap_terms, odometry_terms
 
-Array = NDArray[np.float64]
+__all__ = ["Objective", "least_squares_pass", "solve_lsq"]
 
 
-def solve_windowed(
-    runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
-    options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
-) -> Solution:
-    """Solve the windowed least-squares problem from ``p0`` (poses fixed to the mocap)."""
-    t0 = time.perf_counter()
-    noise = options.noise
-    sig_m = np.diag(noise.mocap_sigmas() ** 2)
-    groups = [window_group(r, options.window_s) for r in runs]
-    run_scale = np.ones(len(runs))
-    p = np.asarray(p0, dtype=float).copy()
-    nfev = 0
-    res = None
-    whitening: list[Array] = []
+def least_squares_pass(
+    fun: Callable[[Array], Array], jac: Callable[[Array], Any], p: Array, loss: LossName,
+    options: EstimationOptions, budget: int, final: bool = True,
+) -> tuple[OptimizeResult, int, str]:
+    """One pass of ``scipy.optimize.least_squares`` (trust region) from ``p``.
 
-    def refresh(p: Array) -> None:
-        whitening.clear()
-        for k, run in enumerate(runs):
-            poses, _ = base_poses(run, layout, p)
-            t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
-            cov = t.cov + t.ja @ sig_m @ t.ja.transpose(0, 2, 1) \
-                + t.jb @ sig_m @ t.jb.transpose(0, 2, 1)
-            whitening.append(whiten(cov * run_scale[k]))
+    Parameters
+    ----------
+    fun, jac : callable
+        Whitened residuals, shape (m,), and their Jacobian, shape (m, P), at a vector.
+    p : ndarray, shape (P,)
+        Start.
+    loss : {"huber", "cauchy"}
+        Applied to every residual with threshold ``options.robust_k`` (plain least squares
+        when that is infinite).
+    options : EstimationOptions
+    budget : int
+        Most iterations (trial steps) this pass may take.
+    final : bool
+        False for a Huber phase that only starts a Cauchy one: it stops at a relative cost
+        change of ``solver.start_cost_tol`` (``ftol``) instead of ``solver.scipy_tol``, as
+        ``graph``'s does.
 
-    def terms(p: Array, want_jac: bool) -> tuple[Array, Array | None, list[Array]]:
-        rs, js, per_run = [], [], []
-        for k, run in enumerate(runs):
-            poses, dpm = base_poses(run, layout, p)
-            t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
-            wl = whitening[k]
-            r = np.einsum("wab,wb->wa", wl, t.e)
-            rs.append(r.ravel())
-            per_run.append(r)
-            if want_jac:
-                jp = t.jp.copy()
-                if layout.marker:
-                    jp[:, :, layout.marker_slice] += t.ja @ dpm[t.ia] + t.jb @ dpm[t.ib]
-                js.append((wl @ jp).reshape(-1, layout.size))
-        return np.concatenate(rs), (np.concatenate(js) if want_jac else None), per_run
-
-    for outer in range(3):
-        refresh(p)
-        res = least_squares(
-            lambda x: terms(x, False)[0], p, jac=lambda x: terms(x, True)[1],
-            loss="huber", f_scale=options.robust_k, x_scale="jac", method="trf",
-            max_nfev=options.max_iterations * 4, xtol=1e-12, ftol=1e-12, gtol=1e-12,
-        )
-        nfev += res.nfev
-        step = np.abs(res.x - p)
-        p = res.x
-        log(f"lsq: outer pass {outer + 1}: cost {res.cost:.6g}, {res.nfev} evaluations")
-        # per-run consistency
-        _, _, per_run = terms(p, False)
-        new_scale = run_scales([float(np.mean(r**2)) for r in per_run],
-                               options.run_outlier_ratio)
-        if outer > 0 and np.all(step <= 1e-9 * (1 + np.abs(p))) and np.all(
-            new_scale == run_scale
-        ):
-            break
-        run_scale = np.maximum(run_scale, new_scale)
-    assert res is not None
-    refresh(p)
-    r, jac, per_run = terms(p, True)
-    assert jac is not None
-    # Gauss-Newton information with the Huber weights of the final residuals.
-    wts = robust_weights(np.abs(r), options.robust_k, "huber")
-    big = np.abs(r) > options.robust_k
-    info = (jac * wts[:, None]).T @ jac
-    dof = max(r.size - layout.size, 1)
-    vf = float(np.sum(wts * r**2) / dof)
-    cov = np.asarray(np.linalg.pinv(info), dtype=np.float64)
-    cov_rep = cov * max(vf, 1.0)
-    inflation = np.ones(layout.size)
-    if len(runs) >= MIN_CLUSTER_RUNS:
-        rows = np.cumsum([0] + [rr.size for rr in per_run])
-        jw = jac * wts[:, None]
-        infos = np.array([jw[a:b].T @ jac[a:b] for a, b in itertools.pairwise(rows)])
-        scores = np.array([jw[a:b].T @ r[a:b] for a, b in itertools.pairwise(rows)])
-        inflation = cluster_inflation(infos, scores, cov_rep)
-        cov_rep = cov_rep * np.outer(inflation, inflation)
-    chi = {run.name: float(np.mean(rr**2)) for run, rr in zip(runs, per_run, strict=True)}
-    down = tuple(run.name for run, s in zip(runs, run_scale, strict=True) if s > 1.0)
-    return Solution(
-        p=p, covariance=cov_rep, information=info, success=bool(res.success),
-        status="converged" if res.success else "failed", message=str(res.message),
-        iterations=nfev, cost=float(res.cost), variance_factor=vf, run_chi2=chi,
-        downweighted_runs=down, outlier_fraction=float(np.mean(big)),
-        extra={"seconds": time.perf_counter() - t0, "windows": int(r.size // 3),
-               "window_groups": groups, "std_inflation": inflation},
-    )
+    Returns
+    -------
+    result : OptimizeResult
+    iterations : int
+        Trial steps taken: scipy evaluates the residuals once at the start and once per trial
+        step.
+    status : str
+        ``converged``, ``max-iterations`` or ``failed``.
+    """
+    tol = options.solver.scipy_tol
+    ftol = tol if final else options.solver.start_cost_tol
+    k = options.robust_k
+    scipy_rho, f_scale = (scipy_loss(loss), k) if np.isfinite(k) else ("linear", 1.0)
+    res = least_squares(fun, p, jac=jac, loss=scipy_rho, f_scale=f_scale, method="trf",
+                        x_scale="jac", max_nfev=budget + 1, xtol=tol, ftol=ftol, gtol=tol)
+    status = "converged" if res.status > 0 else "max-iterations" if res.status == 0 else "failed"
+    return res, int(res.nfev) - 1, status
 
 
 class Objective:
@@ -167,8 +113,6 @@ class Objective:
             self.whitening.append(whiten(t.cov * self.run_scale[k]))
 
     def _terms(self, z: Array, jac: bool) -> list[tuple[Any, ...]]:
-        from calib.estimate.terms import mocap_terms
-
         p, poses = self.split(z)
         out: list[tuple[Any, ...]] = []
         for k, run in enumerate(self.runs):
@@ -200,7 +144,7 @@ class Objective:
         """Per run mean squared whitened odometry residual per component."""
         return [float(np.mean(ro**2)) for ro, _ in self._terms(z, False)]
 
-    def _pattern(self, blocks) -> tuple[Array, Array, Array]:
+    def _pattern(self, blocks: list[tuple[Any, ...]]) -> tuple[Array, Array, Array]:
         rows, cols, vals = [], [], []
         r0 = 0
         lay = self.layout
@@ -232,77 +176,61 @@ class Objective:
             r0 += 3 * m
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
-    def jacobian(self, z: Array):
+    def jacobian(self, z: Array) -> csr_matrix:
         """Sparse analytic Jacobian (CSR), shape (residuals, len(z))."""
-        from scipy.sparse import csr_matrix
-
         blocks = self._terms(z, True)
         rows, cols, vals = self._pattern(blocks)
         m = int(sum(3 * (b[0].shape[0] + b[1].shape[0]) for b in blocks))
         return csr_matrix((vals, (rows.astype(np.int64), cols.astype(np.int64))),
                           shape=(m, self.n))
 
-    def sparsity(self, z: Array):
+    def sparsity(self, z: Array) -> csr_matrix:
         """The Jacobian's sparsity pattern (for finite differences), CSR of ones."""
         jac = self.jacobian(z)
         jac.data[:] = 1.0
         return jac
 
 
-def objective(runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
-              options: EstimationOptions) -> Objective:
-    """The flat residual function of the full problem (see :class:`Objective`)."""
-    return Objective(runs, layout, p0, beta, options)
-
-
 class _Projected:
     """Variable projection: the poses are solved for every calibration vector ``p``."""
 
-    def __init__(self, obj: Objective, z0: Array, robust_k: float) -> None:
-        self.obj, self.k = obj, robust_k
-        self.loss = "huber"
+    def __init__(self, obj: Objective, z0: Array, options: EstimationOptions) -> None:
+        self.obj, self.k, self.solver = obj, options.robust_k, options.solver
+        self.loss: LossName = "huber"
         self.n_p = obj.layout.size
         self.x = z0[self.n_p:].copy()
-        self.nfev = 0
 
-    def _split(self, jac):
+    def _split(self, jac: csr_matrix) -> tuple[Array, csc_matrix]:
         jc = jac.tocsc()
         return jc[:, : self.n_p].toarray(), jc[:, self.n_p:]
 
-    def solve_poses(self, p: Array, iterations: int = 4) -> Array:
-        """Poses minimising the (Huber-weighted) objective for fixed ``p``."""
-        from scipy.sparse import diags
-        from scipy.sparse.linalg import splu
+    def _normal(self, z: Array) -> tuple[Array, Array, csc_matrix, Any, Any]:
+        """Residuals, ``J_p``, ``J_x``, the robust weights and the factorised ``J_x' W J_x``."""
+        r = self.obj.residuals(z)
+        jp, jx = self._split(self.obj.jacobian(z))
+        w = diags(robust_weights(np.abs(r), self.k, self.loss))
+        return r, jp, jx, w, splu((jx.T @ w @ jx).tocsc())
 
+    def solve_poses(self, p: Array) -> Array:
+        """Poses minimising the robustly weighted objective for fixed ``p`` (Gauss-Newton)."""
         x = self.x.copy()
-        for _ in range(iterations):
-            z = np.concatenate([p, x])
-            r = self.obj.residuals(z)
-            _, jx = self._split(self.obj.jacobian(z))
-            w = diags(robust_weights(np.abs(r), self.k, self.loss))
-            h = (jx.T @ w @ jx).tocsc()
-            dx = -splu(h).solve(jx.T @ (w @ r))
+        for _ in range(self.solver.pose_iterations):
+            r, _, jx, w, lu = self._normal(np.concatenate([p, x]))
+            dx = -lu.solve(jx.T @ (w @ r))
             x = x + dx
-            if np.max(np.abs(dx)) < 1e-10:
+            if np.max(np.abs(dx)) < self.solver.pose_tol:
                 break
         self.x = x
         return x
 
     def fun(self, p: Array) -> Array:
-        self.nfev += 1
+        """Whitened residuals at ``p`` with the best poses for it."""
         return self.obj.residuals(np.concatenate([p, self.solve_poses(p)]))
 
     def jac(self, p: Array) -> Array:
-        """Kaufman's projected Jacobian ``(I - Jx (Jx' W Jx)^-1 Jx' W) Jp``."""
-        from scipy.sparse import diags
-        from scipy.sparse.linalg import splu
-
-        z = np.concatenate([p, self.x])
-        r = self.obj.residuals(z)
-        jp, jx = self._split(self.obj.jacobian(z))
-        w = diags(robust_weights(np.abs(r), self.k, self.loss))
-        h = (jx.T @ w @ jx).tocsc()
-        return jp - jx @ splu(h).solve(jx.T @ (w @ jp))
+        """Kaufman's projected Jacobian ``(I - Jx (Jx' W Jx)^-1 Jx' W) Jp``, shape (m, P)."""
+        _, jp, jx, w, lu = self._normal(np.concatenate([p, self.x]))
+        return np.asarray(jp - jx @ lu.solve(jx.T @ (w @ jp)))
 
 
 def solve_lsq(
@@ -312,55 +240,54 @@ def solve_lsq(
     """Minimise the factor graph's objective with ``scipy.optimize.least_squares``.
 
     The poses are eliminated by variable projection: for every calibration vector the best
-    poses are found by sparse Gauss-Newton (scipy.sparse), and ``least_squares`` (trust region,
-    Huber loss) works on the calibration alone with the projected analytic Jacobian. The
-    whitening is refreshed and the run consistency checked between passes.
+    poses are found by sparse Gauss-Newton (scipy.sparse), and ``least_squares`` (trust region)
+    works on the calibration alone with the projected analytic Jacobian. Pass ``k`` uses loss
+    phase ``k`` of :func:`calib.estimate.robust.loss_phases` (the last one from then on);
+    between passes the whitening is refreshed at the new point and the run consistency
+    checked. The passes stop once a pass after the first, in the final loss, down-weighted no
+    further run.
     """
-    from scipy.sparse.linalg import splu
-
-    t0 = time.perf_counter()
+    t_start = time.perf_counter()
+    sp = options.solver
     obj = Objective(runs, layout, p0, beta, options)
     z = obj.initial(p0)
-    proj = _Projected(obj, z, options.robust_k)
+    proj = _Projected(obj, z, options)
     p = np.asarray(p0, dtype=float).copy()
-    res = None
-    for outer in range(3):
-        # Huber first, then the final loss (Cauchy by default) from there.
-        proj.loss = "huber" if outer == 0 else options.loss
-        res = least_squares(proj.fun, p, jac=proj.jac, loss=scipy_loss(proj.loss),
-                            f_scale=options.robust_k,
-                            method="trf", x_scale="jac", max_nfev=options.max_iterations,
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    phases = loss_phases(options.loss)
+    iterations, status, message, cost = 0, "max-iterations", "iteration limit reached", np.nan
+    for k in range(sp.max_passes):
+        if iterations >= sp.max_iterations:
+            status, message = "max-iterations", "iteration limit reached"
+            break
+        proj.loss = phases[min(k, len(phases) - 1)]
+        res, used, status = least_squares_pass(proj.fun, proj.jac, p, proj.loss, options,
+                                               sp.max_iterations - iterations,
+                                               final=k >= len(phases) - 1)
+        iterations += used
+        message, cost = str(res.message), float(res.cost)
         p = res.x
         proj.solve_poses(p)
         z = np.concatenate([p, proj.x])
-        log(f"lsq: pass {outer + 1}: cost {res.cost:.6g} after {res.nfev} evaluations")
+        log(f"lsq: pass {k + 1} ({proj.loss}): cost {cost:.6g} after {used} iterations")
         scale = run_scales(obj.run_chi2(z), options.run_outlier_ratio)
         changed = bool(np.any(scale > obj.run_scale))
         obj.run_scale = np.maximum(obj.run_scale, scale)
         obj.refresh(z)
-        if outer >= 1 and not changed:
+        if status != "converged" or (k >= max(1, len(phases) - 1) and not changed):
             break
-    assert res is not None
     r = obj.residuals(z)
     jac = obj.jacobian(z)
     wts = robust_weights(np.abs(r), options.robust_k, proj.loss)
-    big = np.abs(r) > options.robust_k
     jw = jac.multiply(np.sqrt(wts)[:, None]).tocsc()
     # Information of p with the poses marginalised: Schur complement of the normal matrix.
     n_p = layout.size
     h = (jw.T @ jw).tocsc()
     hpp = h[:n_p, :n_p].toarray()
     hpx = h[:n_p, n_p:].toarray()
-    lu = splu(h[n_p:, n_p:].tocsc())
-    info = hpp - hpx @ lu.solve(hpx.T)
-    info = 0.5 * (info + info.T)
-    dof = max(r.size - z.size, 1)
-    vf = float(np.sum(wts * r**2) / dof)
-    cov = np.asarray(np.linalg.pinv(info), dtype=np.float64) * max(vf, 1.0)
-    inflation = np.ones(n_p)
-    if len(runs) >= MIN_CLUSTER_RUNS:
-        # Per run: the calibration's information and score with that run's poses eliminated.
+    info = hpp - hpx @ splu(h[n_p:, n_p:].tocsc()).solve(hpx.T)
+
+    def run_scores() -> tuple[Array, Array]:
+        """Per run: the calibration's information and score with that run's poses eliminated."""
         rw = np.sqrt(wts) * r
         jr = jw.tocsr()
         row = 0
@@ -371,23 +298,19 @@ def solve_lsq(
             blk = jr[row: row + n_rows]
             a_p = blk[:, :n_p].toarray()
             a_x = blk[:, c0: c0 + 3 * m].tocsc()
-            lu_k = splu((a_x.T @ a_x).tocsc())
-            proj_p = a_x @ lu_k.solve(a_x.T @ a_p)
+            proj_p = a_x @ splu((a_x.T @ a_x).tocsc()).solve(a_x.T @ a_p)
             b = rw[row: row + n_rows]
             infos.append(a_p.T @ (a_p - proj_p))
             scores.append(a_p.T @ b - proj_p.T @ b)
             row += n_rows
-        inflation = cluster_inflation(np.array(infos), np.array(scores), cov)
-        cov = cov * np.outer(inflation, inflation)
-    chi = {run.name: c for run, c in zip(runs, obj.run_chi2(z), strict=True)}
-    down = tuple(run.name for run, s in zip(runs, obj.run_scale, strict=True) if s > 1.0)
-    return Solution(
-        p=p.copy(), covariance=cov, information=info,
-        success=bool(res.status > 0), status="converged" if res.status > 0 else "failed",
-        message=str(res.message), iterations=proj.nfev, cost=float(res.cost),
-        variance_factor=vf, run_chi2=chi, downweighted_runs=down,
-        outlier_fraction=float(np.mean(big)),
-        extra={"seconds": time.perf_counter() - t0, "poses": obj.split(z)[1],
-               "std_inflation": inflation,
+        return np.array(infos), np.array(scores)
+
+    fit = Fit(
+        p=p, information=0.5 * (info + info.T), weighted_chi2=float(np.sum(wts * r**2)),
+        dof=r.size - z.size, run_chi2=obj.run_chi2(z), run_scale=obj.run_scale,
+        run_scores=run_scores, status=status, message=message, iterations=iterations,
+        cost=cost, outlier_fraction=float(np.mean(np.abs(r) > options.robust_k)),
+        extra={"poses": obj.split(z)[1],
                "outliers": outlier_report(runs, *obj.norms(z), options.robust_k)},
     )
+    return finish("lsq", fit, runs, t_start, log)

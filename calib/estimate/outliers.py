@@ -11,17 +11,15 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from calib._typing import Array, BoolArray
 from calib.estimate.problem import RunData
-
-Array = NDArray[np.float64]
 
 #: How many spans and stamps per run the report lists (the counts are always complete).
 MAX_LISTED = 20
 
 
-def _spans(t0: Array, t1: Array, flag: NDArray[np.bool_]) -> list[list[float]]:
+def _spans(t0: Array, t1: Array, flag: BoolArray) -> list[list[float]]:
     spans: list[list[float]] = []
     idx = np.flatnonzero(flag)
     if idx.size == 0:

@@ -9,61 +9,19 @@ increments on the union of mocap stamps and encoder stamps, each tagged with the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from calib import kinematics
+from calib._typing import Array, IntArray
 from calib.errors import EstimateUnreliable, EstimationError
-from calib.estimate.residuals import NoiseModel
+from calib.estimate.options import EstimationOptions
 from calib.robot import Robot
 from calib.runlog import RunLog
 
-Array = NDArray[np.float64]
-
 #: Fewest mocap samples a run needs inside the encoder span.
 MIN_SAMPLES = 20
-
-
-@dataclass(frozen=True)
-class EstimationOptions:
-    """What to estimate and how.
-
-    Attributes
-    ----------
-    model : str
-        ``shared`` (5 parameters) or ``per-wheel`` (9).
-    marker_offset : bool
-        Also estimate the mocap marker position ``(x_m, y_m)`` in the base frame (its yaw is one
-        gauge with the mean skew and stays 0).
-    clock_offset : bool
-        Also estimate one clock offset per run (s, encoder time = mocap time + offset).
-    noise : NoiseModel
-        Assumed noise standard deviations.
-    robust_k : float
-        Threshold of the robust loss on the whitened residual norm of a factor (in sigmas).
-    loss : str
-        ``huber``, or ``cauchy`` (default): Huber until converged, then a Cauchy (log) tail
-        from there, which all but ignores slip bursts and mocap glitches instead of averaging
-        them in. Both are least squares inside ``robust_k``.
-    max_iterations : int
-    window_s : float
-        Window length of the least-squares path, s.
-    run_outlier_ratio : float
-        A run whose residual chi^2 per degree of freedom exceeds this multiple of the median of
-        all runs is down-weighted by that ratio and listed in the report.
-    """
-
-    model: str = "shared"
-    marker_offset: bool = False
-    clock_offset: bool = False
-    noise: NoiseModel = field(default_factory=NoiseModel)
-    robust_k: float = 3.0
-    loss: str = "cauchy"
-    max_iterations: int = 100
-    window_s: float = 0.5
-    run_outlier_ratio: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -119,7 +77,7 @@ class Grid:
     phi: Array  # (N, n) increments, rad
     dt: Array  # (N,) s
     dphi_ddelta: Array  # (N, n) rad/s
-    win: NDArray[np.int64]  # (N,) mocap interval index of each increment
+    win: IntArray  # (N,) mocap interval index of each increment
     n_windows: int
 
 

@@ -1,7 +1,21 @@
-"""Odometry and mocap terms of one run at a parameter vector: residuals, Jacobians, covariances.
+"""The one residual model all back ends share: odometry between poses, mocap priors.
 
-Both back ends call :func:`odometry_terms` (and the graph also :func:`mocap_terms`); they differ
-only in what the window end poses are (variables, or the mocap poses themselves).
+Notation: ``p`` is the full estimation vector: the kinematic model's parameters (see
+:class:`calib.kinematics.ParamModel`), then optionally the mocap marker position ``(x_m, y_m)`` in
+the base frame, then optionally one clock offset per run (s; encoder time = mocap time + offset).
+
+*Odometry.* Between two mocap stamps the wheel angle increments ``Phi_j`` of the encoder samples
+inside the interval map to body displacements ``xi_j = F(p) Phi_j`` (exact arcs,
+:func:`body_increments`); composed over a window they predict the relative pose ``D(p)``
+(:func:`window_prediction`). The residual of a window from pose ``X_a`` to ``X_b`` is
+``e = between(X_a, X_b) - D(p)``, angle wrapped (:func:`odometry_error`); its covariance comes
+from :mod:`calib.estimate.noise`.
+
+*Mocap.* A prior per mocap pose: ``X * M - Z`` (:func:`mocap_terms`).
+
+:func:`odometry_terms` evaluates all windows of one run. ``graph`` and ``lsq`` use windows of one
+mocap interval with the poses ``X`` as variables; ``windowed`` uses longer windows with ``X``
+fixed to the mocap poses.
 """
 
 from __future__ import annotations
@@ -9,20 +23,121 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from calib import se2
+from calib import kinematics, se2
+from calib._typing import Array, IntArray
+from calib.estimate.noise import NoiseModel, increment_variances, window_covariance
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.residuals import (
-    NoiseModel,
-    body_increments,
-    increment_variances,
-    odometry_error,
-    window_covariance,
-    window_prediction,
-)
 
-Array = NDArray[np.float64]
+
+def body_increments(
+    model: kinematics.ParamModel, p_model: Array, beta: Array, phi: Array
+) -> tuple[Array, Array, Array]:
+    """Body displacements of wheel angle increments and their Jacobian w.r.t. the model vector.
+
+    Parameters
+    ----------
+    model : ParamModel
+    p_model : ndarray, shape (P,)
+    beta : ndarray, shape (n,)
+        Nominal drive directions, rad.
+    phi : ndarray, shape (N, n)
+        Wheel angle increments, rad, positive along the drive direction.
+
+    Returns
+    -------
+    xi : ndarray, shape (N, 3)
+    dxi_dp : ndarray, shape (N, 3, P)
+    fmat : ndarray, shape (3, n)
+        The forward matrix ``F`` (twist = F w).
+    """
+    alpha, radius, arm = model.expand(p_model)
+    xi, dxi_dq = kinematics.forward_kinematics_jacobian(beta, alpha, radius, arm, phi)
+    fmat = kinematics.forward_matrix(kinematics.wheel_matrix(beta, alpha, radius, arm))
+    return xi, dxi_dq @ model.expansion, fmat
+
+
+def window_prediction(
+    xi: Array, dxi: Array, win: IntArray, w_count: int
+) -> tuple[Array, Array, Array]:
+    """Relative poses predicted by composing body increments over windows, with Jacobians.
+
+    Window ``w`` composes ``exp(xi[j])`` over the increments ``j`` with ``win[j] == w``, in order.
+
+    Parameters
+    ----------
+    xi : ndarray, shape (N, 3)
+        Body increments.
+    dxi : ndarray, shape (N, 3, P)
+        Their derivatives with respect to the parameters.
+    win : ndarray of int, shape (N,)
+        Window of each increment: non-decreasing, every window ``0 .. w_count-1`` non-empty.
+    w_count : int
+        Number of windows W.
+
+    Returns
+    -------
+    d : ndarray, shape (W, 3)
+        Predicted relative poses ``(x, y, theta)``; theta is the unwrapped heading change.
+    dd_dp : ndarray, shape (W, 3, P)
+        Their derivatives with respect to the parameters.
+    dd_dxi : ndarray, shape (N, 3, 3)
+        ``d D_win[j] / d xi_j`` (used to propagate increment noise).
+    """
+    first = np.searchsorted(win, np.arange(w_count))  # index of each window's first increment
+    dth = xi[:, 2]
+
+    def window_cumsum(v: Array) -> Array:
+        c = np.cumsum(v)
+        base = np.concatenate([[0.0], c])[first]
+        return c - base[win]  # inclusive running sum inside each window
+
+    head = window_cumsum(dth) - dth  # heading at the start of each increment, window frame
+    local = se2.exp(xi)
+    c, s = np.cos(head), np.sin(head)
+    tx = c * local[:, 0] - s * local[:, 1]
+    ty = s * local[:, 0] + c * local[:, 1]
+    d = np.stack(
+        [np.bincount(win, w, minlength=w_count) for w in (tx, ty, dth)], axis=-1
+    ).astype(np.float64)
+    # d D / d xi_j: the rotated arc Jacobian, plus the heading lever S (p_end - p_after_j).
+    rest_x = d[win, 0] - window_cumsum(tx)
+    rest_y = d[win, 1] - window_cumsum(ty)
+    rot = np.zeros((xi.shape[0], 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
+    rot[:, 2, 2] = 1.0
+    jj = rot @ se2.exp_jacobian(xi)
+    jj[:, 0, 2] -= rest_y
+    jj[:, 1, 2] += rest_x
+    contrib = jj @ dxi
+    dd = np.zeros((w_count, 3, dxi.shape[2]))
+    np.add.at(dd, win, contrib)
+    return d, dd, jj
+
+
+def odometry_error(
+    xa: Array, xb: Array, d: Array
+) -> tuple[Array, Array, Array]:
+    """``e = between(xa, xb) - d`` (angle wrapped) and its partials w.r.t. ``xa`` and ``xb``.
+
+    Parameters
+    ----------
+    xa, xb : ndarray, shape (W, 3)
+        Window start and end poses (world).
+    d : ndarray, shape (W, 3)
+        Predicted relative poses.
+
+    Returns
+    -------
+    e : ndarray, shape (W, 3)
+    ja, jb : ndarray, shape (W, 3, 3)
+        Partials with respect to the plain pose coordinates; de/dd is minus the identity.
+    """
+    rel = se2.between(xa, xb)
+    e = rel - d
+    e[:, 2] = se2.wrap_angle(e[:, 2])
+    ja, jb = se2.between_jacobian(xa, xb)
+    return e, ja, jb
 
 
 @dataclass(frozen=True)
@@ -48,8 +163,8 @@ class OdometryTerms:
     jb: Array
     jp: Array
     cov: Array
-    ia: NDArray[np.int64]
-    ib: NDArray[np.int64]
+    ia: IntArray
+    ib: IntArray
 
 
 def base_poses(run: RunData, layout: Layout, p: Array) -> tuple[Array, Array]:
@@ -93,7 +208,7 @@ def odometry_terms(
         Nominal drive directions, rad.
     noise : NoiseModel
     group : int
-        Mocap intervals per window (1 for the graph).
+        Mocap intervals per window (1 for ``graph`` and ``lsq``).
     """
     delta = layout.clock(p, k_run)
     g = run.grid(delta)

@@ -1,0 +1,99 @@
+"""The noise model the estimators assume: mocap noise, tick quantisation and wheel slip.
+
+Each wheel angle increment has variance ``q^2/6 + slip^2 Phi^2 (tau/dt)``: the difference of two
+floor-quantised counts (``q = 2 pi / ticks_per_rev``) and white multiplicative slip of standard
+deviation ``slip`` per correlation time ``tau`` (1 ms), averaged over the interval ``dt``. It
+propagates through the forward matrix ``F`` and the arc Jacobian to a full 3x3 covariance of
+each predicted window pose (:func:`window_covariance`); :func:`whiten` turns covariances into
+the factors that make residuals unit-variance. The residuals themselves are in
+:mod:`calib.estimate.terms`, the robust loss applied to them in :mod:`calib.estimate.robust`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib._typing import Array, IntArray
+
+__all__ = ["NoiseModel", "increment_variances", "whiten", "window_covariance"]
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Standard deviations the estimators assume.
+
+    Attributes
+    ----------
+    sigma_pos_m : float
+        Mocap position noise per axis, m.
+    sigma_yaw_deg : float
+        Mocap yaw noise, deg.
+    slip_sigma : float
+        Relative wheel slip per correlation time ``slip_tau_s`` (0.01 = 1 %).
+    slip_tau_s : float
+        Correlation time of the white slip, s.
+    """
+
+    sigma_pos_m: float = 0.5e-3
+    sigma_yaw_deg: float = 0.1
+    slip_sigma: float = 0.01
+    slip_tau_s: float = 1e-3
+
+    def mocap_sigmas(self) -> Array:
+        """``(sigma_x, sigma_y, sigma_yaw)`` in m, m, rad, shape (3,)."""
+        return np.array([self.sigma_pos_m, self.sigma_pos_m, np.radians(self.sigma_yaw_deg)])
+
+
+def increment_variances(
+    phi: Array, dt: Array, ticks_per_rev: float, noise: NoiseModel
+) -> Array:
+    """Variance of each wheel angle increment, rad^2, shape as ``phi`` (N, n).
+
+    Parameters
+    ----------
+    phi : ndarray, shape (N, n)
+        Wheel angle increments, rad.
+    dt : ndarray, shape (N,)
+        Duration of each increment, s.
+    ticks_per_rev : float
+    noise : NoiseModel
+    """
+    q = 2.0 * np.pi / ticks_per_rev
+    frac = np.clip(noise.slip_tau_s / np.maximum(dt, 1e-9), 0.0, 1.0)
+    return q**2 / 6.0 + noise.slip_sigma**2 * phi**2 * frac[:, None]
+
+
+def window_covariance(
+    jj: Array, fmat: Array, var_phi: Array, win: IntArray, w_count: int
+) -> Array:
+    """Covariance of predicted window poses from wheel angle noise, shape (W, 3, 3).
+
+    ``Cov(D_w) = sum_j (dD/dxi_j) F diag(var_phi_j) F^T (dD/dxi_j)^T`` over the window's samples.
+
+    Parameters
+    ----------
+    jj : ndarray, shape (N, 3, 3)
+        ``d D_win[j] / d xi_j`` (from :func:`calib.estimate.terms.window_prediction`).
+    fmat : ndarray, shape (3, n)
+        Forward matrix (twist = F w).
+    var_phi : ndarray, shape (N, n)
+        Wheel angle increment variances, rad^2.
+    win : ndarray of int, shape (N,)
+        Window of each increment.
+    w_count : int
+        Number of windows W.
+    """
+    g = jj @ fmat  # (N, 3, n)
+    cov_j = np.einsum("kan,kn,kbn->kab", g, var_phi, g)
+    out = np.zeros((w_count, 3, 3))
+    np.add.at(out, win, cov_j)
+    return out
+
+
+def whiten(cov: Array) -> Array:
+    """Batched inverse Cholesky factor ``L^-1`` with ``cov = L L^T``, shape (W, 3, 3)."""
+    lchol = np.linalg.cholesky(cov)
+    eye = np.broadcast_to(np.eye(cov.shape[-1]), cov.shape)
+    return np.linalg.solve(lchol, eye)

@@ -1,0 +1,151 @@
+"""What to estimate (:class:`EstimationOptions`) and how the solvers run (:class:`SolverParams`).
+
+The statistical choices (model, noise, robust loss, windows, run check) are options; the numerical
+settings every back end's optimiser reads (iteration limit, damping, tolerances) are one frozen
+:class:`SolverParams`, as symforce keeps them in ``Optimizer.Params``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calib._typing import LOSS_NAMES, MODEL_NAMES, LossName, ModelName
+from calib.errors import InputError
+from calib.estimate.noise import NoiseModel
+
+__all__ = ["EstimationOptions", "SolverParams"]
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """Numerical settings of the back ends' optimisers.
+
+    An *iteration* is one trial step: one solve of the (damped) linearised system and one cost
+    evaluation at the new point, whether the step is accepted or not. Every back end counts
+    them the same way, over all its passes and loss phases together
+    (:attr:`calib.estimate.solution.Solution.iterations`).
+
+    Attributes
+    ----------
+    max_iterations : int
+        Most iterations in total; reaching it gives status ``max-iterations``.
+    max_passes : int
+        Most outer passes of ``lsq`` and ``windowed`` (whitening refresh, run check and loss
+        switch happen between passes).
+    initial_damping : float
+        Levenberg-Marquardt lambda of ``graph``'s first step (times ``diag(J^T J)``).
+    damping_factor : float
+        Lambda is divided by it after an accepted step and multiplied after a rejected one.
+    min_damping, max_damping : float
+        Lambda never drops below ``min_damping``; above ``max_damping`` ``graph`` gives up
+        (status ``failed``).
+    cost_tol : float
+        ``graph`` converges when the relative cost decrease of an accepted step is below this.
+    start_cost_tol : float
+        The same for a Huber phase that only starts a Cauchy phase (less precision needed),
+        in every back end (for ``lsq`` and ``windowed`` it is that pass's ``ftol``).
+    step_tol_sigma : float
+        ``graph`` also converges when every calibration step is below this many marginal
+        standard deviations.
+    run_check_iteration : int
+        ``graph`` checks run consistency once converged or at this iteration, whichever is first.
+    scipy_tol : float
+        ``xtol``, ``ftol`` and ``gtol`` of ``scipy.optimize.least_squares`` (``lsq``,
+        ``windowed``).
+    pass_step_tol : float
+        ``windowed`` stops its passes when no parameter moved more than this relative amount
+        in a pass (and no run was newly down-weighted).
+    pose_iterations : int
+        Gauss-Newton steps of ``lsq``'s pose solve for a fixed calibration (variable projection).
+    pose_tol : float
+        Largest pose update (m, rad) under which that solve stops early.
+    """
+
+    max_iterations: int = 100
+    max_passes: int = 3
+    initial_damping: float = 1e-4
+    damping_factor: float = 10.0
+    min_damping: float = 1e-9
+    max_damping: float = 1e8
+    cost_tol: float = 1e-6
+    start_cost_tol: float = 1e-4
+    step_tol_sigma: float = 0.02
+    run_check_iteration: int = 3
+    scipy_tol: float = 1e-12
+    pass_step_tol: float = 1e-9
+    pose_iterations: int = 4
+    pose_tol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        for name in ("max_iterations", "max_passes", "pose_iterations", "run_check_iteration"):
+            if getattr(self, name) < 1:
+                raise InputError(f"solver {name} must be at least 1, got {getattr(self, name)}")
+        if not self.damping_factor > 1.0:
+            raise InputError(f"solver damping_factor must exceed 1, got {self.damping_factor}")
+        if not 0.0 < self.min_damping <= self.initial_damping <= self.max_damping:
+            raise InputError("solver damping must satisfy 0 < min_damping <= initial_damping "
+                             f"<= max_damping, got {self.min_damping}, {self.initial_damping}, "
+                             f"{self.max_damping}")
+
+
+@dataclass(frozen=True)
+class EstimationOptions:
+    """What to estimate and how.
+
+    Attributes
+    ----------
+    model : {"shared", "per-wheel"}
+        ``shared`` (5 parameters) or ``per-wheel`` (9).
+    marker_offset : bool
+        Also estimate the mocap marker position ``(x_m, y_m)`` in the base frame (its yaw is one
+        gauge with the mean skew and stays 0).
+    clock_offset : bool
+        Also estimate one clock offset per run (s, encoder time = mocap time + offset).
+    noise : NoiseModel
+        Assumed noise standard deviations.
+    robust_k : float
+        Threshold of the robust loss on whitened residuals (in sigmas); ``inf`` is plain least
+        squares.
+    loss : {"cauchy", "huber"}
+        ``cauchy`` (default): Huber until converged, then a Cauchy (log) tail from there, which
+        all but ignores slip bursts and mocap glitches instead of averaging them in; ``huber``
+        stops after the first phase (:mod:`calib.estimate.robust`).
+    window_s : float
+        Window length of the ``windowed`` back end (and of the linear initialiser), s.
+    run_outlier_ratio : float
+        A run whose residual chi^2 per degree of freedom exceeds this multiple of the median of
+        all runs is down-weighted by that ratio and listed in the report.
+    solver : SolverParams
+        Iteration limit, damping and tolerances of the optimisers.
+
+    Raises
+    ------
+    InputError
+        For an unknown model or loss, or a threshold, window or ratio that is not positive.
+    """
+
+    model: ModelName = "shared"
+    marker_offset: bool = False
+    clock_offset: bool = False
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    robust_k: float = 3.0
+    loss: LossName = "cauchy"
+    window_s: float = 0.5
+    run_outlier_ratio: float = 4.0
+    solver: SolverParams = field(default_factory=SolverParams)
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_NAMES:
+            raise InputError(f"unknown model {self.model!r}: expected one of {MODEL_NAMES}")
+        if self.loss not in LOSS_NAMES:
+            raise InputError(f"unknown loss {self.loss!r}: expected one of {LOSS_NAMES}")
+        if not self.robust_k > 0:
+            raise InputError(f"robust_k must be positive (inf for least squares), got "
+                             f"{self.robust_k}")
+        if not (self.window_s > 0 and np.isfinite(self.window_s)):
+            raise InputError(f"window_s must be a positive number of seconds, got "
+                             f"{self.window_s}")
+        if not self.run_outlier_ratio > 1:
+            raise InputError(f"run_outlier_ratio must exceed 1, got {self.run_outlier_ratio}")
