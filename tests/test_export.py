@@ -127,13 +127,6 @@ def test_library_forward_model_is_the_transcription(rng):
 
 
 # ------------------------------------------------------------------ helpers
-@pytest.fixture(autouse=True)
-def _export_registered(monkeypatch):
-    """``omnical export`` in the parser, whether or not main.py lists it yet."""
-    names = tuple(dict.fromkeys((*cli_main._CALIB_COMMANDS, "export")))
-    monkeypatch.setattr(cli_main, "_CALIB_COMMANDS", names)
-
-
 def _cw_mixed_robot() -> Robot:
     """Wheels listed clockwise, mixed encoder signs: the export must reorder and flip some."""
     wheels = (Wheel("front", 90.0, 1, 0.03, 0.15), Wheel("rear_right", 330.0, -1, 0.03, 0.15),
@@ -442,12 +435,9 @@ def test_cli_subprocess_with_logs(optiodom_dir, tmp_path):
     Calibration(_skewed(Robot.optiodom_omni3(), [0.4, 0.2, 1.2]), "per-wheel",
                 std=_std(3)).write(cal_path)
     out = tmp_path / "params.yaml"
-    # main.py's list of calib commands may not name export yet: add it in the child process.
-    script = ("import sys, calib.cli.main as m; "
-              "m._CALIB_COMMANDS = tuple(dict.fromkeys((*m._CALIB_COMMANDS, 'export'))); "
-              "sys.exit(m.main(sys.argv[1:]))")
     proc = subprocess.run(
-        [sys.executable, "-c", script, "export", str(cal_path), "--to", TARGET, "-o", str(out),
+        [sys.executable, "-m", "calib.cli.main", "export", str(cal_path), "--to", TARGET,
+         "-o", str(out),
          "--logs", str(optiodom_dir / "circular" / "221220201701"), "--json"],
         capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr

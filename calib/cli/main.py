@@ -22,7 +22,7 @@ from calib import __version__
 from calib.errors import OmnicalError
 
 #: calib's own subcommand modules, each with ``register(subparsers)``.
-_CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate")
+_CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate", "export")
 
 
 class _Parser(argparse.ArgumentParser):
