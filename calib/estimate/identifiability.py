@@ -113,20 +113,20 @@ def motion_summary(runs: Sequence[RunData]) -> dict[str, float]:
 
 def analyse(
     information: Array, layout: Layout, p: Array, runs: Sequence[RunData],
-    covariance: Array | None = None,
 ) -> Identifiability:
-    """Judge an information matrix (poses marginalised) at the estimate ``p``."""
+    """Judge an information matrix (poses marginalised, shape (P, P)) at the estimate ``p``.
+
+    The standard deviations are those of the noise model (``information``'s inverse), before
+    any variance-factor or run-to-run inflation: identifiability is a property of the design.
+    """
     scale = natural_scale(layout, p)
     info_n = information * np.outer(scale, scale)
     eigval, eigvec = np.linalg.eigh(0.5 * (info_n + info_n.T))
     eigval = np.maximum(eigval, 0.0)
     cond = float(eigval[-1] / eigval[0]) if eigval[0] > 0 else float("inf")
-    if covariance is not None:
-        std_n = np.sqrt(np.maximum(np.diag(covariance), 0.0)) / scale
-    else:
-        cov_n = np.linalg.pinv(info_n)
-        std_n = np.sqrt(np.maximum(np.diag(cov_n), 0.0))
-        std_n[eigval.min() <= 0] = np.inf
+    cov_n = np.linalg.pinv(info_n)
+    std_n = np.sqrt(np.maximum(np.diag(cov_n), 0.0))
+    std_n[eigval.min() <= 0] = np.inf
     motion = motion_summary(runs)
     names = layout.names
     weak = []
