@@ -6,7 +6,10 @@
 - ``residuals.png``: calibrated position and heading error over time, the runs one after another;
 - ``run_errors.png``: final position error per run, nominal beside calibrated;
 - ``identifiability.md``: :func:`identifiability_markdown`;
-- ``summary.json``: the calibration mapping plus ``per_run`` errors (strict JSON, NaN as null).
+- ``summary.json``: the calibration mapping plus ``per_run`` errors (strict JSON, NaN as null);
+- ``index.html``: :func:`report_page` written by :func:`calib.html.write_index`: the fit
+  summary, the parameters with their standard deviations beside the nominal robot, the
+  identifiability table, the per-run errors and the plots, in one static page.
 
 :func:`pyplot` and :func:`save_png` are the figure helpers every report of the project uses.
 """
@@ -24,7 +27,8 @@ import numpy as np
 from calib._files import atomic_write
 from calib._json import to_json_types
 from calib._typing import PathLike
-from calib.evaluate import dead_reckon_run, position_errors, track_errors
+from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
+from calib.html import Figure, Files, Page, Section, Table, Text, write_index
 from calib.robot import Robot
 from calib.runlog import RunLog
 
@@ -109,9 +113,179 @@ def identifiability_markdown(summary: Mapping[str, Any],
     return "\n".join(lines) + "\n"
 
 
+#: Scalar entries of the ``fit`` record shown in the fit-summary table, in this order.
+FIT_KEYS = ("estimator", "runs", "samples", "duration_s", "converged", "status", "message",
+            "iterations", "cost", "variance_factor", "condition_number", "identifiable",
+            "outlier_fraction", "rms_position_m", "rms_heading_deg")
+
+#: Plots of the report folder with their captions, in page order.
+FIGURES = (("trajectories.png", "Ground truth and dead reckoning with the nominal and the "
+            "calibrated robot, from the first ground-truth pose, one panel per run."),
+           ("run_errors.png", "Final position error per run, nominal beside calibrated."),
+           ("residuals.png", "Calibrated dead-reckoning error over time, the runs one after "
+            "another."))
+
+
+def parameter_rows(summary: Mapping[str, Any], nominal: Robot) -> list[dict[str, Any]]:
+    """The parameter table: one row per wheel, calibrated values with std beside the nominal.
+
+    Parameters
+    ----------
+    summary : mapping
+        The calibration mapping; its ``wheels`` carry ``skew_deg``, ``radius_m``, ``arm_m`` and
+        optionally ``std``.
+    nominal : Robot
+        The robot before calibration (same wheel order).
+
+    Returns
+    -------
+    list of dict
+        Keys ``wheel``, ``skew_deg``, ``skew_std_deg``, ``radius_mm``, ``radius_std_mm``,
+        ``arm_mm``, ``arm_std_mm``, ``nominal_skew_deg``, ``nominal_radius_mm``,
+        ``nominal_arm_mm`` (std ``None`` when the calibration has none).
+    """
+    rows = []
+    for w, n in zip(summary.get("wheels", []), nominal.wheels, strict=False):
+        std = w.get("std") or {}
+        rows.append({
+            "wheel": w["name"],
+            "skew_deg": w["skew_deg"], "skew_std_deg": std.get("skew_deg"),
+            "radius_mm": w["radius_m"] * 1e3,
+            "radius_std_mm": std["radius_m"] * 1e3 if "radius_m" in std else None,
+            "arm_mm": w["arm_m"] * 1e3,
+            "arm_std_mm": std["arm_m"] * 1e3 if "arm_m" in std else None,
+            "nominal_skew_deg": n.skew_deg, "nominal_radius_mm": n.radius_m * 1e3,
+            "nominal_arm_mm": n.arm_m * 1e3,
+        })
+    return rows
+
+
+_PARAMETER_HEADERS = {
+    "wheel": "wheel", "skew_deg": "skew (deg)", "skew_std_deg": "skew std (deg)",
+    "radius_mm": "radius (mm)", "radius_std_mm": "radius std (mm)", "arm_mm": "arm L (mm)",
+    "arm_std_mm": "L std (mm)", "nominal_skew_deg": "nominal skew (deg)",
+    "nominal_radius_mm": "nominal radius (mm)", "nominal_arm_mm": "nominal L (mm)",
+}
+
+#: Columns of the per-run table: (key, header); ``nominal_``/``calibrated_`` prefixed keys come
+#: from the two :class:`calib.evaluate.RunErrors` of a run.
+RUN_COLUMNS = (("name", "run"), ("duration_s", "duration (s)"), ("path_length_m", "path (m)"),
+               ("nominal_final_position_m", "final, nominal (m)"),
+               ("calibrated_final_position_m", "final, calibrated (m)"),
+               ("nominal_max_position_m", "max, nominal (m)"),
+               ("calibrated_max_position_m", "max, calibrated (m)"),
+               ("nominal_final_heading_deg", "heading, nominal (deg)"),
+               ("calibrated_final_heading_deg", "heading, calibrated (deg)"),
+               ("calibrated_ape_rmse_m", "APE, calibrated (m)"))
+
+
+def run_rows(errs_nominal: Sequence[RunErrors],
+             errs_calibrated: Sequence[RunErrors]) -> list[dict[str, Any]]:
+    """The per-run table: errors of each run with the nominal and the calibrated robot.
+
+    Parameters
+    ----------
+    errs_nominal, errs_calibrated : sequence of RunErrors
+        The same runs, in the same order.
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``duration_s``, ``path_length_m`` and every measure of
+        :class:`calib.evaluate.RunErrors` prefixed ``nominal_`` and ``calibrated_``.
+    """
+    rows = []
+    for a, b in zip(errs_nominal, errs_calibrated, strict=True):
+        row: dict[str, Any] = {"name": a.name, "duration_s": a.duration_s,
+                               "path_length_m": a.path_length_m}
+        for label, e in (("nominal", a), ("calibrated", b)):
+            row.update({f"{label}_{k}": v for k, v in e.as_dict().items()
+                        if k not in ("name", "duration_s", "path_length_m")})
+        rows.append(row)
+    return rows
+
+
+def error_summary_table(errs_nominal: Sequence[RunErrors], errs_calibrated: Sequence[RunErrors],
+                        caption: str = "") -> Table:
+    """Mean and max over runs (:func:`calib.evaluate.summarise`), nominal beside calibrated."""
+    a, b = summarise(errs_nominal), summarise(errs_calibrated)
+    return Table(("measure", "nominal", "calibrated"), [(k, a[k], b[k]) for k in a], caption)
+
+
+def report_page(summary: Mapping[str, Any], nominal: Robot,
+                identifiability: Sequence[Mapping[str, Any]], errs_nominal: Sequence[RunErrors],
+                errs_calibrated: Sequence[RunErrors], extra_sections: Sequence[Section] = (),
+                title: str | None = None) -> Page:
+    """The ``index.html`` page of a calibration report folder.
+
+    Parameters
+    ----------
+    summary : mapping
+        The calibration mapping (:meth:`calib.robot.Calibration.to_dict`).
+    nominal : Robot
+    identifiability : sequence of mapping
+        Rows ``{"parameter", "std_natural_units"}``.
+    errs_nominal, errs_calibrated : sequence of RunErrors
+        Per-run errors of the fitted runs with each robot.
+    extra_sections : sequence of Section
+        Added after the plots (the demo adds its held-out evaluation and odometry filter).
+    title : str, optional
+        Default ``"Calibration of <name>"``.
+
+    Returns
+    -------
+    calib.html.Page
+    """
+    fit = summary.get("fit", {})
+    sub = (f"model {summary.get('model', '?')}, estimator {fit.get('estimator', '?')}, "
+           f"{len(errs_calibrated)} run(s); nominal robot {nominal.name}")
+    fit_items: list[Any] = [Table.from_mapping(fit, "Fit", keys=FIT_KEYS)]
+    ext = summary.get("mocap_extrinsic")
+    if ext:
+        fit_items.append(Table.from_mapping(ext, "Mocap marker offset (base frame)"))
+    noise = summary.get("noise")
+    if noise:
+        fit_items.append(Table.from_mapping(noise, "Noise model"))
+    params = Table.from_records(parameter_rows(summary, nominal),
+                                "Calibrated parameters (std: one standard deviation)",
+                                headers=_PARAMETER_HEADERS)
+    inflation = fit.get("std_inflation") or {}
+    ident_rows = [{"parameter": r["parameter"], "std_natural_units": r["std_natural_units"],
+                   "std_inflation": inflation.get(r["parameter"])} for r in identifiability]
+    ident: list[Any] = [
+        Table.from_records(ident_rows, "Standard deviation in natural units (above 1: not "
+                           "determined)", headers={"std_natural_units": "std (natural units)",
+                                                   "std_inflation": "std inflation"}),
+        Text("Natural units: skew 0.01 rad (0.57 deg), radius and arm 1 % of their value, "
+             "marker offset 1 cm, clock offset 10 ms."),
+        Table.from_mapping({"condition number (natural units)": fit.get("condition_number"),
+                            "identifiable": fit.get("identifiable")}),
+    ]
+    ident += [Text(f"Weakly observable: {w}") for w in fit.get("weak_directions", [])]
+    ident += [Text(f"Note: {n}") for n in fit.get("notes", [])]
+    ident += [Text(f"Down-weighted run (inconsistent with the others): {r}")
+              for r in fit.get("downweighted_runs", [])]
+    outliers = fit.get("outliers") or {}
+    if outliers:
+        ident.append(Table(("run", "odometry factors (slip)", "mocap samples (glitches)"),
+                           [(k, o.get("odometry_outliers"), o.get("mocap_outliers"))
+                            for k, o in outliers.items()], "Set aside by the robust loss"))
+    runs = [Table.from_records(run_rows(errs_nominal, errs_calibrated),
+                               "Dead-reckoning error per run (from the first ground-truth pose)",
+                               columns=[k for k, _ in RUN_COLUMNS], headers=dict(RUN_COLUMNS)),
+            error_summary_table(errs_nominal, errs_calibrated, "Over the runs")]
+    sections = [Section("Fit summary", fit_items), Section("Parameters", [params]),
+                Section("Identifiability", ident), Section("Runs", runs),
+                Section("Plots", [Figure(src, cap) for src, cap in FIGURES]),
+                *extra_sections,
+                Section("Files", [Files(["summary.json", "identifiability.md"])])]
+    return Page(title or f"Calibration of {summary.get('name', nominal.name)}", sections, sub)
+
+
 def write_report(
     folder: PathLike, logs: Sequence[RunLog], nominal: Robot, calibrated: Robot,
     summary: Mapping[str, Any], identifiability: Sequence[Mapping[str, Any]],
+    extra_sections: Sequence[Section] = (), title: str | None = None,
 ) -> list[Path]:
     """Write the report files (module notes) into ``folder``, created if missing.
 
@@ -126,11 +300,16 @@ def write_report(
         The calibration mapping (:meth:`calib.robot.Calibration.to_dict`).
     identifiability : sequence of mapping
         :meth:`calib.estimate.identifiability.Identifiability.table`.
+    extra_sections : sequence of calib.html.Section
+        More sections for ``index.html`` (after the plots); the files they refer to must be in
+        ``folder`` already.
+    title : str, optional
+        Title of ``index.html`` (:func:`report_page`).
 
     Returns
     -------
     list of Path
-        The files written, in the order of the module notes.
+        The files written, in the order of the module notes (``index.html`` last).
     """
     plt = pyplot()
     out = Path(folder)
@@ -192,4 +371,7 @@ def write_report(
     with atomic_write(out / "summary.json") as fh:
         json.dump(to_json_types(payload, nonfinite="null"), fh, indent=2, allow_nan=False)
     written.append(out / "summary.json")
+    page = report_page(summary, nominal, identifiability, errs_nom, errs_cal, extra_sections,
+                       title)
+    written.append(write_index(out, page))
     return written
