@@ -42,6 +42,11 @@ class WheelMismatchError(LogError):
     """Wheel names or wheel count of a log that do not match the robot."""
 
 
+class RobotMismatchError(WheelMismatchError):
+    """A robot file that contradicts what the log records of its robot (tick resolution,
+    wheel geometry), or wheel speeds no robot drives at."""
+
+
 class EstimationError(OmnicalError):
     """An estimator that was handed data it cannot work on (no overlap, too few samples)."""
 

@@ -8,8 +8,11 @@ calibration file (:func:`load_robot`).
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
+import re
+import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,6 +33,27 @@ CALIBRATION_FORMAT = "omnical-calibration/1"
 DEFAULT_TOPICS = {"joints": "/joint_states", "pose": "/mocap/pose", "imu": "/imu"}
 #: Names of the built-in robots (:meth:`Robot.preset`).
 PRESETS = ("omr4", "optiodom-omni3")
+
+#: The fields each mapping of a robot or calibration file may have (CONVENTIONS section 2);
+#: any other key is an error that names the closest of these.
+TOP_FIELDS = ("format", "name", "ticks_per_rev", "encoder_cpr", "quadrature", "gear_ratio",
+              "wheels", "topics", "model", "mocap_extrinsic", "covariance", "fit", "noise")
+WHEEL_FIELDS = ("name", "beta_deg", "encoder_sign", "radius_m", "arm_m", "skew_deg", "std")
+STD_FIELDS = ("radius_m", "arm_m", "skew_deg")
+EXTRINSIC_FIELDS = ("x_m", "y_m", "yaw_deg", "estimated")
+COVARIANCE_FIELDS = ("order", "matrix")
+NOISE_FIELDS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "estimated")
+
+#: Largest robot or calibration file read (bytes) and largest document once YAML aliases are
+#: expanded (nodes): a calibration has a few hundred nodes, an alias bomb billions.
+MAX_YAML_BYTES = 16 * 2**20
+MAX_YAML_NODES = 200_000
+#: Longest quotation of file content in an error message (characters).
+MAX_QUOTE = 60
+
+#: Condition number of the wheel directions in natural units (:func:`direction_condition`)
+#: from which a robot counts as degenerate.
+MAX_DIRECTION_CONDITION = 1e6
 
 
 @dataclass(frozen=True)
@@ -125,13 +149,17 @@ class Robot:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<robot>") -> Robot:
-        """Validate a parsed robot or calibration mapping; errors name the offending field."""
-        return _parse_robot(data, source)
+        """Validate a parsed robot or calibration mapping; errors name the offending field.
+
+        A calibration is validated whole (``std``, ``covariance``, ``fit``, ...), then only its
+        robot is kept.
+        """
+        return Calibration.from_dict(data, source).robot
 
     @classmethod
     def from_yaml(cls, path: PathLike) -> Robot:
-        """Read a robot file or a calibration file (only the robot part is kept)."""
-        return cls.from_dict(_read_yaml(path), str(path))
+        """Read a robot file or a calibration file (validated whole; the robot part is kept)."""
+        return Calibration.from_yaml(path).robot
 
     # ---------------------------------------------------------------- arrays
     @property
@@ -220,6 +248,36 @@ class MocapExtrinsic:
 
 
 @dataclass(frozen=True)
+class NoiseRecord:
+    """The odometry noise model a calibration estimated (the file's optional ``noise``).
+
+    Attributes
+    ----------
+    slip : float or None
+        Relative white wheel-rate slip, std per 1 ms step.
+    mocap_sigma_mm : float or None
+        Ground-truth position noise std per axis, mm.
+    mocap_sigma_deg : float or None
+        Ground-truth yaw noise std, deg.
+    estimated : bool
+        False when the values come from flags or defaults.
+    """
+
+    slip: float | None = None
+    mocap_sigma_mm: float | None = None
+    mocap_sigma_deg: float | None = None
+    estimated: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``noise`` mapping (values that are None are left out)."""
+        d: dict[str, Any] = {k: float(v) for k, v in (
+            ("slip", self.slip), ("mocap_sigma_mm", self.mocap_sigma_mm),
+            ("mocap_sigma_deg", self.mocap_sigma_deg)) if v is not None}
+        d["estimated"] = bool(self.estimated)
+        return d
+
+
+@dataclass(frozen=True)
 class Calibration:
     """A robot with fitted values, their uncertainty and a fit summary.
 
@@ -230,13 +288,15 @@ class Calibration:
     model : str
         ``shared`` or ``per-wheel``.
     std : tuple of dict or None
-        Per wheel ``{radius_m, arm_m, skew_deg}`` standard deviations.
+        Per wheel ``{radius_m, arm_m, skew_deg}`` standard deviations (NaN where absent).
     covariance_order : tuple of str
         Parameter names of the covariance rows (skews in deg, lengths in m).
     covariance : ndarray or None, shape (P, P)
     mocap_extrinsic : MocapExtrinsic
     fit : dict
         Estimator, runs, samples, residual RMS and anything else worth keeping.
+    noise : NoiseRecord or None
+        The odometry noise model, if the file has one.
     """
 
     robot: Robot
@@ -246,57 +306,35 @@ class Calibration:
     covariance: Array | None = None
     mocap_extrinsic: MocapExtrinsic = field(default_factory=MocapExtrinsic)
     fit: dict[str, Any] = field(default_factory=dict)
+    noise: NoiseRecord | None = None
 
     @classmethod
     def from_yaml(cls, path: PathLike) -> Calibration:
-        """Read a calibration file (a robot file reads as a calibration without uncertainty)."""
-        data = _read_yaml(path)
-        return cls.from_dict(data, str(path))
+        """Read a calibration file (a robot file reads as a calibration without uncertainty).
+
+        Raises
+        ------
+        RobotFileError
+            If the file is missing, unreadable, not safe YAML, or fails validation; the
+            message names the field (and the closest known key for an unknown one).
+        """
+        return cls.from_dict(load_yaml(path), str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<calibration>") -> Calibration:
-        """Validate a parsed calibration mapping."""
+        """Validate a parsed robot or calibration mapping (every field of the schema)."""
+        if not isinstance(data, Mapping):
+            raise RobotFileError(f"{source}: expected a YAML mapping with 'format' and 'wheels'")
         robot = _parse_robot(data, source)
         model = data.get("model", "shared")
-        if model not in kinematics.MODELS:
-            raise RobotFileError(f"{source}: field 'model' must be one of {kinematics.MODELS}")
-        std = None
-        if any("std" in w for w in data["wheels"]):
-            std = tuple(
-                {k: _float(w.get("std", {}), k, f"{source}: wheels[{i}].std", allow_missing=True)
-                 for k in ("radius_m", "arm_m", "skew_deg")}
-                for i, w in enumerate(data["wheels"])
-            )
-        order: tuple[str, ...] = ()
-        cov = None
-        if "covariance" in data:
-            c = data["covariance"]
-            if not isinstance(c, Mapping) or "order" not in c or "matrix" not in c:
-                raise RobotFileError(f"{source}: field 'covariance' needs 'order' and 'matrix'")
-            order = tuple(str(x) for x in c["order"])
-            try:
-                cov = np.asarray(c["matrix"], dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise RobotFileError(f"{source}: covariance.matrix is not numeric") from exc
-            if cov.shape != (len(order), len(order)) or not np.all(np.isfinite(cov)):
-                raise RobotFileError(
-                    f"{source}: covariance.matrix must be a finite {len(order)}x{len(order)} "
-                    f"matrix matching covariance.order, got shape {cov.shape}"
-                )
-        ext = MocapExtrinsic()
-        if "mocap_extrinsic" in data:
-            e = data["mocap_extrinsic"]
-            where = f"{source}: mocap_extrinsic"
-            if not isinstance(e, Mapping):
-                raise RobotFileError(f"{where} must be a mapping")
-            ext = MocapExtrinsic(
-                _float(e, "x_m", where, default=0.0),
-                _float(e, "y_m", where, default=0.0),
-                _float(e, "yaw_deg", where, default=0.0),
-                bool(e.get("estimated", False)),
-            )
-        fit = dict(data.get("fit", {}) or {})
-        return cls(robot, model, std, order, cov, ext, fit)
+        if not isinstance(model, str) or model not in kinematics.MODELS:
+            raise RobotFileError(f"{source}: field 'model' must be one of "
+                                 f"{list(kinematics.MODELS)}, got {_quote(model)}")
+        return cls(robot, model, _parse_std(data["wheels"], source),
+                   *_parse_covariance(data.get("covariance"), source),
+                   _parse_extrinsic(data.get("mocap_extrinsic"), source),
+                   _parse_fit(data.get("fit"), source),
+                   _parse_noise(data.get("noise"), source))
 
     def to_dict(self) -> dict[str, Any]:
         """The calibration as a ``omnical-calibration/1`` mapping (also the ``--json`` form)."""
@@ -314,6 +352,8 @@ class Calibration:
                                "matrix": [[_num(v) for v in row] for row in self.covariance]}
         if self.fit:
             d["fit"] = to_json_types(self.fit)
+        if self.noise is not None:
+            d["noise"] = self.noise.to_dict()
         return d
 
     def write(self, path: PathLike) -> None:
@@ -333,6 +373,149 @@ def load_robot(spec: PathLike) -> Robot:
     if not os.path.exists(s) and s in PRESETS:
         return Robot.preset(s)
     return Robot.from_yaml(s)
+
+
+def direction_condition(robot: Robot) -> float:
+    """Condition number of the robot's wheel matrix in natural units.
+
+    Row ``i`` is ``(cos(beta_i - alpha_i), sin(beta_i - alpha_i), cos(alpha_i) L_i / L)`` with
+    ``L`` the mean arm: the wheel matrix with each row multiplied by its radius and the spin
+    column divided by the mean arm, so the number depends on the directions alone, not on the
+    size of the robot (a radius of 400 m and one of 1e-300 m give the same number).
+
+    Returns
+    -------
+    float
+        ``s_max / s_min`` of that (n, 3) matrix; infinite when it has rank below 3.
+    """
+    phi = robot.beta - robot.skew
+    arm = robot.arm
+    m = np.column_stack([np.cos(phi), np.sin(phi), np.cos(robot.skew) * arm / arm.mean()])
+    sv = np.linalg.svd(m, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+
+# -------------------------------------------------------------------- YAML
+class _Loader(yaml.SafeLoader):
+    """PyYAML's SafeLoader with three changes for robot and calibration files.
+
+    - Numbers with an exponent and no dot (``4e-2``, ``2.8e4``, ``1E5``) are floats, as in YAML
+      1.2 (PyYAML follows YAML 1.1, which reads them as strings).
+    - A key given twice in one mapping is an error (YAML says keys are unique; PyYAML keeps the
+      last one silently).
+    - A document larger than :data:`MAX_YAML_NODES` nodes once its aliases are expanded (an
+      "alias bomb"), or one with a recursive alias, is refused before it is constructed.
+    """
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _check_expanded_size(node)
+        return super().construct_document(node)
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[tuple[str, str], Any] = {}
+            for key, _value in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                    ident = (key.tag, key.value)
+                    if ident in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {_quote(key.value)}", key.start_mark)
+                    seen[ident] = key
+        return super().construct_mapping(node, deep=deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+class _TooLarge(yaml.YAMLError):
+    """A document beyond :data:`MAX_YAML_NODES` nodes, or with a recursive alias."""
+
+
+def _check_expanded_size(root: yaml.Node) -> None:
+    """Count the nodes of ``root`` with every alias expanded; stop at the limit."""
+    size: dict[int, int] = {}
+    active: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            active.discard(key)
+            total = 1 + sum(size[id(c)] for c in _children(node))
+            if total > MAX_YAML_NODES:
+                raise _TooLarge(f"the document expands to more than {MAX_YAML_NODES} nodes "
+                                "(YAML aliases); refusing to read it")
+            size[key] = total
+            continue
+        if key in size:
+            continue
+        if key in active:
+            raise _TooLarge("a YAML alias refers to a node that contains it (recursive data)")
+        active.add(key)
+        stack.append((node, True))
+        stack.extend((c, False) for c in _children(node) if id(c) not in size)
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
+def load_yaml(path: PathLike, what: str = "robot file") -> Any:
+    """Parse a YAML file the way every robot and calibration file is read.
+
+    Safe YAML only (no tags that build objects), YAML 1.2 exponent floats, unique keys, at most
+    :data:`MAX_YAML_BYTES` bytes and :data:`MAX_YAML_NODES` nodes with aliases expanded; a UTF-8
+    byte-order mark is skipped.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        What the file is, for messages (``"robot file"``).
+
+    Returns
+    -------
+    Any
+        The document.
+
+    Raises
+    ------
+    RobotFileError
+        If the file is missing, unreadable, too large or not valid YAML; the message says where.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise RobotFileError(f"{p}: no such {what}" if not p.exists()
+                             else f"{p}: is a folder; expected a {what}")
+    try:
+        if p.stat().st_size > MAX_YAML_BYTES:
+            raise RobotFileError(f"{p}: {p.stat().st_size} bytes; a {what} has at most "
+                                 f"{MAX_YAML_BYTES} bytes")
+        text = p.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise RobotFileError(f"{p}: cannot read {what}: not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise RobotFileError(f"{p}: cannot read {what} ({exc.strerror or exc})") from exc
+    try:
+        return yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader: no object tags
+    except _TooLarge as exc:
+        raise RobotFileError(f"{p}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None)
+        why = f" ({_clip(str(problem))})" if problem else ""
+        raise RobotFileError(f"{p}: not valid YAML{where}{why}") from None
+    except RecursionError:
+        raise RobotFileError(f"{p}: not valid YAML (nested too deeply)") from None
 
 
 # -------------------------------------------------------------------- helpers
@@ -358,52 +541,193 @@ def _wheel_dict(w: Wheel) -> dict[str, Any]:
             "skew_deg": float(w.skew_deg)}
 
 
-def _read_yaml(path: PathLike) -> Mapping[str, Any]:
-    p = Path(path)
-    if not p.is_file():
-        raise RobotFileError(f"{p}: no such robot file")
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotFileError(f"{p}: cannot read robot file ({exc})") from exc
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise RobotFileError(f"{p}: not valid YAML{where}") from exc
-    if not isinstance(data, Mapping):
-        raise RobotFileError(f"{p}: expected a YAML mapping with 'format' and 'wheels'")
-    return data
-
-
 def _write_yaml(path: PathLike, data: Mapping[str, Any]) -> None:
     with atomic_write(path) as fh:
         yaml.safe_dump(to_json_types(data), fh, sort_keys=False, default_flow_style=None, width=100)
 
 
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = MAX_QUOTE
+_REPR.maxlist = _REPR.maxdict = _REPR.maxtuple = _REPR.maxset = 4
+_REPR.maxlevel = 2
+
+
+def _clip(text: str) -> str:
+    return text if len(text) <= MAX_QUOTE else text[: MAX_QUOTE - 3] + "..."
+
+
+def _quote(v: Any) -> str:
+    """``repr(v)`` for a message, at most :data:`MAX_QUOTE` characters whatever ``v`` holds."""
+    return _clip(_REPR.repr(v))
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_fields(d: Mapping[Any, Any], allowed: Sequence[str], where: str) -> None:
+    """Every key of ``d`` is one of ``allowed``; an unknown one is named with its closest."""
+    for key in d:
+        if isinstance(key, str) and key in allowed:
+            continue
+        close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+        hint = (f"did you mean {close[0]!r}?" if close
+                else f"expected one of {', '.join(allowed)}")
+        raise RobotFileError(f"{where}: unknown field {_quote(key)}; {hint}")
+
+
+def _mapping(v: Any, where: str, fields: Sequence[str]) -> Mapping[str, Any]:
+    """``v`` as a mapping whose keys are all in ``fields`` (None counts as empty)."""
+    if v is None:
+        return {}
+    if not isinstance(v, Mapping):
+        raise RobotFileError(f"{where} must be a mapping of {', '.join(fields)}, got {_quote(v)}")
+    _check_fields(v, fields, where)
+    return v
+
+
 def _float(d: Mapping[str, Any], key: str, where: str, *, default: float | None = None,
            allow_missing: bool = False) -> float:
-    if key not in d:
+    if key not in d or (d[key] is None and (default is not None or allow_missing)):
         if default is not None:
             return default
         if allow_missing:
             return math.nan
         raise RobotFileError(f"{where}: missing field '{key}'")
     v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise RobotFileError(f"{where}: field '{key}' must be a number, got {v!r}")
-    if not math.isfinite(float(v)):
-        raise RobotFileError(f"{where}: field '{key}' must be finite, got {v!r}")
-    return float(v)
+    if not _is_number(v):
+        raise RobotFileError(f"{where}: field '{key}' must be a number, got {_quote(v)}")
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x):
+        raise RobotFileError(f"{where}: field '{key}' must be finite, got {_quote(v)}")
+    return x
+
+
+def _bool(d: Mapping[str, Any], key: str, where: str) -> bool:
+    v = d.get(key, False)
+    if not isinstance(v, bool):
+        raise RobotFileError(f"{where}: field '{key}' must be true or false, got {_quote(v)}")
+    return v
+
+
+def _scalar_name(v: Any, where: str) -> str:
+    if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+        raise RobotFileError(f"{where}: field 'name' must be a string, got {_quote(v)}")
+    text = str(v)
+    if not text.strip():
+        raise RobotFileError(f"{where}: field 'name' must not be empty")
+    return text
+
+
+def _parse_std(wheels: Sequence[Any], source: str) -> tuple[dict[str, float], ...] | None:
+    if not any(isinstance(w, Mapping) and "std" in w for w in wheels):
+        return None
+    out = []
+    for i, w in enumerate(wheels):
+        where = f"{source}: wheels[{i}].std"
+        s = _mapping(w.get("std"), where, STD_FIELDS)
+        values = {k: _float(s, k, where, allow_missing=True) for k in STD_FIELDS}
+        negative = [k for k, v in values.items() if v < 0]
+        if negative:
+            raise RobotFileError(f"{where}: field '{negative[0]}' must not be negative")
+        out.append(values)
+    return tuple(out)
+
+
+def _number_matrix(rows: Any, where: str) -> Array:
+    if not isinstance(rows, Sequence) or isinstance(rows, (str, bytes)) or not all(
+            isinstance(r, Sequence) and not isinstance(r, (str, bytes)) for r in rows):
+        raise RobotFileError(f"{where} must be a list of rows of numbers, got {_quote(rows)}")
+    bad = next((v for r in rows for v in r if not _is_number(v)), None)
+    if bad is not None or any(not _is_number(v) for r in rows for v in r):
+        raise RobotFileError(f"{where} must hold numbers only, got {_quote(bad)}")
+    if len({len(r) for r in rows}) > 1:
+        raise RobotFileError(f"{where}: rows of different lengths")
+    with np.errstate(over="ignore"):
+        try:
+            return np.array(rows, dtype=float).reshape(len(rows), -1)
+        except OverflowError:
+            raise RobotFileError(f"{where} must hold finite numbers") from None
+
+
+def _parse_covariance(c: Any, source: str) -> tuple[tuple[str, ...], Array | None]:
+    where = f"{source}: covariance"
+    if c is None:
+        return (), None
+    c = _mapping(c, where, COVARIANCE_FIELDS)
+    if "order" not in c or "matrix" not in c:
+        raise RobotFileError(f"{source}: field 'covariance' needs 'order' and 'matrix'")
+    raw = c["order"]
+    if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)) or not all(
+            isinstance(x, str) for x in raw):
+        raise RobotFileError(f"{where}.order must be a list of parameter names, "
+                             f"got {_quote(raw)}")
+    order = tuple(raw)
+    if len(set(order)) != len(order):
+        raise RobotFileError(f"{where}.order names a parameter twice: {_quote(list(order))}")
+    cov = _number_matrix(c["matrix"], f"{where}.matrix")
+    n = len(order)
+    if cov.shape != (n, n) or not np.all(np.isfinite(cov)):
+        raise RobotFileError(
+            f"{source}: covariance.matrix must be a finite {n}x{n} matrix matching "
+            f"covariance.order, got shape {cov.shape}"
+        )
+    scale = float(np.abs(cov).max(initial=0.0))
+    if not np.allclose(cov, cov.T, rtol=1e-6, atol=1e-12 * scale):
+        raise RobotFileError(f"{source}: covariance.matrix must be symmetric")
+    if n and np.any(np.diag(cov) < 0):
+        raise RobotFileError(f"{source}: covariance.matrix has a negative variance on its "
+                             "diagonal")
+    return order, cov
+
+
+def _parse_extrinsic(e: Any, source: str) -> MocapExtrinsic:
+    where = f"{source}: mocap_extrinsic"
+    e = _mapping(e, where, EXTRINSIC_FIELDS)
+    return MocapExtrinsic(
+        _float(e, "x_m", where, default=0.0),
+        _float(e, "y_m", where, default=0.0),
+        _float(e, "yaw_deg", where, default=0.0),
+        _bool(e, "estimated", where),
+    )
+
+
+def _parse_fit(fit: Any, source: str) -> dict[str, Any]:
+    if fit is None:
+        return {}
+    if not isinstance(fit, Mapping):
+        raise RobotFileError(f"{source}: field 'fit' must be a mapping (the fit summary), "
+                             f"got {_quote(fit)}")
+    return dict(fit)
+
+
+def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
+    if noise is None:
+        return None
+    n = _mapping(noise, f"{source}: noise", NOISE_FIELDS)
+    values: dict[str, float | None] = {}
+    for key in NOISE_FIELDS[:3]:
+        v = n.get(key)
+        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
+            raise RobotFileError(f"{source}: field 'noise.{key}' must be a non-negative "
+                                 f"number, got {_quote(v)}")
+        values[key] = None if v is None else float(v)
+    return NoiseRecord(values["slip"], values["mocap_sigma_mm"], values["mocap_sigma_deg"],
+                       _bool(n, "estimated", f"{source}: noise"))
 
 
 def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
+    _check_fields(data, TOP_FIELDS, source)
     fmt = data.get("format")
     if fmt not in (ROBOT_FORMAT, CALIBRATION_FORMAT):
         raise RobotFileError(
             f"{source}: field 'format' must be '{ROBOT_FORMAT}' or '{CALIBRATION_FORMAT}', "
-            f"got {fmt!r}"
+            f"got {_quote(fmt)}"
         )
-    name = str(data.get("name", Path(source).stem))
+    name = _scalar_name(data["name"], source) if "name" in data else Path(source).stem
     if "ticks_per_rev" in data:
         tpr = _float(data, "ticks_per_rev", source)
     elif all(k in data for k in ("encoder_cpr", "quadrature", "gear_ratio")):
@@ -414,8 +738,8 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
             f"{source}: missing field 'ticks_per_rev' (or all of encoder_cpr, quadrature, "
             "gear_ratio)"
         )
-    if tpr <= 0:
-        raise RobotFileError(f"{source}: field 'ticks_per_rev' must be positive, got {tpr}")
+    if not (tpr > 0 and math.isfinite(tpr)):
+        raise RobotFileError(f"{source}: field 'ticks_per_rev' must be positive, got {tpr:g}")
     raw = data.get("wheels")
     if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)):
         raise RobotFileError(f"{source}: field 'wheels' must be a list of wheel entries")
@@ -425,14 +749,16 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
     for i, w in enumerate(raw):
         where = f"{source}: wheels[{i}]"
         if not isinstance(w, Mapping):
-            raise RobotFileError(f"{where} must be a mapping")
+            raise RobotFileError(f"{where} must be a mapping, got {_quote(w)}")
+        _check_fields(w, WHEEL_FIELDS, where)
         if "name" not in w:
             raise RobotFileError(f"{where}: missing field 'name'")
         sign = w.get("encoder_sign", 1)
-        if sign not in (1, -1):
-            raise RobotFileError(f"{where}: field 'encoder_sign' must be 1 or -1, got {sign!r}")
+        if not _is_number(sign) or sign not in (1, -1):
+            raise RobotFileError(f"{where}: field 'encoder_sign' must be 1 or -1, "
+                                 f"got {_quote(sign)}")
         wheel = Wheel(
-            name=str(w["name"]),
+            name=_scalar_name(w["name"], where),
             beta_deg=_float(w, "beta_deg", where),
             encoder_sign=int(sign),
             radius_m=_float(w, "radius_m", where),
@@ -446,16 +772,26 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
         wheels.append(wheel)
     names = [w.name for w in wheels]
     if len(set(names)) != len(names):
-        raise RobotFileError(f"{source}: wheel names must be unique, got {names}")
+        raise RobotFileError(f"{source}: wheel names must be unique, got {_quote(names)}")
     topics_raw = data.get("topics", {}) or {}
     if not isinstance(topics_raw, Mapping):
         raise RobotFileError(f"{source}: field 'topics' must be a mapping")
-    unknown = set(topics_raw) - set(DEFAULT_TOPICS)
+    unknown = [k for k in topics_raw if k not in DEFAULT_TOPICS]
     if unknown:
-        raise RobotFileError(f"{source}: unknown topics {sorted(unknown)}; expected "
-                             f"{sorted(DEFAULT_TOPICS)}")
+        close = difflib.get_close_matches(str(unknown[0]), list(DEFAULT_TOPICS), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise RobotFileError(f"{source}: unknown topics {_quote(unknown)}; expected "
+                             f"{sorted(DEFAULT_TOPICS)}{hint}")
+    for k, v in topics_raw.items():
+        if not isinstance(v, str) or not v.strip():
+            raise RobotFileError(f"{source}: topics.{k} must be a topic name, got {_quote(v)}")
     topics = Topics(**{k: str(v) for k, v in topics_raw.items()})
     robot = Robot(name, tpr, tuple(wheels), topics)
-    if abs(np.linalg.det(robot.wheel_matrix().T @ robot.wheel_matrix())) < 1e-12:
-        raise RobotFileError(f"{source}: the wheel directions are degenerate (singular matrix)")
+    cond = direction_condition(robot)
+    if not cond < MAX_DIRECTION_CONDITION:
+        raise RobotFileError(
+            f"{source}: the wheel directions are degenerate (condition number {cond:.3g} of the "
+            f"wheel matrix in natural units, at most {MAX_DIRECTION_CONDITION:g}): two wheels "
+            "drive along one line, or all wheels point one way"
+        )
     return robot

@@ -83,7 +83,7 @@ def write_session(folder: Path, *, li: str = "0.2", di: str = "0.1,0.104,0.098",
         f"Li,{li},,\nDi,{di}\nThi,,,\nN,{n_runs},,\nL,,,\nimarkers,1,2,3\n"
         f"gt_ti,{times}\ngt_tf,{times}\nodo_ti,{times}\nodo_tf,{times}\n")
     for k in range(1, n_runs + 1):
-        rows = ["0,0,0,0,5,-5,1"] + [f"{0.1 * i:.1f},{i},0,{0.1 * i},1,{-i},2"
+        rows = ["0,0,0,0,5,-5,1"] + [f"{0.1 * i:.1f},{i},{k - 1},{0.1 * i},1,{-i},2"
                                       for i in range(1, 6)]
         (folder / f"S1_run-{k:02d}.csv").write_text("\n".join(rows) + "\n")
     return folder
@@ -106,14 +106,13 @@ def test_synthetic_session_robot_and_ticks(tmp_path: Path) -> None:
 
 def test_positional_wheels_take_the_robot_names(tmp_path: Path) -> None:
     folder = write_session(tmp_path / "s")
-    base = Robot.optiodom_omni3()
+    base = read_optiodom_robot(folder)
     names = ("front_left", "front_right", "back")
     robot = replace(base, wheels=tuple(replace(w, name=n)
                                        for w, n in zip(base.wheels, names, strict=True)))
     run = read_logs(folder, robot)[0]
     assert run.wheel_names == names
     assert run.ticks_per_rev == base.ticks_per_rev
-    assert any("20480" in w for w in run.meta["warnings"])  # metadata and robot differ
     four = replace(base, wheels=(*base.wheels, replace(base.wheels[0], name="wheel_4")))
     with pytest.raises(WheelMismatchError, match=r"3 wheel columns.*4 wheels"):
         read_logs(folder, four)

@@ -9,23 +9,26 @@ readers and writers themselves live in :mod:`calib.io.mcap_io`, :mod:`calib.io.c
 
 from __future__ import annotations
 
+import hashlib
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 from numpy.typing import ArrayLike
 
+from calib._files import same_file
 from calib._typing import PathLike
 from calib.errors import InputError
 from calib.io import csv_io, mcap_io, optiodom
 from calib.io.counters import check_counter_bits
 from calib.io.detect import detect_format
-from calib.io.records import fit_to_robot, order_for_robot
+from calib.io.records import check_same_robot, fit_to_robot, order_for_robot
 from calib.odometry.track import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, OdometryTrack
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
 
-__all__ = ["read_log", "read_logs", "write_log", "write_odometry"]
+__all__ = ["check_distinct", "read_log", "read_logs", "run_fingerprint", "write_log",
+           "write_odometry"]
 
 
 def read_logs(
@@ -57,12 +60,18 @@ def read_logs(
     Returns
     -------
     list of RunLog
+        Each run once: a run given twice (the same path, another path to the same file, a run
+        file and its session folder, or a byte copy) is refused, since counting it twice would
+        shrink the reported standard deviations by sqrt(2).
 
     Raises
     ------
     InputError
         For bad options (``counter_bits``, ``topics`` keys, a ground-truth file for a log that
-        is not CSV).
+        is not CSV), or a run given twice (naming both).
+    RobotMismatchError
+        If the robot contradicts what the log records of its robot (ticks_per_rev, OptiOdom
+        geometry) or a wheel turns faster than any robot.
     LogError
         Or a subclass (:class:`LogFormatError`, :class:`MissingTopicError`,
         :class:`TimestampError`, :class:`WheelMismatchError`) for bad input.
@@ -83,13 +92,53 @@ def read_logs(
         if fmt in ("mcap", "rosbag2"):
             runs.append(mcap_io.read_mcap(path, robot, topics=topics))
         elif fmt == "optiodom":
-            runs.extend(fit_to_robot(r, robot, positional=True)
-                        for r in optiodom.read_optiodom(path))
+            fitted = [fit_to_robot(r, robot, positional=True)
+                      for r in optiodom.read_optiodom(path)]
+            if robot is not None:
+                check_same_robot(optiodom.read_optiodom_robot(path), robot, str(path))
+            runs.extend(fitted)
         else:
             run = csv_io.read_csv_run(path, counter_bits=counter_bits, ground_truth=ground_truth)
             positional = all(csv_io.POSITIONAL_COLUMN.match(n) for n in run.wheel_names)
             runs.append(fit_to_robot(run, robot, positional=positional))
+    check_distinct(runs)
     return runs
+
+
+def run_fingerprint(run: RunLog) -> str:
+    """A digest of a run's data (stamps, ticks, ground truth, gyro), equal for equal runs.
+
+    Two reads of one file, a byte copy, or the same run in another format give the same value.
+    """
+    h = hashlib.sha256()
+    for a in (run.enc_t, run.ticks, run.gt_t, run.gt_pose, run.gyro_t, run.gyro_z):
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def check_distinct(runs: Sequence[RunLog]) -> None:
+    """Every run is given once.
+
+    Raises
+    ------
+    InputError
+        Naming both sources of a run given twice: the same file (by any path) or the same data
+        (a copy).
+    """
+    seen: dict[str, RunLog] = {}
+    for run in runs:
+        key = run_fingerprint(run)
+        first = seen.setdefault(key, run)
+        if first is run:
+            continue
+        a, b = first.source, run.source
+        if a == b or same_file(a, b):
+            what = f"{b}: given twice" if a == b else f"{a} and {b} are the same file"
+        else:
+            what = f"{a} and {b} hold the same data (a copy of one log?)"
+        raise InputError(f"{what}; give each log once (a run counted twice would shrink the "
+                         "reported standard deviations by sqrt(2))")
 
 
 def read_log(

@@ -288,7 +288,7 @@ def read_csv_run(
     rec_path = enc.parent / RECORD
     if rec_path.is_file():
         try:
-            raw = json.loads(rec_path.read_text(encoding="utf-8"))
+            raw = json.loads(rec_path.read_text(encoding="utf-8-sig"))
         except (OSError, ValueError) as exc:
             raise LogFormatError(f"{rec_path}: not valid JSON ({exc})") from exc
         if not isinstance(raw, dict):

@@ -47,6 +47,8 @@ from calib.errors import (
 from calib.io.records import (
     NS_PER_S,
     StreamBuffer,
+    check_ticks_per_rev,
+    check_wheel_speeds,
     ns_to_s,
     parse_run_record,
     record_strings,
@@ -136,6 +138,9 @@ def read_mcap(
         the topics found.
     WheelMismatchError
         A wheel of the robot is not among the joint names.
+    RobotMismatchError
+        The file's ``omnical`` record gives another ticks_per_rev than the robot, or a wheel
+        turns faster than any robot (:func:`calib.io.records.check_wheel_speeds`).
     TimestampError
         Stamps of a stream that are not strictly increasing.
     """
@@ -278,6 +283,8 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
     warnings: list[str] = []
     rec_meta = dict(record["meta"]) if record else {}
     if robot is not None:
+        if record is not None and record["ticks_per_rev"]:
+            check_ticks_per_rev(record["ticks_per_rev"], robot, src, "its omnical record")
         tpr, tpr_source = float(robot.ticks_per_rev), f"robot {robot.name!r}"
     elif record is not None and record["ticks_per_rev"]:
         tpr, tpr_source = float(record["ticks_per_rev"]), "omnical record of the file"
@@ -316,7 +323,7 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
     if origin:
         meta["time_origin_ns"] = origin
     name = (record or {}).get("name") or (p.name if p.is_dir() else p.stem)
-    return RunLog(
+    run = RunLog(
         name=name,
         wheel_names=joints.wheel_names,
         enc_t=ns_to_s(enc_ns, origin),
@@ -329,6 +336,9 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         source=src,
         meta=meta,
     )
+    if robot is not None:
+        check_wheel_speeds(run, robot)
+    return run
 
 
 class _JointReader:

@@ -9,7 +9,10 @@ and the entry points (:mod:`calib.io.api`) import from here; this module imports
 - :func:`run_record`, :func:`record_strings`, :func:`parse_run_record`, :func:`persisted_meta`
   and :data:`DERIVED_META`: the ``omnical`` record a writer stores beside the data (MCAP
   metadata, ``omnical.json``) and reads back.
-- :func:`fit_to_robot` and :func:`order_for_robot`: a run's wheel columns matched to a robot.
+- :func:`fit_to_robot` and :func:`order_for_robot`: a run's wheel columns matched to a robot;
+  :func:`check_ticks_per_rev`, :func:`check_same_robot` and :func:`check_wheel_speeds`: a robot
+  file that contradicts the log (its recorded tick resolution or geometry, or wheel speeds no
+  robot reaches, which is what a corrupt tick count looks like).
 """
 
 from __future__ import annotations
@@ -25,16 +28,20 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib._json import to_json_types
 from calib._typing import Array, IntArray
-from calib.errors import LogFormatError, TimestampError, WheelMismatchError
+from calib.errors import LogFormatError, RobotMismatchError, TimestampError, WheelMismatchError
 from calib.robot import Robot
 from calib.runlog import RunLog
 
 __all__ = [
     "DERIVED_META",
     "EPOCH_THRESHOLD_NS",
+    "MAX_WHEEL_SPEED_M_S",
     "NS_PER_S",
     "RUN_RECORD_FORMAT",
     "StreamBuffer",
+    "check_same_robot",
+    "check_ticks_per_rev",
+    "check_wheel_speeds",
     "fit_to_robot",
     "format_ns",
     "ns_to_s",
@@ -61,6 +68,14 @@ DERIVED_META = frozenset(
 
 #: ``format`` of the ``omnical`` run record.
 RUN_RECORD_FORMAT = "omnical-run/1"
+
+#: Fastest rim speed of a wheel between two encoder samples (m/s), beyond a few ticks of
+#: quantisation: anything faster is a corrupt count (or a wrong ticks_per_rev or radius).
+MAX_WHEEL_SPEED_M_S = 50.0
+#: Relative differences between a robot file and the geometry an OptiOdom session records
+#: (radius, arm) and drive direction difference (deg) within which it is the same robot.
+SAME_ROBOT_REL = 0.25
+SAME_ROBOT_BETA_DEG = 20.0
 
 
 # ============================================================================ stamps
@@ -253,13 +268,15 @@ def fit_to_robot(run: RunLog, robot: Robot | None, *, positional: bool) -> RunLo
     Returns
     -------
     RunLog
-        Wheels in the robot's order and names, ``ticks_per_rev`` the robot's (a warning in
-        ``meta["warnings"]`` if the log said otherwise).
+        Wheels in the robot's order and names, ``ticks_per_rev`` the robot's.
 
     Raises
     ------
     WheelMismatchError
         If the names or the counts do not match.
+    RobotMismatchError
+        If the log records another tick resolution (:func:`check_ticks_per_rev`) or shows
+        wheel speeds no robot drives at (:func:`check_wheel_speeds`).
     """
     if robot is None:
         return run
@@ -276,16 +293,14 @@ def fit_to_robot(run: RunLog, robot: Robot | None, *, positional: bool) -> RunLo
         run = replace(run, wheel_names=names)
     else:
         run = run.select_wheels(names)
+    if run.ticks_per_rev is not None:
+        check_ticks_per_rev(run.ticks_per_rev, robot, run.source,
+                            run.meta.get("ticks_per_rev_source", "the log"))
     meta = dict(run.meta)
-    warnings = list(meta.get("warnings", []))
-    if run.ticks_per_rev is not None and not math.isclose(run.ticks_per_rev, robot.ticks_per_rev):
-        warnings.append(
-            f"the log says {run.ticks_per_rev:g} ticks/rev, the robot {robot.ticks_per_rev:g}; "
-            "using the robot's"
-        )
-    meta["warnings"] = warnings
     meta["ticks_per_rev_source"] = f"robot {robot.name!r}"
-    return replace(run, ticks_per_rev=float(robot.ticks_per_rev), meta=meta)
+    out = replace(run, ticks_per_rev=float(robot.ticks_per_rev), meta=meta)
+    check_wheel_speeds(out, robot)
+    return out
 
 
 def order_for_robot(run: RunLog, robot: Robot) -> RunLog:
@@ -304,3 +319,96 @@ def order_for_robot(run: RunLog, robot: Robot) -> RunLog:
             f"{robot.name!r}'s {list(robot.wheel_names)}"
         )
     return run.select_wheels(robot.wheel_names)
+
+
+def check_ticks_per_rev(log_tpr: float, robot: Robot, source: str, said_by: str) -> None:
+    """The robot's tick resolution is the one the log records.
+
+    Parameters
+    ----------
+    log_tpr : float
+        Ticks per revolution the log records (its ``omnical`` record, OptiOdom metadata).
+    robot : Robot
+    source : str
+        The log, for messages.
+    said_by : str
+        Where the log's value comes from, for messages.
+
+    Raises
+    ------
+    RobotMismatchError
+        If they differ by more than one part in 10^9.
+    """
+    if math.isclose(float(log_tpr), float(robot.ticks_per_rev), rel_tol=1e-9):
+        return
+    raise RobotMismatchError(
+        f"{source}: the log records {log_tpr:g} ticks per revolution ({said_by}), the robot "
+        f"{robot.name!r} {robot.ticks_per_rev:g}; is this the robot that recorded the log? "
+        "(fix ticks_per_rev in the robot file, or give the right --robot)"
+    )
+
+
+def check_same_robot(recorded: Robot, robot: Robot, source: str) -> None:
+    """``robot`` is (a calibration of) the robot a log records, such as OptiOdom metadata.
+
+    The tick resolution must agree exactly, the wheel count, encoder signs and drive
+    directions (within :data:`SAME_ROBOT_BETA_DEG`) too, radii and arms within
+    :data:`SAME_ROBOT_REL`: a calibration of the recorded robot passes, another robot does not.
+
+    Raises
+    ------
+    RobotMismatchError
+        Naming the first field that differs.
+    """
+    check_ticks_per_rev(recorded.ticks_per_rev, robot, source, f"robot {recorded.name!r}")
+    if recorded.n_wheels != robot.n_wheels:
+        raise RobotMismatchError(f"{source}: the log records {recorded.n_wheels} wheels, the "
+                                 f"robot {robot.name!r} has {robot.n_wheels}")
+    for i, (a, b) in enumerate(zip(recorded.wheels, robot.wheels, strict=True)):
+        diff = (b.beta_deg - a.beta_deg + 180.0) % 360.0 - 180.0
+        checks = (
+            ("encoder_sign", a.encoder_sign != b.encoder_sign, a.encoder_sign, b.encoder_sign),
+            ("beta_deg", abs(diff) > SAME_ROBOT_BETA_DEG, a.beta_deg, b.beta_deg),
+            ("radius_m", abs(b.radius_m / a.radius_m - 1) > SAME_ROBOT_REL, a.radius_m,
+             b.radius_m),
+            ("arm_m", abs(b.arm_m / a.arm_m - 1) > SAME_ROBOT_REL, a.arm_m, b.arm_m),
+        )
+        for name, bad, want, got in checks:
+            if bad:
+                raise RobotMismatchError(
+                    f"{source}: wheel {i + 1} has {name} {want:g} in the log's own robot "
+                    f"description, {got:g} in the robot {robot.name!r}; is this the robot that "
+                    "recorded the log?"
+                )
+
+
+def check_wheel_speeds(run: RunLog, robot: Robot) -> None:
+    """No wheel turns faster than :data:`MAX_WHEEL_SPEED_M_S` at its rim between two samples.
+
+    An increment of up to two ticks more than that speed allows is accepted (quantisation and
+    stamp jitter).
+
+    Raises
+    ------
+    RobotMismatchError
+        Naming the wheel, the time and the speed: a corrupt tick count, or a robot whose
+        ticks_per_rev or radius is not the log's.
+    """
+    if run.enc_t.size < 2:
+        return
+    dt = np.diff(run.enc_t)
+    m_per_tick = 2.0 * np.pi / float(robot.ticks_per_rev) * robot.radius
+    allowed = MAX_WHEEL_SPEED_M_S * dt[:, None] / m_per_tick[None, :] + 2.0
+    inc = np.abs(np.diff(run.ticks, axis=0))
+    bad = inc > allowed
+    if not bad.any():
+        return
+    i, j = (int(x) for x in np.argwhere(bad)[0])
+    speed = inc[i, j] * m_per_tick[j] / dt[i]
+    raise RobotMismatchError(
+        f"{run.source}: wheel {run.wheel_names[j]} counts {inc[i, j]:.0f} ticks in "
+        f"{dt[i] * 1e3:.4g} ms at {run.enc_t[i + 1]:.3f} s, {speed:.3g} m/s at its rim "
+        f"(r = {robot.radius[j]:g} m, {robot.ticks_per_rev:g} ticks/rev); expected at most "
+        f"{MAX_WHEEL_SPEED_M_S:g} m/s: a corrupt tick count, or a robot file that is not the "
+        "log's"
+    )

@@ -1,8 +1,10 @@
 """Line-oriented text parsing shared by the CSV + TUM and OptiOdom readers.
 
-Numbered lines of a UTF-8 file, the header and the rows of fixed width, and numbers parsed with a
-message that says where and what was expected: stamps as exact decimals to integer nanoseconds,
-finite floats, whole tick counts.
+Numbered lines of a UTF-8 file (a byte-order mark is skipped), the header and the rows of fixed
+width, and numbers parsed with a message that says where and what was expected: stamps as exact
+decimals to integer nanoseconds, finite floats, whole tick counts. Stamps and counts have ranges
+(:data:`MAX_TIME_S`, :data:`MAX_TICKS`) so that every value fits the int64 and float64 arrays
+the readers fill.
 """
 
 from __future__ import annotations
@@ -15,8 +17,13 @@ from pathlib import Path
 from calib.errors import LogError, LogFormatError
 from calib.io.records import NS_PER_S
 
-__all__ = ["first_line", "parse_float", "parse_int", "parse_time_ns", "split_rows",
-           "text_lines"]
+__all__ = ["MAX_TICKS", "MAX_TIME_S", "first_line", "parse_float", "parse_int", "parse_time_ns",
+           "split_rows", "text_lines"]
+
+#: Largest stamp magnitude in s: int64 nanoseconds reach 9.22e9 s (the year 2262 as an epoch).
+MAX_TIME_S = 9_000_000_000
+#: Largest tick count magnitude: 2**53, the last integer a float64 holds exactly.
+MAX_TICKS = 2**53
 
 
 def text_lines(path: Path) -> Iterator[tuple[int, str]]:
@@ -30,7 +37,7 @@ def text_lines(path: Path) -> Iterator[tuple[int, str]]:
         If it cannot be read.
     """
     try:
-        with path.open("r", encoding="utf-8", newline="") as fh:
+        with path.open("r", encoding="utf-8-sig", newline="") as fh:
             for k, line in enumerate(fh, start=1):
                 yield k, line.rstrip("\r\n")
     except UnicodeDecodeError as exc:
@@ -97,9 +104,15 @@ def parse_time_ns(text: str, where: str) -> int:
     try:
         d = Decimal(text.strip())
     except InvalidOperation:
-        raise LogFormatError(f"{where}: time {text.strip()!r} is not a number") from None
+        raise LogFormatError(f"{where}: time {_clip(text.strip())!r} is not a number") from None
     if not d.is_finite():
         raise LogFormatError(f"{where}: time {text.strip()!r}; expected finite numbers")
+    if abs(d) > MAX_TIME_S:
+        raise LogFormatError(
+            f"{where}: time {_clip(text.strip())} s is out of range (more than {MAX_TIME_S:.3g} s "
+            "from 0); expected seconds: are the stamps in milliseconds, microseconds or "
+            "nanoseconds?"
+        )
     return int((d * NS_PER_S).to_integral_value())
 
 
@@ -114,9 +127,9 @@ def parse_float(text: str, what: str, where: str) -> float:
     try:
         x = float(text)
     except ValueError:
-        raise LogFormatError(f"{where}: {what} {text.strip()!r} is not a number") from None
+        raise LogFormatError(f"{where}: {what} {_clip(text.strip())!r} is not a number") from None
     if not math.isfinite(x):
-        raise LogFormatError(f"{where}: {what} is {text.strip()}; expected finite numbers")
+        raise LogFormatError(f"{where}: {what} is {_clip(text.strip())}; expected finite numbers")
     return x
 
 
@@ -130,10 +143,19 @@ def parse_int(text: str, what: str, where: str) -> int:
     """
     s = text.strip()
     try:
-        return int(s)
+        n = int(s)
     except ValueError:
-        pass
-    x = parse_float(s, what, where)
-    if x != math.floor(x):
-        raise LogFormatError(f"{where}: {what} {s!r} is not an integer; expected whole ticks")
-    return int(x)
+        x = parse_float(s, what, where)
+        if x != math.floor(x):
+            raise LogFormatError(f"{where}: {what} {_clip(s)!r} is not an integer; expected "
+                                 "whole ticks") from None
+        n = int(x)
+    if abs(n) > MAX_TICKS:
+        raise LogFormatError(f"{where}: {what} {_clip(s)} is out of range; expected at most "
+                             f"2^53 ({MAX_TICKS:.3g}) in magnitude")
+    return n
+
+
+def _clip(text: str, width: int = 40) -> str:
+    """``text`` cut to ``width`` characters for a message."""
+    return text if len(text) <= width else text[: width - 3] + "..."
