@@ -58,6 +58,7 @@ STAGE_SUFFIX = ".tmp"
 MAX_COMPONENT_BYTES = 200
 
 _UNSAFE = re.compile(r"[\x00-\x1f\x7f/\\]")
+_LEADING = re.compile(r"^[\s.]+")
 
 
 # ============================================================================ names and paths
@@ -86,7 +87,7 @@ def safe_component(name: object, *, fallback: str = "run",
     """
     text = _UNSAFE.sub("_", str(name))
     text = text.encode("utf-8", "replace").decode("utf-8")
-    text = text.strip().lstrip(".").strip()
+    text = _LEADING.sub("", text).rstrip()
     raw = text.encode("utf-8")[: max(1, int(max_bytes))]
     text = raw.decode("utf-8", "ignore").rstrip()
     return text or fallback
@@ -267,6 +268,12 @@ class Outputs:
             raise RuntimeError("this Outputs transaction is already finished")
         if kind == "file" and target.name in ("", ".", ".."):
             raise InputError(f"{target}: not a usable file name")
+        for other in self._staged:
+            if same_file(other.target, target):
+                raise InputError(f"{target}: named as two outputs of one command")
+            if (other.kind == "folder" and is_within(target, other.target)) or (
+                    kind == "folder" and is_within(other.target, target)):
+                raise InputError(f"{target}: lies inside another output, {other.target}")
         parent = target.parent if str(target.parent) else Path(".")
         if not parent.is_dir():
             what = "is not a folder" if parent.exists() else "does not exist"
@@ -280,12 +287,6 @@ class Outputs:
             raise InputError(f"{target}: the output folder {where} is read-only")
         if target.is_file() and not _writable(target):
             raise InputError(f"{target}: is read-only; not replacing it")
-        for other in self._staged:
-            if same_file(other.target, target):
-                raise InputError(f"{target}: named as two outputs of one command")
-            if (other.kind == "folder" and is_within(target, other.target)) or (
-                    kind == "folder" and is_within(other.target, target)):
-                raise InputError(f"{target}: lies inside another output, {other.target}")
         self._check_not_input(target)
 
     def _check_not_input(self, final: Path) -> None:
