@@ -188,6 +188,8 @@ def test_gate_down_weights_the_outlier_onto_the_threshold():
     rb, sb, gb, db = model.gate_wheels(np.stack([y, y * 0.0]), np.stack([s, s]),
                                        np.stack([r, r]), 3, thr)
     np.testing.assert_allclose(rb[0], r2)
+    np.testing.assert_allclose(sb[0], s2)
+    np.testing.assert_allclose(db[0], d2)
     np.testing.assert_array_equal(rb[1], r)
     assert gb[0].tolist() == [False, True, False] and not gb[1].any()
 
