@@ -1,0 +1,183 @@
+"""``omnical plan``: plan the calibration motion that minimises the Cramer-Rao bound.
+
+``--reference mocap`` plans one excitation for a motion-capture volume; ``--reference fixes``
+plans open runs between floor marks, each measured by hand at its start and end (pose fixes).
+The limits come from the robot (OMR IV: its gear's input speed and its motors' continuous
+torque, through the power study) or from ``--max-wheel-speed`` and ``--max-accel``.
+
+Into PLAN_DIR (created, or merged into) go ``run_NN.waypoints.txt`` (``x y v omega`` rows for
+``omnical simulate --waypoints`` or the robot's own controller), ``run_NN.tum`` (the poses to
+follow, TUM at 100 Hz), ``plan.png`` and ``plan.json`` (the predicted standard deviation of
+every parameter): all of them or none. With ``--target-std`` (e.g. ``skew_deg=0.01,
+radius_m=2e-6``) the motion is lengthened until the bound meets the target and the time needed
+is printed. Exit 0 on success, 1 if the target needs more than ``--max-duration``, 2 on bad
+input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib._files import Outputs
+from calib.cli.common import Progress, emit_json
+from calib.errors import InputError
+from calib.robot import load_robot
+from sim.plan import (
+    DEFAULT_EXTENT_M,
+    Plan,
+    PlanNoise,
+    check_reference,
+    parse_target,
+    plan_fixes,
+    plan_for_target,
+    plan_mocap,
+    robot_limits,
+)
+from sim.plan_report import write_plan
+
+#: Default length of the mocap excitation, and the longest run of a fixes plan, s.
+DEFAULT_DURATION_S = 60.0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``plan`` subcommand to the ``omnical`` parser."""
+    p = subparsers.add_parser(
+        "plan", help="plan a calibration motion that minimises the Cramer-Rao bound",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--robot", required=True, metavar="R",
+                   help="nominal robot: YAML robot/calibration file or preset (omr4)")
+    p.add_argument("--reference", required=True, metavar="mocap|fixes",
+                   help="ground truth: mocap (every sample) or fixes (start and end of each run)")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--duration", type=float, metavar="S",
+                        help="mocap: length of the excitation; fixes: longest run (default 60)")
+    length.add_argument("--target-std", metavar="SPEC",
+                        help="lengthen the motion until the predicted std meets e.g. "
+                             "skew_deg=0.01,radius_m=2e-6 (keys skew_deg, skew_<i>_deg, "
+                             "radius_m, arm_m); prints the time needed")
+    p.add_argument("--max-wheel-speed", type=float, metavar="RADPS",
+                   help="peak wheel speed, rad/s (default: the robot's drive train)")
+    p.add_argument("--max-accel", type=float, metavar="MPS2",
+                   help="peak acceleration (centre, and L times the yaw acceleration), m/s^2 "
+                        "(default: the robot's drive train)")
+    p.add_argument("--max-extent", type=float, metavar="M",
+                   help="largest distance from the start: capture volume or floor, m "
+                        "(default 1.5 for mocap, 4 for fixes)")
+    p.add_argument("--runs", type=int, default=8, metavar="N",
+                   help="fixes: number of open runs (default 8)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of the optimiser's restarts and the exciting baseline (0)")
+    p.add_argument("--evals", type=int, default=300, metavar="N",
+                   help="bounds the optimiser may compute (default 300)")
+    p.add_argument("--max-duration", type=float, default=1800.0, metavar="S",
+                   help="with --target-std: longest total motion to plan, s (1800)")
+    p.add_argument("-o", "--output", required=True, metavar="PLAN_DIR",
+                   help="folder for the plan (created if missing)")
+    p.add_argument("--json", action="store_true", help="print the plan summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    n = p.add_argument_group("noise the bound assumes")
+    n.add_argument("--fix-sigma-mm", type=float, default=2.0,
+                   help="fixes: position noise of a fix per axis, mm (2)")
+    n.add_argument("--fix-sigma-deg", type=float, default=0.5,
+                   help="fixes: heading noise of a fix, deg (0.5)")
+    n.add_argument("--mocap-sigma-mm", type=float, default=0.5,
+                   help="mocap: position noise per axis, mm (0.5)")
+    n.add_argument("--mocap-sigma-deg", type=float, default=0.1,
+                   help="mocap: yaw noise, deg (0.1)")
+    n.add_argument("--slip", type=float, default=0.01, metavar="SIGMA",
+                   help="relative white wheel slip per 1 ms (0.01)")
+    n.add_argument("--encoder-rate", type=float, default=100.0, metavar="HZ",
+                   help="encoder rate (100)")
+    n.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ",
+                   help="mocap rate (100)")
+    p.set_defaults(func=run)
+
+
+def _positive(value: float | None, flag: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{flag} must be positive, got {value:g}")
+
+
+def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: None
+              ) -> tuple[Plan, dict[str, float] | None, float | None]:
+    """The plan ``args`` ask for, with the target and the time needed (both None without one).
+
+    Raises
+    ------
+    InputError
+        On bad arguments (exit code 2).
+    EstimateUnreliable
+        If the target needs more than ``--max-duration`` (exit code 1).
+    """
+    check_reference(args.reference)
+    for value, flag in ((args.duration, "--duration"), (args.max_extent, "--max-extent"),
+                        (args.max_duration, "--max-duration")):
+        _positive(value, flag)
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if args.evals < 1:
+        raise InputError(f"--evals must be >= 1, got {args.evals}")
+    target = parse_target(args.target_std) if args.target_std is not None else None
+    robot = load_robot(args.robot)
+    extent = args.max_extent if args.max_extent is not None else DEFAULT_EXTENT_M[args.reference]
+    limits = robot_limits(robot, args.max_wheel_speed, args.max_accel, extent)
+    noise = PlanNoise(slip_sigma=args.slip, mocap_sigma_pos_m=args.mocap_sigma_mm / 1e3,
+                      mocap_sigma_yaw_deg=args.mocap_sigma_deg,
+                      fix_sigma_pos_m=args.fix_sigma_mm / 1e3,
+                      fix_sigma_yaw_deg=args.fix_sigma_deg, encoder_rate_hz=args.encoder_rate,
+                      mocap_rate_hz=args.mocap_rate)
+    rng = np.random.default_rng(args.seed)
+    duration = args.duration if args.duration is not None else DEFAULT_DURATION_S
+    log(f"plan: {args.reference} plan for {robot.name}: wheel speed <= "
+        f"{limits.max_wheel_speed_radps:.2f} rad/s, acceleration <= "
+        f"{limits.max_accel_mps2:.3f} m/s^2, extent <= {limits.max_extent_m:g} m "
+        f"({limits.source})")
+    if args.reference == "mocap":
+        plan = plan_mocap(robot, duration, limits, noise, rng, max_evals=args.evals, log=log)
+    else:
+        plan = plan_fixes(robot, args.runs, duration, limits, noise, rng, max_evals=args.evals,
+                          log=log)
+    if target is None:
+        return plan, None, None
+    plan, needed = plan_for_target(plan, target, args.max_duration, log)
+    return plan, target, needed
+
+
+def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """The human-readable summary ``omnical plan`` prints on stdout."""
+    lines = [f"{summary['reference']} plan for {summary['robot']}: {len(summary['runs'])} "
+             f"run(s), {summary['duration_s']:.1f} s of motion"]
+    ratio = summary.get("baseline", {}).get("ratio", {})
+    base = summary.get("baseline", {}).get("name", "")
+    for key, std in summary["predicted_std"].items():
+        name = key.rsplit("_", 1)[0]
+        extra = f"  ({ratio[name]:.2f} x {base})" if name in ratio else ""
+        lines.append(f"  predicted std {key:<12} {std:.3g}{extra}")
+    if summary.get("target_std") is not None:
+        lines.append(f"time needed for the target {summary['target_std']}: "
+                     f"{summary['time_needed_s']:.0f} s")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``omnical plan`` from parsed arguments; returns the exit code."""
+    progress = Progress(args.quiet)
+    out = Path(args.output)
+    with Outputs() as outputs:
+        folder = outputs.folder(out)  # checks the output path before the planning starts
+        plan, target, needed = make_plan(args, progress.log)
+        summary = write_plan(plan, folder, target, needed)
+    summary["folder"] = str(out)
+    progress.log(f"plan: wrote {len(summary['files'])} files into {out}")
+    if args.json:
+        emit_json(summary)
+    else:
+        print("\n".join(summary_lines(summary)))
+    return 0
+

@@ -1,0 +1,1078 @@
+"""Calibration motion planning: motions that minimise the Cramer-Rao bound (``omnical plan``).
+
+Two references, two kinds of plan:
+
+- **mocap** (ground truth at every mocap stamp): one excitation. It is a waypoint list (the
+  simulator's ``x y v omega`` rows, :func:`sim.trajectories.waypoints`) built from a cyclic
+  *pattern* of segment types, each a body-frame direction of travel (at the segment's start) and
+  a turn rate in rad per metre driven. The segments bounce inside the capture volume (a disc of
+  radius ``max_extent_m`` round the start, every segment a chord of it), each at the highest speed
+  the wheel-speed limit allows over its heading sweep, with speed ramps at the acceleration limit.
+  The pattern is optimised to minimise the mean log standard deviation of the Cramer-Rao bound
+  over the calibration parameters (the log of their geometric mean, which does not depend on
+  their units).
+- **fixes** (ground truth only at the start and the end of each run, measured by hand on floor
+  marks): a set of open runs from a mark, each a straight line in some body direction,
+  optionally turning while it drives (the body sees the direction of travel sweep round: an arc
+  in the body frame), ending where its end mark can be measured. The direction and turn of every
+  run are optimised for the same criterion on the bound of start and end poses only.
+
+The bound is that of the factor graph at the nominal robot, from noise-free logs of the planned
+motion (:func:`noise_free_run`): :func:`calib.estimate.cramer_rao_bound` for mocap. For fixes,
+``cramer_rao_bound`` (like ``calibrate``) refuses runs with fewer than 20 ground-truth poses
+today, so :func:`fixes_bound` evaluates the same graph information directly on runs with two
+poses (see its docstring): the graph back end handles such runs as they are.
+
+Limits (:class:`PlanLimits`): the peak wheel speed ``max_i |w_i|`` (rad/s, nominal wheel matrix)
+and the acceleration, taken as the larger of the world linear acceleration of the centre and the
+tangential rim acceleration ``L |d omega / dt|`` of the rotation (m/s^2). For OMR IV they come from
+the drive train (:func:`robot_limits`: the gear's 8000 rpm input speed over its 14:1 ratio, and
+the acceleration the motors' continuous torque allows in the worst direction, from the power
+study :func:`sim.power.max_admissible_accel`).
+
+Every random choice takes a ``numpy.random.Generator``. Functions here are pure (no files); the
+command line is :mod:`sim.cli.plan`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import minimize
+
+from calib import kinematics
+from calib._typing import Array
+from calib.errors import EstimateUnreliable, InputError
+from calib.estimate import BACKENDS, EstimationOptions, NoiseModel, cramer_rao_bound
+from calib.estimate import graph as graph_backend
+from calib.estimate.problem import Layout, RunData
+from calib.estimate.solution import Solution
+from calib.robot import Robot
+from calib.runlog import RunLog
+from sim.dynamic import DynamicParams
+from sim.kinematic import SlipSettings
+from sim.motor import RPM
+from sim.power import max_admissible_accel
+from sim.sensors import EncoderSettings, MocapSettings, SensorSettings, simulate_run
+from sim.trajectories import Trajectory, exciting, waypoints
+
+#: Ground-truth references ``omnical plan --reference`` accepts.
+REFERENCES = ("mocap", "fixes")
+
+#: Default extent (m) of the motion round its start: a capture volume, a floor.
+DEFAULT_EXTENT_M = {"mocap": 1.5, "fixes": 4.0}
+
+#: Report units of the shared model's parameters: name -> (unit suffix, factor from rad / m).
+_UNITS = {"skew": ("deg", math.degrees(1.0)), "radius": ("m", 1.0), "arm": ("m", 1.0)}
+
+
+# --------------------------------------------------------------------------- limits
+@dataclass(frozen=True)
+class PlanLimits:
+    """What the planned motion may ask of the robot.
+
+    Attributes
+    ----------
+    max_wheel_speed_radps : float
+        Peak wheel angular rate, rad/s.
+    max_accel_mps2 : float
+        Peak acceleration, m/s^2: the larger of the centre's world linear acceleration and the
+        rim acceleration ``L |d omega/dt|`` of the rotation.
+    max_extent_m : float
+        Largest distance from the start, m (capture volume or floor).
+    source : str
+        Where the speed and acceleration limits come from, for reports.
+    """
+
+    max_wheel_speed_radps: float
+    max_accel_mps2: float
+    max_extent_m: float
+    source: str = "given"
+
+    def __post_init__(self) -> None:
+        for key in ("max_wheel_speed_radps", "max_accel_mps2", "max_extent_m"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"limit {key} must be positive and finite, got {v!r}")
+
+
+def omr4_drive_limits(robot: Robot, params: DynamicParams | None = None) -> tuple[float, float]:
+    """Wheel-speed and acceleration limits of OMR IV's drive train.
+
+    Parameters
+    ----------
+    robot : Robot
+        Geometry for the power study.
+    params : DynamicParams, optional
+        Defaults to :meth:`sim.dynamic.DynamicParams.omr4` (RE 30 motor, GP 32 C 14:1 gear).
+
+    Returns
+    -------
+    max_wheel_speed_radps : float
+        Gear max. input speed over the gear ratio (8000 rpm / 14 = 59.8 rad/s).
+    max_accel_mps2 : float
+        Largest acceleration from rest that the continuous torque and power ratings allow in
+        every direction of travel (the power study's worst direction), m/s^2.
+    """
+    params = DynamicParams.omr4() if params is None else params
+    w_max = params.gear.max_input_speed_rpm / params.gear.ratio * RPM
+    a_dir = max_admissible_accel(robot, params, 0.0, np.arange(0.0, 360.0, 5.0))
+    return float(w_max), float(np.min(a_dir))
+
+
+def robot_limits(robot: Robot, max_wheel_speed_radps: float | None = None,
+                 max_accel_mps2: float | None = None, max_extent_m: float = 1.5) -> PlanLimits:
+    """The limits for ``robot``: flags where given, else the robot's drive train.
+
+    Only OMR IV (robot name ``omr4``) has a drive-train model (:func:`omr4_drive_limits`); any
+    other robot needs both limits given.
+
+    Raises
+    ------
+    InputError
+        If a limit is not positive, or missing for a robot without a drive-train model.
+    """
+    for v, flag in ((max_wheel_speed_radps, "--max-wheel-speed"), (max_accel_mps2, "--max-accel"),
+                    (max_extent_m, "--max-extent")):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"{flag} must be positive, got {v!r}")
+    given = [v for v in (max_wheel_speed_radps, max_accel_mps2) if v is not None]
+    if len(given) == 2:
+        assert max_wheel_speed_radps is not None and max_accel_mps2 is not None
+        return PlanLimits(float(max_wheel_speed_radps), float(max_accel_mps2), max_extent_m,
+                          "given")
+    if robot.name != "omr4":
+        raise InputError(f"robot {robot.name!r} has no drive-train model: give both "
+                         "--max-wheel-speed and --max-accel")
+    w_max, a_max = omr4_drive_limits(robot)
+    src = "OMR IV drive train (gear input speed / ratio; continuous torque, power study)"
+    if given:
+        src += " and flags"
+    return PlanLimits(w_max if max_wheel_speed_radps is None else float(max_wheel_speed_radps),
+                      a_max if max_accel_mps2 is None else float(max_accel_mps2),
+                      max_extent_m, src)
+
+
+@dataclass(frozen=True)
+class MotionPeaks:
+    """Peak demands of a motion (see :class:`PlanLimits` for the definitions).
+
+    Attributes
+    ----------
+    wheel_speed_radps : float
+    accel_mps2 : float
+    linear_accel_mps2, rim_accel_mps2 : float
+        The two parts of ``accel_mps2``.
+    extent_m : float
+        Largest distance from the start, m.
+    path_length_m : float
+    """
+
+    wheel_speed_radps: float
+    accel_mps2: float
+    linear_accel_mps2: float
+    rim_accel_mps2: float
+    extent_m: float
+    path_length_m: float
+
+    def within(self, limits: PlanLimits, rtol: float = 1e-6) -> bool:
+        """Whether every peak is at or below its limit (relative tolerance ``rtol``)."""
+        k = 1.0 + rtol
+        return (self.wheel_speed_radps <= limits.max_wheel_speed_radps * k
+                and self.accel_mps2 <= limits.max_accel_mps2 * k
+                and self.extent_m <= limits.max_extent_m * k)
+
+
+def motion_peaks(trajectory: Trajectory, robot: Robot, rate_hz: float = 1000.0) -> MotionPeaks:
+    """Peak wheel speed, acceleration and extent of a motion driven exactly.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+    robot : Robot
+        Its wheel matrix turns body twists into wheel rates; its largest arm scales the rim
+        acceleration.
+    rate_hz : float
+        Sampling rate of the check, Hz (accelerations by central differences).
+
+    Returns
+    -------
+    MotionPeaks
+    """
+    t, pose = trajectory.reference_path(rate_hz)
+    tw = trajectory.twist(t)
+    w = tw @ robot.wheel_matrix().T
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    vw = np.stack([c * tw[:, 0] - s * tw[:, 1], s * tw[:, 0] + c * tw[:, 1]], axis=1)
+    acc = np.gradient(vw, t, axis=0)
+    alpha = np.gradient(tw[:, 2], t)
+    lin = float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
+    rim = float(np.max(robot.arm) * np.max(np.abs(alpha)))
+    return MotionPeaks(float(np.max(np.abs(w))), max(lin, rim), lin, rim,
+                       float(np.max(np.hypot(pose[:, 0], pose[:, 1]))),
+                       float(np.sum(np.hypot(*np.diff(pose[:, :2], axis=0).T))))
+
+
+def limits_of(trajectory: Trajectory, robot: Robot) -> PlanLimits:
+    """The peaks of a motion as limits: to plan within what another motion asks of the robot."""
+    pk = motion_peaks(trajectory, robot)
+    return PlanLimits(pk.wheel_speed_radps, pk.accel_mps2, pk.extent_m,
+                      f"peaks of the {trajectory.name} motion")
+
+
+# --------------------------------------------------------------------------- noise
+@dataclass(frozen=True)
+class PlanNoise:
+    """The scenario the bound is computed for (standard deviations).
+
+    Attributes
+    ----------
+    slip_sigma : float
+        Relative white wheel slip per 1 ms (the estimator's noise model).
+    mocap_sigma_pos_m, mocap_sigma_yaw_deg : float
+        Mocap noise per sample (reference ``mocap``).
+    fix_sigma_pos_m, fix_sigma_yaw_deg : float
+        Noise of a hand-measured pose fix (reference ``fixes``).
+    encoder_rate_hz, mocap_rate_hz : float
+        Sample rates of the logs.
+    """
+
+    slip_sigma: float = 0.01
+    mocap_sigma_pos_m: float = 0.5e-3
+    mocap_sigma_yaw_deg: float = 0.1
+    fix_sigma_pos_m: float = 2e-3
+    fix_sigma_yaw_deg: float = 0.5
+    encoder_rate_hz: float = 100.0
+    mocap_rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        for key in ("mocap_sigma_pos_m", "mocap_sigma_yaw_deg", "fix_sigma_pos_m",
+                    "fix_sigma_yaw_deg", "encoder_rate_hz", "mocap_rate_hz"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"{key} must be positive and finite, got {v!r}")
+        if not (math.isfinite(self.slip_sigma) and self.slip_sigma >= 0):
+            raise InputError(f"slip_sigma must be >= 0, got {self.slip_sigma!r}")
+
+    def options(self, reference: str) -> EstimationOptions:
+        """Estimation options of the shared model for ``reference``.
+
+        The estimator has one ground-truth noise for all poses, so for fixes its mocap fields
+        carry the fix noise.
+        """
+        check_reference(reference)
+        if reference == "mocap":
+            nm = NoiseModel(self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg, self.slip_sigma)
+        else:
+            nm = NoiseModel(self.fix_sigma_pos_m, self.fix_sigma_yaw_deg, self.slip_sigma)
+        return EstimationOptions(model="shared", noise=nm)
+
+    def sensors(self, reference: str, noisy: bool) -> SensorSettings:
+        """Simulator sensor settings (noise-free for the bound, else at this noise)."""
+        check_reference(reference)
+        pos, yaw = ((self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg) if reference == "mocap"
+                    else (self.fix_sigma_pos_m, self.fix_sigma_yaw_deg))
+        if not noisy:
+            pos, yaw = 0.0, 0.0
+        return SensorSettings(encoder=EncoderSettings(rate_hz=self.encoder_rate_hz),
+                              mocap=MocapSettings(rate_hz=self.mocap_rate_hz, sigma_pos_m=pos,
+                                                  sigma_yaw_deg=yaw))
+
+
+def check_reference(reference: str) -> None:
+    """Raise :class:`InputError` unless ``reference`` is one of :data:`REFERENCES`."""
+    if reference not in REFERENCES:
+        raise InputError(f"unknown reference {reference!r}: expected one of "
+                         f"{', '.join(REFERENCES)}")
+
+
+# --------------------------------------------------------------------------- segments
+def _profile_time(length: Array, speed: Array, accel: float) -> Array:
+    """Duration (s) of a trapezoidal (or triangular) segment from rest to rest."""
+    peak = np.minimum(speed, np.sqrt(length * accel))
+    return 2.0 * peak / accel + (length - peak**2 / accel) / peak
+
+
+def _length_for_time(t: float, speed: float, accel: float) -> float:
+    """Longest segment (m) that :func:`_profile_time` drives in ``t`` seconds."""
+    if t <= 2.0 * speed / accel:
+        return accel * (t / 2.0) ** 2
+    return speed * (t - speed / accel)
+
+
+def segment_speed(robot: Robot, body_dir_rad: float, turn_per_m: float, length_m: float,
+                  max_wheel_speed_radps: float) -> float:
+    """Highest cruise speed (m/s) of a segment whose peak wheel rate stays within the limit.
+
+    During the segment the body sees the world direction of travel turn from ``body_dir_rad``
+    by ``-turn_per_m * length_m``. Wheel ``i`` turns at ``v (A_i cos(a - phi_i) + s_i k)`` for
+    the body direction ``a`` (``A_i, phi_i`` from the first two columns of the wheel matrix,
+    ``s_i`` its third): the peak over the sweep is at its ends or where ``a = phi_i`` or
+    ``phi_i + pi`` inside it, so it is exact.
+    """
+    w = robot.wheel_matrix()
+    sweep = -turn_per_m * length_m
+    lo, hi = sorted((body_dir_rad, body_dir_rad + sweep))
+    amp = np.hypot(w[:, 0], w[:, 1])
+    phase = np.arctan2(w[:, 1], w[:, 0])
+    cands = [np.array([lo, hi])]
+    for extra in (0.0, np.pi):
+        c = phase + extra
+        first = c + 2 * np.pi * np.ceil((lo - c) / (2 * np.pi))  # first copy at or above lo
+        for m in range(math.ceil((hi - lo) / (2 * np.pi)) + 1):
+            cands.append(first + 2 * np.pi * m)
+    a = np.concatenate(cands)
+    a = a[(a >= lo - 1e-12) & (a <= hi + 1e-12)]
+    rate = np.abs(amp[None, :] * np.cos(a[:, None] - phase[None, :]) + w[None, :, 2] * turn_per_m)
+    return max_wheel_speed_radps / float(np.max(rate))
+
+
+def max_turn_per_m(robot: Robot) -> float:
+    """Largest turn rate per metre (rad/m) whose rim acceleration stays within the linear one."""
+    return 1.0 / float(np.max(robot.arm))
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of a plan.
+
+    Attributes
+    ----------
+    name : str
+    waypoints : ndarray, shape (K, 4)
+        Rows ``[x, y, v, omega]`` (m, m, m/s, rad/s) in the frame of the start pose.
+    accel_mps2 : float
+        Speed-ramp acceleration the waypoints are driven with, m/s^2.
+    trajectory : Trajectory
+        ``waypoints(waypoints, accel_mps2)``.
+    duration_s : float
+        Length of the run (the trajectory, then standing still to this time), s.
+    """
+
+    name: str
+    waypoints: Array
+    accel_mps2: float
+    trajectory: Trajectory = field(repr=False)
+    duration_s: float
+
+    @classmethod
+    def make(cls, name: str, rows: ArrayLike, accel_mps2: float,
+             duration_s: float | None = None) -> PlannedRun:
+        """Build a run from waypoint rows (duration: the trajectory's, or longer if given)."""
+        wp = np.asarray(rows, dtype=float)
+        traj = waypoints(wp, accel_mps2, name=name)
+        d = traj.duration_s if duration_s is None else max(float(duration_s), traj.duration_s)
+        return cls(name, wp, float(accel_mps2), traj, d)
+
+    def reference(self, rate_hz: float = 100.0) -> tuple[Array, Array]:
+        """The body poses the robot should follow, sampled at ``rate_hz`` (from 1 kHz arcs).
+
+        Returns
+        -------
+        t : ndarray, shape (M,)
+            ``k / rate_hz`` up to the run's duration, s.
+        pose : ndarray, shape (M, 3)
+            ``(x, y, theta)`` in m, m, rad, heading unwrapped.
+        """
+        tf, pf = self.trajectory.reference_path(1000.0)
+        t = np.arange(math.floor(self.duration_s * rate_hz + 1e-9) + 1) / rate_hz
+        pose = np.stack([np.interp(t, tf, pf[:, j]) for j in range(3)], axis=1)
+        return t, pose
+
+
+def pattern_waypoints(robot: Robot, pattern: ArrayLike, duration_s: float,
+                      limits: PlanLimits, rotation_rad: float = 0.0) -> tuple[Array, float]:
+    """Waypoints that repeat a pattern of chords of the extent disc for a duration.
+
+    The robot drives from the start (the disc's centre) to a first vertex on the disc's edge at
+    angle ``rotation_rad``, then from vertex to vertex: segment ``j`` uses pattern row
+    ``[step_rad, turn_rad] = pattern[j mod S]``, moving on by ``step_rad`` round the edge (a chord
+    of length ``2 R sin(step_rad / 2)``) while turning by ``turn_rad`` (clipped to
+    :func:`max_turn_per_m` per metre), at the fastest speed the wheel-speed limit allows over
+    the segment's heading sweep. Its direction in the body frame follows from the chord and the
+    heading. The inscribed triangle (three steps of 120 deg) drives across each wheel of a
+    120-deg robot when ``rotation_rad`` is 0; whole turns keep that. The last segment is
+    shortened to end at ``duration_s``.
+
+    Parameters
+    ----------
+    robot : Robot
+    pattern : array_like, shape (S, 2)
+        Rows ``[step_rad, turn_rad]``.
+    duration_s : float
+        Length of the motion, s.
+    limits : PlanLimits
+        ``max_extent_m`` is the disc's radius (the vertices sit at 98 % of it).
+    rotation_rad : float
+        Angle of the first vertex, rad (world frame of the start).
+
+    Returns
+    -------
+    rows : ndarray, shape (K, 4)
+        Waypoints ``[x, y, v, omega]``, the first the start ``[0, 0, 0, 0]``.
+    accel_mps2 : float
+        The speed-ramp acceleration (the acceleration limit).
+    """
+    pat = np.asarray(pattern, dtype=float)
+    if pat.ndim != 2 or pat.shape[1] != 2 or pat.shape[0] < 1 or not np.all(np.isfinite(pat)):
+        raise InputError(f"a pattern must have shape (S, 2) of finite numbers, got {pat.shape}")
+    d = _positive_duration(duration_s)
+    accel = limits.max_accel_mps2
+    radius = 0.98 * limits.max_extent_m
+    k_max = max_turn_per_m(robot)
+    pos, heading, t, angle = np.zeros(2), 0.0, 0.0, float(rotation_rad)
+    rows = [[0.0, 0.0, 0.0, 0.0]]
+    for j in range(100_000):
+        if t >= d - 1e-6:
+            break
+        if j == 0:
+            turn = 0.0
+        else:
+            step, turn = pat[(j - 1) % pat.shape[0]]
+            angle += float(step)
+        target = radius * np.array([math.cos(angle), math.sin(angle)])
+        delta = target - pos
+        length = float(np.hypot(delta[0], delta[1]))
+        if length < 0.02 * radius:
+            continue  # a step of (nearly) a whole turn: no chord
+        k = float(np.clip(turn / length, -k_max, k_max))
+        body_dir = math.atan2(delta[1], delta[0]) - heading
+        v = segment_speed(robot, body_dir, k, length, limits.max_wheel_speed_radps)
+        seg_t = float(_profile_time(np.array(length), np.array(v), accel))
+        if t + seg_t > d:
+            short = _length_for_time(d - t, v, accel)
+            if short < 1e-3:
+                break
+            target = pos + delta * (short / length)
+            length, seg_t = short, d - t
+        rows.append([float(target[0]), float(target[1]), v, v * k])
+        pos, heading, t = target, heading + k * length, t + seg_t
+    if len(rows) < 2:
+        raise InputError("the extent and duration leave no room for a motion")
+    return np.array(rows), accel
+
+
+def line_waypoints(robot: Robot, body_dir_rad: float, turn_frac: float, limits: PlanLimits,
+                   max_run_s: float) -> tuple[Array, float]:
+    """One open run from a mark: a straight line turning while it drives.
+
+    Parameters
+    ----------
+    robot : Robot
+    body_dir_rad : float
+        Direction of travel in the body frame at the start (= world frame of the mark), rad.
+    turn_frac : float
+        Turn rate as a fraction of :func:`max_turn_per_m` (sign: CCW positive).
+    limits : PlanLimits
+        The line is ``max_extent_m`` long, or shorter to last at most ``max_run_s``.
+    max_run_s : float
+        Longest run, s.
+
+    Returns
+    -------
+    rows : ndarray, shape (2, 4)
+    accel_mps2 : float
+    """
+    k = float(np.clip(turn_frac, -1.0, 1.0)) * max_turn_per_m(robot)
+    length = limits.max_extent_m
+    v = segment_speed(robot, body_dir_rad, k, length, limits.max_wheel_speed_radps)
+    accel = limits.max_accel_mps2
+    if float(_profile_time(np.array(length), np.array(v), accel)) > max_run_s:
+        length = _length_for_time(max_run_s, v, accel)
+    end = length * np.array([math.cos(body_dir_rad), math.sin(body_dir_rad)])
+    return np.array([[0.0, 0.0, 0.0, 0.0], [end[0], end[1], v, v * k]]), accel
+
+
+# --------------------------------------------------------------------------- bounds
+def noise_free_run(robot: Robot, run: PlannedRun, noise: PlanNoise, reference: str,
+                   step_hz: float = 1000.0) -> tuple[RunLog, Array]:
+    """The log a plan's run gives without noise (the bound's linearisation point).
+
+    Parameters
+    ----------
+    robot : Robot
+        Both the nominal and the true robot.
+    run : PlannedRun
+    noise : PlanNoise
+        Rates of the sensors.
+    reference : {"mocap", "fixes"}
+        ``fixes`` keeps only the first and the last ground-truth pose.
+    step_hz : float
+        Integration rate of the simulator.
+
+    Returns
+    -------
+    log : RunLog
+    true_poses : ndarray, shape (M, 3)
+        True base poses at the ground-truth stamps.
+    """
+    res = simulate_run(robot, robot, run.trajectory, run.duration_s, np.random.default_rng(0),
+                       noise.sensors(reference, noisy=False), SlipSettings(), step_hz=step_hz,
+                       name=run.name)
+    log, poses = res.log, res.truth_pose
+    if reference == "fixes":
+        log, poses = ends_only(log), poses[[0, -1]]
+    return log, poses
+
+
+def ends_only(log: RunLog) -> RunLog:
+    """The run with only its first and last ground-truth pose (start and end fixes)."""
+    if log.gt_t.size < 2:
+        raise InputError(f"run {log.name!r} needs at least two ground-truth poses")
+    idx = [0, log.gt_t.size - 1]
+    return replace(log, gt_t=log.gt_t[idx], gt_pose=log.gt_pose[idx])
+
+
+def fix_run_data(log: RunLog, robot: Robot) -> RunData:
+    """A run with start and end fixes prepared for the graph, as ``RunData.from_log`` would.
+
+    ``RunData.from_log`` refuses runs with fewer than 20 ground-truth samples
+    (``calib.estimate.problem.MIN_SAMPLES``); everything else it does is repeated here.
+    """
+    keep = (log.gt_t >= log.enc_t[0]) & (log.gt_t <= log.enc_t[-1])
+    if keep.sum() < 2:
+        raise InputError(f"run {log.name!r}: fewer than two ground-truth poses inside the "
+                         "encoder span")
+    pose = log.gt_pose[keep].copy()
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    phi = kinematics.ticks_to_angles(log.ticks, robot.ticks_per_rev, robot.encoder_sign)
+    return RunData(log.name, log.gt_t[keep], pose, log.enc_t, phi, robot.ticks_per_rev)
+
+
+#: Length unit of the fixes problems handed to the graph back end, in m (see :func:`_to_mm`).
+_MM = 1e-3
+
+
+def _to_mm(robot: Robot, logs: Sequence[RunLog], poses: Sequence[Array] | None,
+           options: EstimationOptions) -> tuple[Robot, list[RunLog], list[Array] | None,
+                                                EstimationOptions, Array]:
+    """The same fixes problem with every length in millimetres.
+
+    The kinematics are unchanged by a change of length unit (wheel angles and ticks are
+    dimensionless, slip is relative). In metres, a run whose ground truth is two poses has one
+    odometry factor spanning the whole run, and its whitened Jacobian columns for the radius and
+    the arm reach ~1e5 against ~1e3 for the skews; GTSAM's elimination in the graph back end
+    (``calib.estimate.graph._calibration_covariance``) then reports the well-posed system as
+    indeterminate on some runs (``EstimateUnreliable: the factor graph is singular``). In
+    millimetres the columns are of one size and it does not.
+
+    Returns
+    -------
+    robot, logs, poses, options
+        The problem in millimetres.
+    to_si : ndarray, shape (P,)
+        Per-parameter factor from the millimetre problem back to rad and m.
+    """
+    k = 1.0 / _MM
+    model = kinematics.ParamModel.named(options.model, robot.n_wheels)
+    is_len = np.array([not n.startswith("skew") for n in model.names])
+    p_mm = robot.params(model) * np.where(is_len, k, 1.0)
+    robot_mm = robot.with_params(model, p_mm)
+    xy = np.array([k, k, 1.0])
+    logs_mm = [replace(lg, gt_pose=lg.gt_pose * xy) for lg in logs]
+    poses_mm = None if poses is None else [np.asarray(tp, dtype=float) * xy for tp in poses]
+    noise = replace(options.noise, sigma_pos_m=options.noise.sigma_pos_m * k)
+    return robot_mm, logs_mm, poses_mm, replace(options, noise=noise), \
+        np.where(is_len, _MM, 1.0)
+
+
+def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions,
+                true_poses: Sequence[Array]) -> tuple[Array, tuple[str, ...]]:
+    """Cramer-Rao bound of a calibration on runs with start and end fixes only.
+
+    The same graph information as :func:`calib.estimate.cramer_rao_bound` (poses marginalised,
+    evaluated at the truth), built from :func:`fix_run_data` because ``cramer_rao_bound``'s run
+    preparation needs 20 ground-truth poses per run. With two poses per run the graph has one
+    odometry factor over the whole run (its noise propagated over every encoder increment) and
+    two pose priors at the fix noise (``options.noise``'s mocap fields). Evaluated in
+    millimetres (:func:`_to_mm`).
+
+    Returns
+    -------
+    covariance : ndarray, shape (P, P)
+        Skews in rad, lengths in m.
+    names : tuple of str
+    """
+    robot_mm, logs_mm, poses_mm, opt_mm, to_si = _to_mm(truth, logs, true_poses, options)
+    assert poses_mm is not None
+    runs = [replace(fix_run_data(lg, robot_mm), gt_pose=tp)
+            for lg, tp in zip(logs_mm, poses_mm, strict=True)]
+    layout = Layout(kinematics.ParamModel.named(opt_mm.model, truth.n_wheels),
+                    opt_mm.marker_offset, 0)
+    p = np.zeros(layout.size)
+    p[: layout.n_model] = robot_mm.params(layout.model)
+    cov = graph_backend.marginal_covariance(runs, layout, p, robot_mm.beta, opt_mm)
+    return cov * np.outer(to_si, to_si), layout.names
+
+
+def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions,
+              log: Callable[[str], None] = lambda m: None) -> Solution:
+    """Calibrate on runs with start and end fixes only, with the graph back end.
+
+    What :func:`calib.estimate.calibrate` would do for such runs, were it to accept them: the
+    runs prepared by :func:`fix_run_data` (``calibrate`` refuses fewer than 20 poses per run),
+    the graph back end started at the nominal robot (the linear initialiser fits windows of
+    ``options.window_s`` along the ground truth, which two poses per run do not have), and no
+    excitation check (``calibrate``'s measures rotation and travel on the ground-truth poses,
+    which for two poses is only the net turn and distance). Solved in millimetres
+    (:func:`_to_mm`); the solution is returned in rad and m.
+
+    Parameters
+    ----------
+    logs : sequence of RunLog
+        Runs whose ground truth is their start and end pose (more poses are used as given).
+    nominal : Robot
+    options : EstimationOptions
+        The fix noise in the mocap fields of ``options.noise``.
+    log : callable
+
+    Returns
+    -------
+    Solution
+        The graph back end's result (full vector, covariance and information in rad and m).
+    """
+    robot_mm, logs_mm, _, opt_mm, to_si = _to_mm(nominal, logs, None, options)
+    runs = [fix_run_data(lg, robot_mm) for lg in logs_mm]
+    layout = Layout(kinematics.ParamModel.named(opt_mm.model, nominal.n_wheels),
+                    opt_mm.marker_offset, 0)
+    p0 = np.zeros(layout.size)
+    p0[: layout.n_model] = robot_mm.params(layout.model)
+    sol = BACKENDS["graph"](runs, layout, p0, robot_mm.beta, opt_mm, log)
+    extra = dict(sol.extra)
+    if "poses" in extra:
+        extra["poses"] = [np.asarray(x) * np.array([_MM, _MM, 1.0]) for x in extra["poses"]]
+    return replace(sol, p=sol.p * to_si, covariance=sol.covariance * np.outer(to_si, to_si),
+                   information=sol.information / np.outer(to_si, to_si), extra=extra)
+
+
+def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,
+               step_hz: float = 200.0) -> tuple[Array, tuple[str, ...]]:
+    """Cramer-Rao bound (covariance, rad and m) of a plan's runs at the nominal robot.
+
+    ``step_hz`` is the simulator's integration rate for the noise-free logs; without slip the
+    motion is exact arcs of a smooth command, and 200 Hz gives the bound of 1 kHz to 1e-6.
+    """
+    pairs = [noise_free_run(robot, r, noise, reference, step_hz) for r in runs]
+    logs, poses = [p[0] for p in pairs], [p[1] for p in pairs]
+    options = noise.options(reference)
+    if reference == "mocap":
+        return cramer_rao_bound(logs, robot, options, poses)
+    return fixes_bound(logs, robot, options, poses)
+
+
+def report_std(cov: Array, names: Sequence[str]) -> dict[str, float]:
+    """Standard deviations in report units: ``skew_1_deg``, ..., ``radius_m``, ``arm_m``."""
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    out: dict[str, float] = {}
+    for name, s in zip(names, std, strict=True):
+        base = name.split("_")[0]
+        unit, factor = _UNITS.get(base, ("", 1.0))
+        out[f"{name}_{unit}" if unit else name] = float(s * factor)
+    return out
+
+
+# --------------------------------------------------------------------------- the plan
+@dataclass(frozen=True)
+class Plan:
+    """A planned calibration motion and what it promises.
+
+    Attributes
+    ----------
+    reference : {"mocap", "fixes"}
+    robot : Robot
+        The nominal robot it was planned for.
+    runs : tuple of PlannedRun
+    limits : PlanLimits
+    noise : PlanNoise
+    covariance : ndarray, shape (P, P)
+        Cramer-Rao bound at the nominal robot (rad, m).
+    names : tuple of str
+    pattern : ndarray
+        The optimised parameters (mocap: pattern rows ``[body_dir_rad, turn_frac]``; fixes: one
+        such row per run).
+    baseline : dict
+        Name and bound of the comparison motion (mocap: ``exciting`` at the same duration;
+        fixes: lines only), or empty.
+    evaluations : int
+        Bounds computed by the optimiser.
+    """
+
+    reference: str
+    robot: Robot
+    runs: tuple[PlannedRun, ...]
+    limits: PlanLimits
+    noise: PlanNoise
+    covariance: Array
+    names: tuple[str, ...]
+    pattern: Array
+    baseline: Mapping[str, Any] = field(default_factory=dict)
+    evaluations: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        """Total length of the runs, s."""
+        return float(sum(r.duration_s for r in self.runs))
+
+    @property
+    def std(self) -> Array:
+        """Predicted standard deviations (rad, m), shape (P,)."""
+        return np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
+
+    def std_report(self) -> dict[str, float]:
+        """Predicted standard deviations in report units (:func:`report_std`)."""
+        return report_std(self.covariance, self.names)
+
+    def ratio_to_baseline(self) -> dict[str, float]:
+        """Predicted std over the baseline's, per parameter (empty without a baseline)."""
+        if "std" not in self.baseline:
+            return {}
+        base = np.asarray(self.baseline["std"], dtype=float)
+        return dict(zip(self.names, map(float, self.std / base), strict=True))
+
+
+def objective(cov: Array) -> float:
+    """Mean log standard deviation: log of the geometric mean of the parameter std."""
+    d = np.diag(cov)
+    if not np.all(np.isfinite(d)) or np.any(d <= 0):
+        return float("inf")
+    return float(0.5 * np.mean(np.log(d)))
+
+
+#: Starting patterns of the mocap search, in whole turns per chord of the inscribed triangle.
+_MOCAP_STARTS = ((2, 0, 0, 0), (2, 0, 0, -2, 0, 0), (2, 0, 0, 0, -2, 0, 0, 0))
+
+
+def _mocap_start(robot: Robot, turns: Sequence[float]) -> Array:
+    """Search vector ``[rotation, step_1, turns_1, ...]`` of a triangle pattern with turns."""
+    rows = [[2.0 * math.pi / 3.0, float(m)] for m in turns]
+    return np.concatenate([[float(robot.beta[0])], np.ravel(rows)])
+
+
+def _mocap_pattern(x: Array) -> tuple[float, Array]:
+    """Rotation and pattern rows ``[step_rad, turn_rad]`` of a search vector (turns in turns)."""
+    rows = x[1:].reshape(-1, 2) * np.array([1.0, 2.0 * math.pi])
+    return float(x[0]), rows
+
+
+def _fixes_initial(n_runs: int) -> Array:
+    """A start for the fixes runs: lines in directions spread over a half turn, half turning."""
+    rows = []
+    for i in range(n_runs):
+        turning = i % 2 == 1
+        rows.append([math.pi * i / n_runs, (0.8 if (i // 2) % 2 == 0 else -0.8) if turning
+                     else 0.0])
+    return np.array(rows)
+
+
+def _optimise(fun: Callable[[Array], float], x0: Array, rng: np.random.Generator,
+              max_evals: int, restarts: int) -> tuple[Array, float, int]:
+    """Nelder-Mead from ``x0`` and from ``restarts`` random perturbations of the best point."""
+    best_x, best_f = x0.copy(), fun(x0)
+    evals = 1
+    budget = max(max_evals - 1, 0)
+    starts = [x0] + [None] * restarts
+    for k, start in enumerate(starts):
+        if budget <= 0:
+            break
+        if start is None:
+            start = best_x + rng.normal(0.0, 0.3, size=best_x.shape)
+        n_left = len(starts) - k
+        share = max(budget // n_left, 2 * x0.size + 2)
+        res = minimize(fun, start, method="Nelder-Mead",
+                       options={"maxfev": share, "xatol": 1e-3, "fatol": 1e-4,
+                                "initial_simplex": _simplex(start, 0.25)})
+        budget -= int(res.nfev)
+        evals += int(res.nfev)
+        if res.fun < best_f:
+            best_x, best_f = np.asarray(res.x, dtype=float), float(res.fun)
+    return best_x, best_f, evals
+
+
+def _simplex(x0: Array, step: float) -> Array:
+    n = x0.size
+    sim = np.tile(x0, (n + 1, 1))
+    for i in range(n):
+        sim[i + 1, i] += step
+    return sim
+
+
+def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
+               noise: PlanNoise | None = None, rng: np.random.Generator | None = None, *,
+               max_evals: int = 300, restarts: int = 1,
+               search_duration_s: float | None = None, baseline: bool = True,
+               log: Callable[[str], None] = lambda m: None) -> Plan:
+    """Plan one mocap excitation of ``duration_s`` that minimises the bound within the limits.
+
+    The search vector is the pattern of :func:`pattern_waypoints` (its rotation, then a step
+    round the disc and a turn per chord). The search starts from the best of a few triangle
+    patterns (straight chords across each wheel, and chords that turn twice round while they
+    drive) and runs Nelder-Mead on :func:`objective`.
+
+    Parameters
+    ----------
+    robot : Robot
+        Nominal robot.
+    duration_s : float
+        Length of the run, s.
+    limits : PlanLimits
+    noise : PlanNoise, optional
+    rng : numpy.random.Generator, optional
+        Restarts of the optimiser and the baseline's ``exciting`` draw (default seed 0).
+    max_evals : int
+        Bounds the optimiser may compute.
+    restarts : int
+        Random restarts after the first Nelder-Mead run.
+    search_duration_s : float, optional
+        Duration the pattern is optimised at (default ``min(duration_s, 60)``); the bound of a
+        repeated pattern scales about as ``1 / duration`` (:func:`target_factor`).
+    baseline : bool
+        Also bound ``exciting`` (drawn from ``rng``) at the same duration, for
+        :meth:`Plan.ratio_to_baseline`.
+    log : callable
+        Receives progress lines.
+
+    Returns
+    -------
+    Plan
+    """
+    noise = noise or PlanNoise()
+    rng = rng or np.random.default_rng(0)
+    d = _positive_duration(duration_s)
+    d_search = min(d, 60.0) if search_duration_s is None else _positive_duration(
+        search_duration_s)
+
+    def runs_for(x: Array, dur: float) -> tuple[PlannedRun, ...]:
+        rot, rows = _mocap_pattern(x)
+        wp, acc = pattern_waypoints(robot, rows, dur, limits, rot)
+        return (PlannedRun.make("run_01", wp, acc, dur),)
+
+    def fun(x: Array) -> float:
+        try:
+            cov, _ = plan_bound(robot, runs_for(x, d_search), noise, "mocap")
+        except (InputError, EstimateUnreliable, RuntimeError):
+            return float("inf")
+        return objective(cov)
+
+    starts = [_mocap_start(robot, m) for m in _MOCAP_STARTS]
+    scores = [fun(x) for x in starts]
+    x0 = starts[int(np.argmin(scores))]
+    log(f"plan: optimising a {(x0.size - 1) // 2}-chord pattern at {d_search:g} s "
+        f"(up to {max_evals} bounds)")
+    x, _, evals = _optimise(fun, x0, rng, max(max_evals - len(starts), 0), restarts)
+    runs = runs_for(x, d)
+    cov, names = plan_bound(robot, runs, noise, "mocap")
+    base: dict[str, Any] = {}
+    if baseline:
+        base = baseline_bound(robot, exciting(rng, d), d, noise)
+    return Plan("mocap", robot, runs, limits, noise, cov, names, x, base,
+                evals + len(starts))
+
+
+def baseline_bound(robot: Robot, trajectory: Trajectory, duration_s: float,
+                   noise: PlanNoise) -> dict[str, Any]:
+    """Bound and peak demands of a comparison motion (mocap reference)."""
+    run = PlannedRun(trajectory.name, np.zeros((0, 4)), 0.0, trajectory, duration_s)
+    cov, _ = plan_bound(robot, [run], noise, "mocap")
+    pk = motion_peaks(trajectory, robot)
+    return {"name": trajectory.name, "std": np.sqrt(np.diag(cov)).tolist(),
+            "peaks": {k: float(v) for k, v in vars(pk).items()}}
+
+
+def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
+               noise: PlanNoise | None = None, rng: np.random.Generator | None = None, *,
+               max_evals: int = 300, restarts: int = 1,
+               log: Callable[[str], None] = lambda m: None) -> Plan:
+    """Plan ``n_runs`` open runs between pose fixes that minimise the bound within the limits.
+
+    Parameters
+    ----------
+    robot : Robot
+    n_runs : int
+        Number of runs (each needs a start and an end mark).
+    max_run_s : float
+        Longest run, s.
+    limits : PlanLimits
+        ``max_extent_m`` is the longest distance from a run's start to its end mark.
+    noise : PlanNoise, optional
+    rng : numpy.random.Generator, optional
+    max_evals, restarts : int
+        Optimiser budget (see :func:`plan_mocap`).
+    log : callable
+
+    Returns
+    -------
+    Plan
+        Its baseline is the same number of lines without turning (directions spread evenly).
+    """
+    noise = noise or PlanNoise()
+    rng = rng or np.random.default_rng(0)
+    if int(n_runs) != n_runs or n_runs < 2:
+        raise InputError(f"the number of runs must be an integer >= 2, got {n_runs!r}")
+    run_s = _positive_duration(max_run_s)
+
+    def runs_for(x: Array) -> tuple[PlannedRun, ...]:
+        out = []
+        for i, (direction, frac) in enumerate(x.reshape(-1, 2)):
+            rows, acc = line_waypoints(robot, float(direction), float(frac), limits, run_s)
+            out.append(PlannedRun.make(f"run_{i + 1:02d}", rows, acc))
+        return tuple(out)
+
+    def fun(x: Array) -> float:
+        try:
+            cov, _ = plan_bound(robot, runs_for(x), noise, "fixes")
+        except (InputError, EstimateUnreliable, RuntimeError):
+            return float("inf")
+        return objective(cov)
+
+    x0 = _fixes_initial(int(n_runs)).ravel()
+    log(f"plan: optimising {n_runs} open runs (up to {max_evals} bounds)")
+    x, _, evals = _optimise(fun, x0, rng, max_evals, restarts)
+    runs = runs_for(x)
+    cov, names = plan_bound(robot, runs, noise, "fixes")
+    return Plan("fixes", robot, runs, limits, noise, cov, names, x.reshape(-1, 2), {}, evals)
+
+
+def replan_duration(plan: Plan, duration_s: float) -> Plan:
+    """A mocap plan's pattern driven for another duration, with its bound recomputed."""
+    if plan.reference != "mocap":
+        raise InputError("only a mocap plan has a duration to change; repeat the runs of a "
+                         "fixes plan (repeat_runs)")
+    d = _positive_duration(duration_s)
+    rot, rows = _mocap_pattern(plan.pattern)
+    wp, acc = pattern_waypoints(plan.robot, rows, d, plan.limits, rot)
+    runs = (PlannedRun.make("run_01", wp, acc, d),)
+    cov, names = plan_bound(plan.robot, runs, plan.noise, "mocap")
+    return replace(plan, runs=runs, covariance=cov, names=names)
+
+
+def repeat_runs(plan: Plan, times: int) -> Plan:
+    """A fixes plan with its set of runs driven ``times`` times, with its bound recomputed."""
+    if int(times) != times or times < 1:
+        raise InputError(f"times must be a positive integer, got {times!r}")
+    base = plan.runs
+    runs = tuple(PlannedRun.make(f"run_{k + 1:02d}", r.waypoints, r.accel_mps2, r.duration_s)
+                 for k, r in enumerate(list(base) * int(times)))
+    cov, names = plan_bound(plan.robot, runs, plan.noise, plan.reference)
+    return replace(plan, runs=runs, covariance=cov, names=names)
+
+
+def plan_for_target(plan: Plan, target: Mapping[str, float], max_duration_s: float = 1800.0,
+                    log: Callable[[str], None] = lambda m: None) -> tuple[Plan, float]:
+    """Lengthen a plan until its bound meets a target standard deviation.
+
+    The bound of a repeated motion scales about as ``1 / duration`` (exactly so for repeated
+    independent fixes runs; for the mocap pattern the variance halves to within about 20 % per
+    doubling, the rest from where the last segment is cut): the duration is scaled by
+    :func:`target_factor`, the bound recomputed there, and the scaling repeated (at most four
+    times) until the target is met.
+
+    Parameters
+    ----------
+    plan : Plan
+    target : mapping
+        From :func:`parse_target`.
+    max_duration_s : float
+        Longest total motion to plan, s.
+    log : callable
+
+    Returns
+    -------
+    plan : Plan
+        The plan meeting the target (``plan`` itself if it already does).
+    time_s : float
+        Its total motion time, s.
+
+    Raises
+    ------
+    EstimateUnreliable
+        If the target needs more than ``max_duration_s`` (exit code 1), naming the time it
+        would need.
+    """
+    current = plan
+    for _ in range(5):
+        factor = target_factor(current.std_report(), target)
+        if factor <= 1.0:
+            return current, current.duration_s
+        need = current.duration_s * factor
+        if need > max_duration_s:
+            raise EstimateUnreliable(
+                f"the target needs about {need:.0f} s of this motion (the bound scales as "
+                f"1 / duration), more than the {max_duration_s:g} s allowed: relax the target "
+                "or allow a longer plan")
+        if current.reference == "mocap":
+            current = replan_duration(current, math.ceil(need * 1.02))
+        else:
+            times = math.ceil(factor * len(current.runs) / len(plan.runs) - 1e-9)
+            current = repeat_runs(plan, max(times, 2))
+        log(f"plan: {current.duration_s:.0f} s of motion for the target")
+    if target_factor(current.std_report(), target) > 1.0:
+        raise EstimateUnreliable("the bound did not reach the target when the plan was "
+                                 "lengthened; relax the target")
+    return current, current.duration_s
+
+
+def _positive_duration(value: float) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"duration must be positive and finite, got {value!r} s")
+    return v
+
+
+# --------------------------------------------------------------------------- targets
+_TARGET_KEYS = ("skew_deg", "radius_m", "arm_m")
+
+
+def parse_target(spec: str) -> dict[str, float]:
+    """Parse a target spec such as ``skew_deg=0.01,radius_m=2e-6``.
+
+    Keys: ``skew_deg`` (every skew), ``radius_m``, ``arm_m``, or a single parameter in report
+    units (``skew_2_deg``). Values are positive standard deviations.
+
+    Raises
+    ------
+    InputError
+        On a malformed item, an unknown key or a value that is not positive.
+    """
+    out: dict[str, float] = {}
+    items = [s for s in re.split(r"[,\s]+", spec.strip()) if s]
+    if not items:
+        raise InputError("--target-std needs at least one KEY=VALUE item, e.g. skew_deg=0.01")
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise InputError(f"--target-std item {item!r} is not KEY=VALUE")
+        if key not in _TARGET_KEYS and not re.fullmatch(r"skew_\d+_deg", key):
+            raise InputError(f"--target-std key {key!r}: expected one of "
+                             f"{', '.join(_TARGET_KEYS)} or skew_<i>_deg")
+        try:
+            v = float(val)
+        except ValueError:
+            raise InputError(f"--target-std {key}: {val!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"--target-std {key} must be positive, got {val}")
+        out[key] = v
+    return out
+
+
+def target_factor(std_report: Mapping[str, float], target: Mapping[str, float]) -> float:
+    """How many times longer the motion must last to meet the target (bound ~ 1 / duration).
+
+    Returns ``max_k (std_k / target_k)^2`` over the parameters the target names.
+    """
+    factor = 0.0
+    for key, want in target.items():
+        if key == "skew_deg":
+            have = [v for k, v in std_report.items() if re.fullmatch(r"skew_\d+_deg", k)]
+        else:
+            have = [std_report[key]] if key in std_report else []
+        if not have:
+            raise InputError(f"--target-std {key}: the plan has no such parameter "
+                             f"(it has {', '.join(std_report)})")
+        factor = max(factor, max(have) ** 2 / want**2)
+    return factor
