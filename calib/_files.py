@@ -246,6 +246,19 @@ class Outputs:
         """
         return self._declare(Path(target), "folder")
 
+    def check(self, target: PathLike, kind: str = "file") -> None:
+        """Run the checks of :meth:`file` (``kind="file"``) or :meth:`folder` without staging
+        anything: a command's early test of a path it will declare later.
+
+        Raises
+        ------
+        InputError
+            As :meth:`file` and :meth:`folder`.
+        """
+        if kind not in ("file", "folder"):
+            raise ValueError(f"kind must be 'file' or 'folder', got {kind!r}")
+        self._check_target(Path(target), kind)
+
     def _declare(self, target: Path, kind: str) -> Path:
         self._check_target(target, kind)
         # An existing output folder is staged inside itself (same file system, even for a mount
@@ -292,8 +305,8 @@ class Outputs:
     def _check_not_input(self, final: Path) -> None:
         for p in self._protect_files:
             if same_file(final, p):
-                raise InputError(f"{final}: is an input of this command; refusing to write "
-                                 "over it")
+                raise InputError(f"{final}: is an input of this command; refusing to "
+                                 "overwrite it")
         for f in self._protect_folders:
             if is_within(final, f):
                 where = "is" if same_file(final, f) else "is inside"

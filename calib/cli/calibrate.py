@@ -1,4 +1,8 @@
-"""``omnical calibrate LOG...``: fit skews, radius and arm with their uncertainty."""
+"""``omnical calibrate LOG...``: fit skews, radius and arm with their uncertainty.
+
+The calibration file (``-o``) and the report folder (``--report``) are checked before the logs
+are read and written together at the end: both or neither, never over an input.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +13,10 @@ from calib.cli.common import (
     Progress,
     add_estimation_arguments,
     add_log_arguments,
-    check_output_folder,
+    command_inputs,
     emit_json,
     estimation_options,
+    guarded_outputs,
     load_logs,
 )
 from calib.errors import EstimateUnreliable
@@ -36,19 +41,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical calibrate``."""
     options = estimation_options(args)
-    out = check_output_folder(args.output)
     progress = Progress(quiet=args.quiet)
-    robot, runs = load_logs(args)
-    progress.log(f"calibrate: read {len(runs)} runs")
-    result = calibrate(runs, robot, options, args.estimator, progress.log)
-    if not result.reliable:
-        raise EstimateUnreliable("the logs cannot determine the calibration: "
-                                 + "; ".join(result.messages))
-    result.calibration.write(out)
-    progress.log(f"calibrate: wrote {out}")
+    inputs = command_inputs(args.logs, (args.robot, args.ground_truth))
+    with guarded_outputs(inputs) as out:
+        cal_path = out.file(args.output)
+        report = out.folder(args.report) if args.report else None
+        robot, runs = load_logs(args)
+        progress.log(f"calibrate: read {len(runs)} runs")
+        result = calibrate(runs, robot, options, args.estimator, progress.log)
+        if not result.reliable:
+            raise EstimateUnreliable("the logs cannot determine the calibration: "
+                                     + "; ".join(result.messages))
+        result.calibration.write(cal_path)
+        if report is not None:
+            written = write_report(report, runs, robot, result.calibration.robot,
+                                   result.calibration.to_dict(), result.identifiability.table())
+    progress.log(f"calibrate: wrote {args.output}")
     if args.report:
-        written = write_report(args.report, runs, robot, result.calibration.robot,
-                               result.calibration.to_dict(), result.identifiability.table())
         progress.log(f"calibrate: report in {args.report} ({len(written)} files)")
     if args.json:
         emit_json(result.calibration.to_dict())

@@ -9,28 +9,86 @@ Every subcommand module imports its shared pieces from here and never from anoth
   or of an OptiOdom session's metadata, and the runs of the logs;
 - :func:`add_estimation_arguments` and :func:`estimation_options`: the parameter model, back
   end, noise model and robust loss of the estimators;
-- :func:`check_output_folder`, :func:`emit_json` and :class:`Progress`.
+- the option types :func:`positive_int`, :func:`nonnegative_int`, :func:`positive_float`,
+  :func:`nonnegative_float` and :func:`finite_float` (each for one flag): a bad value is bad
+  input (exit 2, one line naming the flag) before any work;
+- :func:`command_inputs`, :func:`check_outputs` and :func:`guarded_outputs`: what a command
+  reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
+  none and never over an input; :func:`check_memory` for commands whose size the user sets;
+- :func:`emit_json` and :class:`Progress`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from calib._files import Outputs
 from calib._json import to_json_types
 from calib._typing import ESTIMATOR_NAMES, LOSS_NAMES, MODEL_NAMES, PathLike
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.io import detect_format, read_logs, read_optiodom_robot
+from calib.io.detect import log_footprint
 from calib.robot import Robot, load_robot
 from calib.runlog import RunLog
 
 #: Help of the LOG arguments of the commands that read logs.
 LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run file "
              "(OptiOdom logs take their robot from the metadata without --robot)")
+
+
+# ---------------------------------------------------------------------- option types
+def _option_type(flag: str, kind: type, ok: Callable[[Any], bool], rule: str
+                 ) -> Callable[[str], Any]:
+    """An argparse ``type`` for ``flag``: ``kind(text)`` that passes ``ok``, else InputError.
+
+    The error is ours, not argparse's: it leaves ``parse_args`` and :func:`calib.cli.main.main`
+    prints it as one line with exit code 2, like every other bad input.
+    """
+
+    def convert(text: str) -> Any:
+        try:
+            value = kind(text)
+        except (TypeError, ValueError):
+            value = None
+        if value is None or (kind is float and not math.isfinite(value)) or not ok(value):
+            raise InputError(f"{flag} must be {rule}, got {text!r}")
+        return value
+
+    convert.__name__ = f"{kind.__name__}_for_{flag.lstrip('-').replace('-', '_')}"
+    return convert
+
+
+def positive_int(flag: str) -> Callable[[str], int]:
+    """An argparse ``type`` for ``flag``: an integer >= 1 (else InputError naming the flag)."""
+    return _option_type(flag, int, lambda v: v >= 1, "a positive integer")
+
+
+def nonnegative_int(flag: str) -> Callable[[str], int]:
+    """An argparse ``type`` for ``flag``: an integer >= 0."""
+    return _option_type(flag, int, lambda v: v >= 0, "an integer >= 0")
+
+
+def finite_float(flag: str) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``: a finite number (no NaN, no infinity)."""
+    return _option_type(flag, float, lambda v: True, "a finite number")
+
+
+def positive_float(flag: str) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``: a finite number > 0."""
+    return _option_type(flag, float, lambda v: v > 0, "positive (a finite number > 0)")
+
+
+def nonnegative_float(flag: str) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``: a finite number >= 0."""
+    return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0")
 
 
 # ---------------------------------------------------------------------- logs and robots
@@ -102,22 +160,25 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                    help="graph (GTSAM factor graph, default), lsq (scipy least squares, same "
                         "objective) or windowed (mocap windows of --window-s, robust on real "
                         "robots)")
-    p.add_argument("--window-s", type=float, default=opts.window_s,
+    p.add_argument("--window-s", type=positive_float("--window-s"), default=opts.window_s,
                    help="window length of the windowed estimator (s), default %(default)g")
     p.add_argument("--marker-offset", action="store_true",
                    help="also estimate the mocap marker position in the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
-    p.add_argument("--mocap-sigma-mm", type=float, default=noise.sigma_pos_m * 1e3,
+    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm"),
+                   default=noise.sigma_pos_m * 1e3,
                    help="mocap position noise std (mm), default %(default)g")
-    p.add_argument("--mocap-sigma-deg", type=float, default=noise.sigma_yaw_deg,
+    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg"),
+                   default=noise.sigma_yaw_deg,
                    help="mocap yaw noise std (deg), default %(default)g")
-    p.add_argument("--slip", type=float, default=noise.slip_sigma,
+    p.add_argument("--slip", type=positive_float("--slip"), default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
     p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,
                    help="robust loss: cauchy (Huber first, then Cauchy; default) or huber")
-    p.add_argument("--max-iterations", type=int, default=opts.solver.max_iterations,
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations"),
+                   default=opts.solver.max_iterations,
                    help="iteration limit of the optimiser (default %(default)d)")
 
 
@@ -143,19 +204,117 @@ def estimation_options(args: argparse.Namespace) -> EstimationOptions:
 
 
 # ---------------------------------------------------------------------- output
-def check_output_folder(path: PathLike) -> Path:
-    """``path`` as a Path, after checking that the folder it goes into exists.
+def command_inputs(logs: Iterable[PathLike] = (), files: Iterable[PathLike | None] = ()
+                   ) -> tuple[list[Path], list[Path]]:
+    """Every file and log folder a command reads: what its outputs must never land on.
+
+    Parameters
+    ----------
+    logs : iterable of path-like
+        Log paths (:func:`calib.io.detect.log_footprint` adds the files read beside them).
+    files : iterable of path-like or None
+        Other inputs (robot or calibration file, ground truth, waypoints); None, a preset name
+        and anything else that does not exist are skipped.
+
+    Returns
+    -------
+    files, folders : list of Path
+    """
+    out_files: list[Path] = []
+    folders: list[Path] = []
+    for log in logs:
+        f, d = log_footprint(log)
+        out_files += f
+        folders += d
+    out_files += [Path(f) for f in files if f is not None and Path(f).exists()]
+    return out_files, folders
+
+
+def guarded_outputs(inputs: tuple[Sequence[PathLike], Sequence[PathLike]]) -> Outputs:
+    """The output transaction of a command that reads ``inputs`` (:func:`command_inputs`).
+
+    Use it as ``with guarded_outputs(inputs) as out:``, declare every output first
+    (``out.file(path)``, ``out.folder(path)``: each is checked before the work starts), write to
+    the staged paths they return; leaving the block renames them all into place, an exception
+    or Ctrl-C leaves everything as it was.
+    """
+    files, folders = inputs
+    return Outputs(protect_files=files, protect_folders=folders)
+
+
+def check_outputs(inputs: tuple[Sequence[PathLike], Sequence[PathLike]],
+                  outputs: Iterable[tuple[PathLike, str]]) -> None:
+    """Check output paths against a command's inputs before any work, staging nothing.
+
+    Parameters
+    ----------
+    inputs : (files, folders)
+        :func:`command_inputs`.
+    outputs : iterable of (path-like, kind)
+        Each output and ``"file"`` or ``"folder"``.
 
     Raises
     ------
     InputError
-        If the parent folder of ``path`` does not exist.
+        If an output is an input or inside an input log folder, or its folder is missing or
+        read-only, or it is a folder where a file is expected (or the other way round).
     """
-    out = Path(path)
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"{out}: the output folder {parent} does not exist")
-    return out
+    guard = guarded_outputs(inputs)
+    for path, kind in outputs:
+        guard.check(path, kind)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory this process may still allocate, if the system says.
+
+    The smaller of ``MemAvailable`` (``/proc/meminfo``, else ``os.sysconf`` free pages) and the
+    room left under a cgroup v2 memory limit.
+    """
+    avail: int | None = None
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = int(Path("/sys/fs/cgroup/memory.current").read_text().strip())
+        if limit != "max":
+            room = max(int(limit) - used, 0)
+            avail = room if avail is None else min(avail, room)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _bytes(n: float) -> str:
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n / 1024:.3g} KiB"
+
+
+def check_memory(needed_bytes: float, what: str) -> None:
+    """Refuse work that will not fit in memory, before it starts.
+
+    Raises
+    ------
+    InputError
+        If ``needed_bytes`` exceeds the memory available (:func:`available_memory`), naming
+        both sizes.
+    """
+    avail = available_memory()
+    if avail is not None and needed_bytes > avail:
+        raise InputError(f"{what} needs about {_bytes(needed_bytes)} of memory, more than the "
+                         f"{_bytes(avail)} available")
 
 
 def emit_json(obj: Any) -> None:

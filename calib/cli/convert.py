@@ -8,9 +8,13 @@ run of IN gets its own output (multi-run MCAP files are not written):
 - CSV, ``-o DIR``: one run fills ``DIR`` (``encoders.csv``, ``groundtruth.tum``, ...); N runs go
   to ``DIR/<run>/`` each.
 
+Run names come from the log (its ``omnical`` record, the OptiOdom run id): they are data, so
+each becomes one safe path component (:func:`calib._files.safe_component`) under the output.
+
 The robot gives MCAP joint positions their tick resolution (and the topics); it defaults to the
-one an OptiOdom session's metadata implies. Every input is read and checked before anything is
-written, and each output file is written whole or not at all.
+one an OptiOdom session's metadata implies. The output path is checked against the input before
+the input is read (no output may be an input or lie inside the input's log folder), every input
+is read and checked before anything is written, and the outputs are written all or none.
 """
 
 from __future__ import annotations
@@ -20,7 +24,17 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from calib.cli.common import Progress, add_read_options, emit_json, log_read_options, robot_for_log
+from calib._files import safe_component
+from calib.cli.common import (
+    Progress,
+    add_read_options,
+    check_outputs,
+    command_inputs,
+    emit_json,
+    guarded_outputs,
+    log_read_options,
+    robot_for_log,
+)
 from calib.errors import InputError
 from calib.io import read_logs, write_log
 
@@ -53,17 +67,19 @@ def output_paths(out: str | os.PathLike[str], run_names: Sequence[str], fmt: str
     out : path-like
         The ``-o`` argument; a trailing separator marks a folder.
     run_names : sequence of str
+        As read from the log; each is made one safe path component.
     fmt : {"mcap", "csv"}
 
     Returns
     -------
     list of Path
-        One per run, distinct.
+        One per run, distinct, each inside ``out`` (or beside it for ``OUT_<run>.mcap``).
     """
     text = os.fspath(out)
     p = Path(text)
     as_dir = text.endswith(("/", os.sep)) or p.is_dir()
     n = len(run_names)
+    run_names = [safe_component(name) for name in run_names]
     if fmt == "mcap":
         if as_dir:
             paths = [p / f"{name}.mcap" for name in run_names]
@@ -87,16 +103,15 @@ def output_paths(out: str | os.PathLike[str], run_names: Sequence[str], fmt: str
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical convert``."""
     progress = Progress(quiet=args.quiet)
+    fmt = args.format or ("mcap" if args.output.endswith(".mcap") else "csv")
+    inputs = command_inputs([args.input], (args.robot, args.ground_truth))
+    as_dir = args.output.endswith(("/", os.sep)) or Path(args.output).is_dir()
+    check_outputs(inputs, [(args.output, "folder" if fmt == "csv" or as_dir else "file")])
     robot = robot_for_log(args, args.input)
     if robot is not None and not args.robot:
         progress.log(f"robot from the OptiOdom metadata: {robot.ticks_per_rev:g} ticks/rev")
     runs = read_logs([args.input], robot, **log_read_options(args))
-    fmt = args.format or ("mcap" if args.output.endswith(".mcap") else "csv")
     targets = output_paths(args.output, [r.name for r in runs], fmt)
-    source = Path(args.input).resolve()
-    for target in targets:
-        if target.resolve() == source:
-            raise InputError(f"{target}: the output would overwrite the input")
     if fmt == "mcap" and robot is None:
         unknown = [r.name for r in runs if r.ticks_per_rev is None]
         if unknown:
@@ -105,14 +120,25 @@ def run(args: argparse.Namespace) -> int:
                 "not carry; pass --robot"
             )
     written = []
-    for i, (r, target) in enumerate(zip(runs, targets, strict=True), start=1):
-        if fmt == "mcap" or len(targets) > 1:
-            target.parent.mkdir(parents=True, exist_ok=True)
-        files = write_log(target, r, robot, fmt)
-        written.append({"run": r.name, "format": fmt, "path": str(target),
-                        "files": [str(f) for f in files], "encoder_samples": int(r.enc_t.size),
-                        "ground_truth_samples": int(r.gt_t.size)})
-        progress.log(f"wrote {target} ({i}/{len(runs)})")
+    with guarded_outputs(inputs) as out:
+        # Runs that go into the folder -o names (DIR/<run>.mcap, DIR/<run>/) stage that folder
+        # once; a single run or OUT_<run>.mcap files are staged one by one.
+        root = Path(args.output)
+        in_root = (fmt == "mcap" and as_dir) or (fmt == "csv" and len(targets) > 1)
+        staged_root = out.folder(root) if in_root else None
+        for r, target in zip(runs, targets, strict=True):
+            if staged_root is not None:
+                staged = staged_root / target.relative_to(root)
+            else:
+                staged = out.folder(target) if fmt == "csv" else out.file(target)
+            files = write_log(staged, r, robot, fmt)
+            written.append({"run": r.name, "format": fmt, "path": str(target),
+                            "files": [str(target / f.relative_to(staged)) if fmt == "csv"
+                                      else str(target) for f in files],
+                            "encoder_samples": int(r.enc_t.size),
+                            "ground_truth_samples": int(r.gt_t.size)})
+    for i, item in enumerate(written, start=1):
+        progress.log(f"wrote {item['path']} ({i}/{len(runs)})")
     if args.json:
         emit_json({"input": args.input, "outputs": written})
     return 0

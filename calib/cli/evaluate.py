@@ -1,12 +1,24 @@
-"""``omnical evaluate LOG... --robot CALIB.yaml``: dead-reckoning errors, beside a baseline."""
+"""``omnical evaluate LOG... --robot CALIB.yaml``: dead-reckoning errors, beside a baseline.
+
+With ``--tum DIR`` the ground truth and the dead-reckoned trajectories of every run are written
+as ``DIR/<run>_<label>.tum``, all or none; a run name from the log is made one safe path
+component first.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from calib.cli.common import add_log_arguments, emit_json, load_logs
+from calib._files import safe_component
+from calib.cli.common import (
+    add_log_arguments,
+    command_inputs,
+    emit_json,
+    guarded_outputs,
+    load_logs,
+    positive_int,
+)
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import write_tum
@@ -23,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_log_arguments(p)
     p.add_argument("--baseline", metavar="NOMINAL.yaml",
                    help="a second robot file to compare with (e.g. the nominal one)")
-    p.add_argument("--rpe-delta", type=int, default=1, help="RPE frame distance (default 1)")
+    p.add_argument("--rpe-delta", type=positive_int("--rpe-delta"), default=1,
+                   help="RPE frame distance (default 1)")
     p.add_argument("--tum", metavar="DIR",
                    help="write ground truth and dead-reckoned trajectories as TUM files")
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
@@ -34,26 +47,29 @@ def run(args: argparse.Namespace) -> int:
     """Run ``omnical evaluate``."""
     if not args.robot:
         raise InputError("--robot is required: the calibration (or robot) file to evaluate")
-    if args.rpe_delta < 1:
-        raise InputError("--rpe-delta must be at least 1")
-    robot, runs = load_logs(args)
-    robots = {"calibrated": robot}
-    if args.baseline:
-        robots["baseline"] = load_robot(args.baseline)
-    tracks = {label: [dead_reckon_run(r, rob) for r in runs] for label, rob in robots.items()}
-    report: dict = {}
-    for label, tr in tracks.items():
-        errs = [track_errors(r.name, *x, rpe_delta=args.rpe_delta)
-                for r, x in zip(runs, tr, strict=True)]
-        report[label] = {"summary": summarise(errs), "runs": [e.as_dict() for e in errs]}
-    if args.tum:
-        folder = Path(args.tum)
-        folder.mkdir(parents=True, exist_ok=True)
-        for k, r in enumerate(runs):
-            for label, tr in tracks.items():
-                t, est, truth = tr[k]
-                write_tum(folder / f"{r.name}_{label}.tum", t, est)
-            write_tum(folder / f"{r.name}_ground_truth.tum", t, truth)
+    inputs = command_inputs(args.logs, (args.robot, args.baseline, args.ground_truth))
+    with guarded_outputs(inputs) as outputs:
+        folder = outputs.folder(args.tum) if args.tum else None
+        robot, runs = load_logs(args)
+        robots = {"calibrated": robot}
+        if args.baseline:
+            robots["baseline"] = load_robot(args.baseline)
+        tracks = {label: [dead_reckon_run(r, rob) for r in runs] for label, rob in robots.items()}
+        report: dict = {}
+        for label, tr in tracks.items():
+            errs = [track_errors(r.name, *x, rpe_delta=args.rpe_delta)
+                    for r, x in zip(runs, tr, strict=True)]
+            report[label] = {"summary": summarise(errs), "runs": [e.as_dict() for e in errs]}
+        if folder is not None:
+            names = [safe_component(r.name) for r in runs]
+            if len(set(names)) != len(names):
+                raise InputError(f"runs with the same name {names} would overwrite each "
+                                 "other's TUM files")
+            for k, name in enumerate(names):
+                for label, tr in tracks.items():
+                    t, est, truth = tr[k]
+                    write_tum(folder / f"{name}_{label}.tum", t, est)
+                write_tum(folder / f"{name}_ground_truth.tum", t, truth)
     if args.json:
         emit_json(report)
         return 0

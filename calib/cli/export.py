@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,8 +20,13 @@ import yaml
 
 from calib import __version__
 from calib._files import atomic_write
-from calib.cli.common import emit_json
-from calib.errors import InputError, RobotFileError
+from calib.cli.common import (
+    command_inputs,
+    emit_json,
+    finite_float,
+    guarded_outputs,
+    positive_float,
+)
 from calib.export import (
     CONTROLLER_TYPE,
     DEFAULT_CONTROLLER_NAME,
@@ -51,46 +55,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "motion)")
     p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
                    help=f"the controller's node name (default {DEFAULT_CONTROLLER_NAME})")
-    p.add_argument("--rate-hz", type=float, default=100.0,
+    p.add_argument("--rate-hz", type=positive_float("--rate-hz"), default=100.0,
                    help="the controller manager's update rate (Hz), default 100")
-    p.add_argument("--horizon-s", type=float, default=10.0,
+    p.add_argument("--horizon-s", type=positive_float("--horizon-s"), default=10.0,
                    help="horizon of the pose covariance (s), default 10")
-    p.add_argument("--reference-speed", type=float, default=0.5, metavar="M_S",
+    p.add_argument("--reference-speed", type=finite_float("--reference-speed"), default=0.5,
+                   metavar="M_S",
                    help="speed of the reference motion without --logs (m/s), default 0.5")
-    p.add_argument("--reference-yaw-rate", type=float, default=1.0, metavar="RAD_S",
+    p.add_argument("--reference-yaw-rate", type=finite_float("--reference-yaw-rate"), default=1.0,
+                   metavar="RAD_S",
                    help="yaw rate of the reference motion without --logs (rad/s), default 1")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.set_defaults(func=run)
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    if a.exists() and b.exists():
-        return os.path.samefile(a, b)
-    return a.resolve() == b.resolve()
-
-
-def noise_slip(path: str | os.PathLike[str]) -> float | None:
-    """The calibration file's ``noise.slip`` (relative slip std per 1 ms), if it has one.
-
-    Raises
-    ------
-    RobotFileError
-        If ``noise`` or ``noise.slip`` is present but malformed.
-    """
-    data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    noise = data.get("noise") if isinstance(data, dict) else None
-    if noise is None:
-        return None
-    if not isinstance(noise, dict):
-        raise RobotFileError(f"{path}: field 'noise' must be a mapping")
-    slip = noise.get("slip")
-    if slip is None:
-        return None
-    if isinstance(slip, bool) or not isinstance(slip, (int, float)) or not (
-            math.isfinite(slip) and slip >= 0):
-        raise RobotFileError(f"{path}: field 'noise.slip' must be a non-negative number, "
-                             f"got {slip!r}")
-    return float(slip)
 
 
 def _header(fit: ControllerFit, source: str, robot_name: str, controller: str) -> str:
@@ -152,21 +128,21 @@ def run(args: argparse.Namespace) -> int:
     """Run ``omnical export``."""
     src = Path(args.calibration)
     out = Path(args.output)
-    if str(out.parent) and not out.parent.is_dir():
-        raise InputError(f"{out}: the output folder does not exist")
-    for other in [src, *map(Path, args.logs or ())]:
-        if _same_file(out, other):
-            raise InputError(f"{out}: refusing to overwrite an input file")
-    calibration = Calibration.from_yaml(src)
-    check_exportable(calibration, args.to)
-    options = ExportOptions(
-        controller_name=args.controller_name, rate_hz=args.rate_hz, horizon_s=args.horizon_s,
-        slip=noise_slip(src), reference_speed_m_s=args.reference_speed,
-        reference_yaw_rate_rad_s=args.reference_yaw_rate)
-    runs = read_logs(args.logs, calibration.robot) if args.logs else []
-    fit = export(calibration, args.to, runs, options)
-    params = fit.params.ros_parameters(options.controller_name)
-    _write(out, _header(fit, str(src), calibration.robot.name, options.controller_name), params)
+    with guarded_outputs(command_inputs(args.logs or (), (src,))) as outputs:
+        staged = outputs.file(out)
+        calibration = Calibration.from_yaml(src)
+        check_exportable(calibration, args.to)
+        options = ExportOptions(
+            controller_name=args.controller_name, rate_hz=args.rate_hz,
+            horizon_s=args.horizon_s,
+            slip=calibration.noise.slip if calibration.noise is not None else None,
+            reference_speed_m_s=args.reference_speed,
+            reference_yaw_rate_rad_s=args.reference_yaw_rate)
+        runs = read_logs(args.logs, calibration.robot) if args.logs else []
+        fit = export(calibration, args.to, runs, options)
+        params = fit.params.ros_parameters(options.controller_name)
+        _write(staged, _header(fit, str(src), calibration.robot.name, options.controller_name),
+               params)
     if args.json:
         doc: dict[str, Any] = {"output": str(out), **fit.as_dict(options.controller_name)}
         emit_json(doc)

@@ -1,22 +1,32 @@
 """Entry point of ``omnical``: builds the parser from the subcommand modules and maps errors.
 
-Exit codes (CONVENTIONS section 4): 0 success, 1 the estimate is unreliable, 2 bad input. Errors
-are one line on stderr (``omnical: error: ...``), never a traceback; set ``OMNICAL_DEBUG=1`` to
-see the traceback of an unexpected internal error.
+Exit codes (CONVENTIONS section 4): 0 success, 1 the estimate is unreliable, 2 bad input, 130
+interrupted (Ctrl-C), 70 an internal error. Errors are one line on stderr
+(``omnical: error: ...``), never a traceback; set ``OMNICAL_DEBUG=1`` to see the traceback of
+an unexpected internal error.
 
 Subcommands register themselves through ``register(subparsers)`` functions: those of ``calib``
 are listed here, others (the simulator's ``simulate`` and ``power``) come through the
 ``omnical.commands`` entry-point group, so ``calib`` never imports ``sim``.
+
+Interrupts: :func:`main` catches ``KeyboardInterrupt`` around everything it does, including the
+imports of the subcommand modules and the plug-in loading (which take most of the first
+second), and answers ``omnical: interrupted`` with exit code 130. That is why this module
+imports only light modules at its top and :mod:`importlib.metadata` inside
+:func:`build_parser`. An interrupt that lands before :func:`main` runs, in the Python
+interpreter's own start-up (its ``site`` import), is a fatal error of the interpreter that no
+program can catch.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
-from importlib.metadata import entry_points
 
 from calib import __version__
 from calib.errors import OmnicalError
@@ -24,17 +34,23 @@ from calib.errors import OmnicalError
 #: calib's own subcommand modules, each with ``register(subparsers)``.
 _CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate", "export")
 
+#: Longest error message printed (characters); longer ones are cut.
+MAX_MESSAGE = 1000
+
 
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line and exit code 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+        sys.stderr.write(_one_line(f"{self.prog}: error: {message} (see --help)") + "\n")
         raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The full ``omnical`` parser with every available subcommand."""
+    # Imported here, inside main()'s interrupt handling: it costs a good part of the start-up.
+    from importlib.metadata import entry_points
+
     parser = _Parser(prog="omnical", description="Odometry calibration for omni-wheel robots.")
     parser.add_argument("--version", action="version", version=f"omnical {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -53,40 +69,75 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         try:
             register: Callable[[argparse._SubParsersAction], None] = ep.load()
-        except (ImportError, AttributeError):
-            continue  # a plug-in that is not installed (or not built yet) adds nothing
+        except ModuleNotFoundError as exc:
+            # A plug-in whose package is not installed adds nothing; an import error inside
+            # an installed plug-in is a bug and surfaces as one.
+            if exc.name is None or not ep.module.startswith(exc.name):
+                raise
+            continue
         register(sub)
         registered.add(ep.name)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``omnical`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return 2
+    """Run ``omnical`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    Usage errors, ``--help`` and ``--version`` raise :class:`SystemExit` (with code 2 or 0),
+    as :mod:`argparse` does; everything else returns its code, an interrupt 130.
+    """
     try:
-        code = args.func(args)
-        return int(code or 0)
+        return _main(argv)
+    except KeyboardInterrupt:
+        return _interrupted()
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help(sys.stderr)
+            return 2
+        return int(args.func(args) or 0)
     except OmnicalError as exc:
-        sys.stderr.write(f"omnical: error: {exc}\n")
+        _error(str(exc))
         return exc.exit_code
     except OSError as exc:
-        name = f" {exc.filename}" if getattr(exc, "filename", None) else ""
-        sys.stderr.write(f"omnical: error:{name} {exc.strerror or exc}\n")
+        name = f" {exc.filename}:" if getattr(exc, "filename", None) else ""
+        _error(f"{name} {exc.strerror or exc}".strip())
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("omnical: interrupted\n")
-        return 130
+    except MemoryError:
+        _error("not enough memory for this input (try a shorter log or a smaller setting)")
+        return 2
     except Exception as exc:  # an internal bug: one line unless debugging is asked for
         if os.environ.get("OMNICAL_DEBUG"):
             raise
-        sys.stderr.write(
-            f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 for details)\n"
-        )
+        sys.stderr.write(_one_line(
+            f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 for "
+            "details)") + "\n")
         return 70
+
+
+def _one_line(text: str) -> str:
+    """``text`` on one line, at most :data:`MAX_MESSAGE` characters."""
+    flat = " ".join(text.split())
+    return flat if len(flat) <= MAX_MESSAGE else flat[: MAX_MESSAGE - 3] + "..."
+
+
+def _error(message: str) -> None:
+    sys.stderr.write(_one_line(f"omnical: error: {message}") + "\n")
+
+
+def _interrupted() -> int:
+    """Report an interrupt; a second Ctrl-C while doing so is ignored."""
+    previous = None
+    with contextlib.suppress(ValueError):  # signal.signal only works in the main thread
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stderr.write("omnical: interrupted\n")
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
+    return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

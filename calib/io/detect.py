@@ -14,11 +14,11 @@ from pathlib import Path
 
 from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
-from calib.io.csv_io import ENCODERS
+from calib.io.csv_io import ENCODERS, IMU, RECORD
 from calib.io.mcap_io import MCAP_MAGIC
 from calib.io.optiodom import METADATA_FILE, RUN_FILE
 
-__all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "detect_format"]
+__all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "detect_format", "log_footprint"]
 
 #: Formats :func:`detect_format` tells apart.
 FORMATS = ("mcap", "rosbag2", "optiodom", "csv")
@@ -90,3 +90,36 @@ def detect_format(path: PathLike) -> str:
         f"{p}: unknown log format: expected .mcap, .db3, a rosbag2 folder, an OptiOdom session "
         "folder or run file, or a CSV folder with encoders.csv"
     )
+
+
+def log_footprint(path: PathLike) -> tuple[list[Path], list[Path]]:
+    """The files a reader of ``path`` reads, and the log folders they belong to.
+
+    A command must never write over these (:class:`calib._files.Outputs` protects them): a log
+    folder (rosbag2 bag, OptiOdom session, CSV run folder with ``encoders.csv``) is protected
+    whole, since a new file in it can change what it reads as; a bare CSV encoders file brings
+    the TUM, ``imu.csv`` and ``omnical.json`` beside it; an OptiOdom run file its session
+    folder; an MCAP or ``.db3`` file inside a bag the bag folder.
+
+    Parameters
+    ----------
+    path : path-like
+        A log as :func:`detect_format` takes it; a path that does not exist gives nothing.
+
+    Returns
+    -------
+    files : list of Path
+    folders : list of Path
+    """
+    p = Path(path)
+    if not p.exists():
+        return [], []
+    if p.is_dir():
+        return [], [p]
+    folder = p.parent if str(p.parent) else Path(".")
+    if (folder / ROSBAG2_METADATA).is_file() or RUN_FILE.match(p.name) or p.name == ENCODERS:
+        return [p], [folder]
+    if p.suffix.lower() == ".csv":
+        beside = [folder / f"{p.stem}.tum", *folder.glob("*.tum"), folder / IMU, folder / RECORD]
+        return [p, *(f for f in beside if f.is_file())], []
+    return [p], []

@@ -10,6 +10,8 @@ acceleration and direction of travel (:mod:`sim.power`) and writes into DIR:
 - ``power_grid.csv``: one row per grid point with the worst wheel's figures, the ratio to each
   limit and whether the point is admissible.
 
+DIR is created, or merged into; both files are written or neither.
+
 It prints whether the design targets are feasible and in which directions, with the worst-case
 motor torque, speed and power at the design point and the margin to each limit (``--json``: the
 same as JSON). Files are written whole or not at all. Exit 0 whatever the verdict; 2 on bad
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from calib._typing import Array
-from calib.cli.common import emit_json
+from calib.cli.common import command_inputs, emit_json, finite_float, guarded_outputs
 from calib.errors import InputError
 from calib.robot import load_robot
 from sim.dynamic import DynamicParams
@@ -44,20 +46,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="folder for power.png and power_grid.csv (created if missing)")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p.add_argument("--speed-max", type=float, default=3.0, metavar="MPS",
+    p.add_argument("--speed-max", type=finite_float("--speed-max"), default=3.0, metavar="MPS",
                    help="largest speed of the grid, m/s (default 3)")
-    p.add_argument("--accel-max", type=float, default=3.0, metavar="MPS2",
+    p.add_argument("--accel-max", type=finite_float("--accel-max"), default=3.0, metavar="MPS2",
                    help="largest acceleration of the grid, m/s^2 (default 3)")
-    p.add_argument("--speed-step", type=float, default=0.1, metavar="MPS",
+    p.add_argument("--speed-step", type=finite_float("--speed-step"), default=0.1, metavar="MPS",
                    help="speed step, m/s (default 0.1)")
-    p.add_argument("--accel-step", type=float, default=0.1, metavar="MPS2",
+    p.add_argument("--accel-step", type=finite_float("--accel-step"), default=0.1, metavar="MPS2",
                    help="acceleration step, m/s^2 (default 0.1)")
-    p.add_argument("--direction-step", type=float, default=5.0, metavar="DEG",
-                   help="direction step, deg (default 5)")
-    p.add_argument("--target-speed", type=float, default=TARGET_SPEED_MPS, metavar="MPS",
-                   help="design speed, m/s (default 10 km/h = 2.78 m/s)")
-    p.add_argument("--target-accel", type=float, default=TARGET_ACCEL_MPS2, metavar="MPS2",
-                   help="design acceleration, m/s^2 (default 2)")
+    p.add_argument("--direction-step", type=finite_float("--direction-step"), default=5.0,
+                   metavar="DEG", help="direction step, deg (default 5)")
+    p.add_argument("--target-speed", type=finite_float("--target-speed"), default=TARGET_SPEED_MPS,
+                   metavar="MPS", help="design speed, m/s (default 10 km/h = 2.78 m/s)")
+    p.add_argument("--target-accel", type=finite_float("--target-accel"), default=TARGET_ACCEL_MPS2,
+                   metavar="MPS2", help="design acceleration, m/s^2 (default 2)")
     p.set_defaults(func=run)
 
 
@@ -83,13 +85,13 @@ def run(args: argparse.Namespace) -> int:
         if not (math.isfinite(v) and v >= 0):
             raise InputError(f"{name} must be a finite number >= 0")
     out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-
-    study = power_study(robot, params, speeds, accels, directions)
-    verdict = design_verdict(robot, params, args.target_speed, args.target_accel)
-    summary = summarise(robot, params, study, verdict)
-    summary["files"] = write_files(out, study, verdict, robot.name)
+    with guarded_outputs(command_inputs((), (args.robot,))) as outputs:
+        staged = outputs.folder(out)
+        study = power_study(robot, params, speeds, accels, directions)
+        verdict = design_verdict(robot, params, args.target_speed, args.target_accel)
+        summary = summarise(robot, params, study, verdict)
+        files = write_files(staged, study, verdict, robot.name)
+    summary["files"] = {k: str(out / Path(v).relative_to(staged)) for k, v in files.items()}
     if args.json:
         emit_json(summary)
     else:

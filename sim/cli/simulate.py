@@ -9,7 +9,6 @@ truth, the trajectory and the simulation, so giving ``--truth`` does not change 
 from __future__ import annotations
 
 import argparse
-import math
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -18,7 +17,18 @@ from typing import Any
 import numpy as np
 
 from calib._typing import Array, PathLike
-from calib.cli.common import Progress, check_output_folder, emit_json
+from calib.cli.common import (
+    Progress,
+    check_memory,
+    command_inputs,
+    emit_json,
+    finite_float,
+    guarded_outputs,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 from calib.errors import InputError
 from calib.io import write_log
 from calib.robot import Calibration, load_robot
@@ -54,8 +64,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--waypoints", metavar="FILE",
                    help="drive a waypoint list instead: rows 'x y v omega' (m, m, m/s, rad/s), "
                         "comma or space separated, '#' comments")
-    p.add_argument("--duration", type=float, required=True, metavar="S", help="run length in s")
-    p.add_argument("--seed", type=int, required=True, metavar="N", help="random seed")
+    p.add_argument("--duration", type=positive_float("--duration"), required=True, metavar="S",
+                   help="run length in s")
+    p.add_argument("--seed", type=nonnegative_int("--seed"), required=True, metavar="N",
+                   help="random seed")
     p.add_argument("--mode", default="kinematic", choices=MODES, help="motion model")
     p.add_argument("--drive", default="body", choices=DRIVES,
                    help="kinematic mode: the body follows the command (body) or the wheels follow "
@@ -68,52 +80,58 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     g = p.add_argument_group("truth drawing (without --truth)")
-    g.add_argument("--skew-max-deg", type=float, default=3.0, help="skew scatter +- deg (3)")
-    g.add_argument("--radius-frac", type=float, default=0.02, help="radius scatter +- (0.02)")
-    g.add_argument("--arm-frac", type=float, default=0.02, help="arm scatter +- (0.02)")
-    g.add_argument("--mocap-offset-mm", type=float, default=0.0,
+    g.add_argument("--skew-max-deg", type=nonnegative_float("--skew-max-deg"), default=3.0,
+                   help="skew scatter +- deg (3)")
+    g.add_argument("--radius-frac", type=nonnegative_float("--radius-frac"), default=0.02,
+                   help="radius scatter +- (0.02)")
+    g.add_argument("--arm-frac", type=nonnegative_float("--arm-frac"), default=0.02,
+                   help="arm scatter +- (0.02)")
+    g.add_argument("--mocap-offset-mm", type=nonnegative_float("--mocap-offset-mm"), default=0.0,
                    help="mocap marker offset scatter +- mm in x and y (0)")
-    g.add_argument("--mocap-offset-deg", type=float, default=0.0,
+    g.add_argument("--mocap-offset-deg", type=nonnegative_float("--mocap-offset-deg"), default=0.0,
                    help="mocap marker yaw scatter +- deg (0)")
 
     s = p.add_argument_group("sensors")
-    s.add_argument("--encoder-rate", type=float, default=100.0, metavar="HZ",
-                   help="encoder rate (100)")
+    s.add_argument("--encoder-rate", type=positive_float("--encoder-rate"), default=100.0,
+                   metavar="HZ", help="encoder rate (100)")
     s.add_argument("--counter-bits", type=int, choices=(16, 32),
                    help="counter register width, applied when writing CSV counters")
-    s.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ", help="mocap rate (100)")
+    s.add_argument("--mocap-rate", type=positive_float("--mocap-rate"), default=100.0, metavar="HZ",
+                   help="mocap rate (100)")
     s.add_argument("--no-mocap", action="store_true", help="no ground truth in the log")
-    s.add_argument("--mocap-noise-mm", type=float, default=0.5,
+    s.add_argument("--mocap-noise-mm", type=nonnegative_float("--mocap-noise-mm"), default=0.5,
                    help="mocap position noise std per axis, mm (0.5)")
-    s.add_argument("--mocap-noise-deg", type=float, default=0.1, help="mocap yaw noise std, "
-                                                                      "deg (0.1)")
-    s.add_argument("--mocap-latency-ms", type=float, default=0.0,
+    s.add_argument("--mocap-noise-deg", type=nonnegative_float("--mocap-noise-deg"), default=0.1,
+                   help="mocap yaw noise std, deg (0.1)")
+    s.add_argument("--mocap-latency-ms", type=finite_float("--mocap-latency-ms"), default=0.0,
                    help="mocap latency: a sample stamped t measures t - latency (0)")
     s.add_argument("--mocap-dropout", type=float, default=0.0, metavar="P",
                    help="probability of a missing mocap sample (0)")
     s.add_argument("--mocap-outliers", type=float, default=0.0, metavar="P",
                    help="probability of a mocap outlier (0)")
     s.add_argument("--gyro", action="store_true", help="add a yaw-rate gyro")
-    s.add_argument("--gyro-rate", type=float, default=200.0, metavar="HZ", help="gyro rate (200)")
-    s.add_argument("--gyro-noise", type=float, default=0.002, metavar="RADPS",
-                   help="gyro white noise std, rad/s (0.002)")
-    s.add_argument("--gyro-bias", type=float, default=0.0, metavar="RADPS",
+    s.add_argument("--gyro-rate", type=positive_float("--gyro-rate"), default=200.0, metavar="HZ",
+                   help="gyro rate (200)")
+    s.add_argument("--gyro-noise", type=nonnegative_float("--gyro-noise"), default=0.002,
+                   metavar="RADPS", help="gyro white noise std, rad/s (0.002)")
+    s.add_argument("--gyro-bias", type=finite_float("--gyro-bias"), default=0.0, metavar="RADPS",
                    help="gyro bias, rad/s (0)")
 
     w = p.add_argument_group("wheel-ground contact")
-    w.add_argument("--slip", type=float, default=0.0, metavar="SIGMA",
+    w.add_argument("--slip", type=nonnegative_float("--slip"), default=0.0, metavar="SIGMA",
                    help="white slip std per integration step, relative (0)")
-    w.add_argument("--slip-bursts", type=float, default=0.0, metavar="RATE_HZ",
-                   help="mean rate of slip bursts, 1/s (0)")
-    w.add_argument("--burst-slip", type=float, default=0.3, metavar="SIGMA",
-                   help="slip std of a burst, relative (0.3)")
-    w.add_argument("--burst-duration", type=float, default=0.3, metavar="S",
-                   help="length of a burst, s (0.3)")
-    w.add_argument("--ripple", type=float, default=0.0, metavar="FRAC",
+    w.add_argument("--slip-bursts", type=nonnegative_float("--slip-bursts"), default=0.0,
+                   metavar="RATE_HZ", help="mean rate of slip bursts, 1/s (0)")
+    w.add_argument("--burst-slip", type=nonnegative_float("--burst-slip"), default=0.3,
+                   metavar="SIGMA", help="slip std of a burst, relative (0.3)")
+    w.add_argument("--burst-duration", type=positive_float("--burst-duration"), default=0.3,
+                   metavar="S", help="length of a burst, s (0.3)")
+    w.add_argument("--ripple", type=nonnegative_float("--ripple"), default=0.0, metavar="FRAC",
                    help="rolling radius ripple amplitude, relative (0)")
-    w.add_argument("--ripple-periods", type=int, default=12,
+    w.add_argument("--ripple-periods", type=positive_int("--ripple-periods"), default=12,
                    help="ripple periods per wheel revolution (12)")
-    w.add_argument("--step-hz", type=float, default=1000.0, help="integration rate, Hz (1000)")
+    w.add_argument("--step-hz", type=positive_float("--step-hz"), default=1000.0,
+                   help="integration rate, Hz (1000)")
     p.set_defaults(func=run)
 
 
@@ -129,7 +147,7 @@ def read_waypoints(path: PathLike) -> Array:
     """
     p = Path(path)
     try:
-        lines = p.read_text(encoding="utf-8").splitlines()
+        lines = p.read_text(encoding="utf-8-sig").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{p}: cannot read waypoint file ({exc})") from exc
     rows: list[list[float]] = []
@@ -182,6 +200,23 @@ def log_to_write(log: RunLog, fmt: str) -> RunLog:
     return replace(log, ticks=wrap_counter(log.ticks, int(bits)).astype(float))
 
 
+#: Bytes the simulator holds per sample of each stream (the sampled poses, wheel angles, noise
+#: draws, the log and the writer's merge order, as float64 and int64 arrays), and per
+#: integration step in dynamic mode; an upper bound of what a run of that size allocates.
+BYTES_PER_SAMPLE = {"encoder": 8 * 20, "mocap": 8 * 36, "gyro": 8 * 10}
+BYTES_PER_DYNAMIC_STEP = 8 * 16
+
+
+def memory_needed(args: argparse.Namespace) -> float:
+    """Bytes a run with these arguments will allocate at its peak (an upper estimate)."""
+    rates = {"encoder": args.encoder_rate, "mocap": 0.0 if args.no_mocap else args.mocap_rate,
+             "gyro": args.gyro_rate if args.gyro else 0.0}
+    per_s = sum(BYTES_PER_SAMPLE[k] * r for k, r in rates.items())
+    if args.mode == "dynamic":
+        per_s += BYTES_PER_DYNAMIC_STEP * args.step_hz
+    return float(args.duration) * per_s
+
+
 def truth_path(output: PathLike) -> Path:
     """Where the drawn truth goes: ``RUN.truth.yaml`` beside the log ``RUN.mcap`` or ``RUN/``."""
     out = Path(output)
@@ -190,11 +225,11 @@ def truth_path(output: PathLike) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``omnical simulate`` from parsed arguments; returns the exit code."""
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise InputError(f"--duration must be positive, got {args.duration}")
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    """Run ``omnical simulate`` from parsed arguments; returns the exit code.
+
+    The log and the drawn truth are written together (both or neither), never over an input;
+    a run that would not fit in memory is refused before it starts, with its size.
+    """
     progress = Progress(quiet=args.quiet)
     out = Path(args.output)
     fmt = args.fmt or ("mcap" if out.suffix == ".mcap" else "csv")
@@ -205,31 +240,36 @@ def run(args: argparse.Namespace) -> int:
     if fmt == "mcap" and args.counter_bits:
         progress.log("simulate: note: --counter-bits only changes CSV counters; MCAP joint "
                      "positions are unwrapped angles")
-    check_output_folder(out)
-    nominal = load_robot(args.robot)
-    sensors, slip = _settings(args)
-    truth_rng, traj_rng, sim_rng = (np.random.default_rng(s)
-                                    for s in np.random.SeedSequence(args.seed).spawn(3))
-    if args.truth:
-        truth = Calibration.from_yaml(args.truth)
-        truth_file: Path | None = None
-    else:
-        truth = draw_truth(nominal, truth_rng, args.skew_max_deg, args.radius_frac, args.arm_frac,
-                           args.mocap_offset_mm / 1000.0, args.mocap_offset_deg)
-        truth_file = truth_path(out)
-    if args.waypoints:
-        traj: Trajectory = waypoints(read_waypoints(args.waypoints))
-    else:
-        traj = make_trajectory(args.trajectory, args.duration, traj_rng)
-    progress.log(f"simulate: {traj.name}, {args.duration:g} s, {args.mode} mode, "
-                 f"seed {args.seed}")
-    res = simulate_run(nominal, truth, traj, args.duration, sim_rng, sensors, slip,
-                        mode=args.mode, drive=args.drive, step_hz=args.step_hz,
-                        name=out.stem if out.suffix == ".mcap" else out.name)
-    files = [Path(f) for f in write_log(out, log_to_write(res.log, fmt), nominal, fmt)]
-    if truth_file is not None:
-        truth.write(truth_file)
-        files.append(truth_file)
+    check_memory(memory_needed(args), f"a {args.duration:g} s run")
+    inputs = command_inputs((), (args.robot, args.truth, args.waypoints))
+    with guarded_outputs(inputs) as outputs:
+        staged_log = outputs.file(out) if fmt == "mcap" else outputs.folder(out)
+        truth_file = None if args.truth else truth_path(out)
+        staged_truth = outputs.file(truth_file) if truth_file is not None else None
+        nominal = load_robot(args.robot)
+        sensors, slip = _settings(args)
+        truth_rng, traj_rng, sim_rng = (np.random.default_rng(s)
+                                        for s in np.random.SeedSequence(args.seed).spawn(3))
+        if args.truth:
+            truth = Calibration.from_yaml(args.truth)
+        else:
+            truth = draw_truth(nominal, truth_rng, args.skew_max_deg, args.radius_frac,
+                               args.arm_frac, args.mocap_offset_mm / 1000.0,
+                               args.mocap_offset_deg)
+        if args.waypoints:
+            traj: Trajectory = waypoints(read_waypoints(args.waypoints))
+        else:
+            traj = make_trajectory(args.trajectory, args.duration, traj_rng)
+        progress.log(f"simulate: {traj.name}, {args.duration:g} s, {args.mode} mode, "
+                     f"seed {args.seed}")
+        res = simulate_run(nominal, truth, traj, args.duration, sim_rng, sensors, slip,
+                           mode=args.mode, drive=args.drive, step_hz=args.step_hz,
+                           name=out.stem if out.suffix == ".mcap" else out.name)
+        staged = write_log(staged_log, log_to_write(res.log, fmt), nominal, fmt)
+        files = [out / f.relative_to(staged_log) if fmt == "csv" else out for f in staged]
+        if staged_truth is not None and truth_file is not None:
+            truth.write(staged_truth)
+            files.append(truth_file)
     for f in files:
         progress.log(f"simulate: wrote {f}")
     if args.json:
