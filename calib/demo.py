@@ -1,58 +1,665 @@
-"""``make demo``: the main job end to end on a bundled default.
+"""``make demo``: the main job end to end on the bundled logs, in well under two minutes.
 
-Simulates a 60 s exciting run of OMR IV with a randomly skewed true robot (seed 1), calibrates
-it with the factor graph, and compares nominal and calibrated dead reckoning on a second,
-held-out run of the same robot driving UMBmark squares; then, if the
-shared OptiOdom sample is beside the checkout, calibrates that real robot on the reference
-split and evaluates it on the test runs. Outputs go to ``demo-output/``.
+:func:`run_demo` reads the bundled OMR IV logs of ``datasets/`` (see its ``MANIFEST.yaml``):
+
+1. calibrates the per-wheel model on the three calibration runs (factor graph) and compares the
+   estimate with the true robot behind the logs (``omr4_a_exciting.truth.yaml``);
+2. dead-reckons the held-out run (UMBmark squares) with the nominal, calibrated and true robots;
+3. runs the odometry EKF (:mod:`calib.odometry`) over the held-out run with the nominal and the
+   calibrated robot, with encoders only and with the gyro, against the ground truth;
+4. optionally (when the shared OptiOdom sample is beside the checkout, or ``optiodom`` is
+   given) calibrates that real robot on the README's reference split and evaluates it on the
+   test runs against the nominal robot and the figures of Lin et al.;
+5. writes a report folder that opens as ``index.html`` (:func:`calib.report.write_report` plus
+   the held-out, filter and real-robot sections), ``headline.json`` with the figures, and
+   prints where it is and the headline figures.
+
+It needs nothing outside the repository. ``python -m calib.demo [-o DIR] [--no-real-data]``.
+
+The pieces are plain functions the notebooks and tests use too: :func:`load_bundled` and
+:func:`calibrate_bundled`, :func:`evaluate_robots` and :func:`held_out_figure`,
+:func:`filter_runs`, :func:`filter_track_at_truth` and :func:`filter_figure` for the EKF
+against ground truth, and :func:`optiodom_study` for the real robot (with
+:data:`OPTIODOM_TRAIN`, :data:`OPTIODOM_TEST` and :data:`LIN_ET_AL`).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
 import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
-from calib.cli.main import main as omnical
+from calib._files import atomic_write
+from calib._json import to_json_types
+from calib._typing import Array, EstimatorName, PathLike
+from calib.errors import EstimateUnreliable, InputError, OmnicalError
+from calib.estimate import CalibrationResult, EstimationOptions, NoiseModel, calibrate
+from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
+from calib.html import Figure, Files, Section, Table, Text
+from calib.io import read_log, read_logs, read_optiodom_robot
+from calib.odometry.batch import run_batch
+from calib.odometry.ekf import GyroNoise, OdometryConfig
+from calib.odometry.runs import OdometryRun
+from calib.report import pyplot, save_png, write_report
+from calib.robot import Calibration, Robot
+from calib.runlog import RunLog
 
-OUT = Path("demo-output")
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "datasets" / "optiodom-omni3"
+__all__ = [
+    "CALIBRATION_RUNS",
+    "DATASETS",
+    "HELD_OUT_RUN",
+    "LIN_ET_AL",
+    "OPTIODOM_OPTIONS",
+    "OPTIODOM_TEST",
+    "OPTIODOM_TRAIN",
+    "TRUTH_FILE",
+    "Bundled",
+    "DemoResult",
+    "FilterCase",
+    "RealRobotStudy",
+    "calibrate_bundled",
+    "evaluate_robots",
+    "filter_figure",
+    "filter_runs",
+    "filter_track_at_truth",
+    "held_out_figure",
+    "load_bundled",
+    "main",
+    "optiodom_study",
+    "run_demo",
+    "shared_optiodom",
+]
+
+REPO = Path(__file__).resolve().parents[1]
+#: The bundled synthetic logs (``datasets/MANIFEST.yaml`` lists how each was made).
+DATASETS = REPO / "datasets"
+#: Calibration runs, held-out run and the truth file of the robot behind all of them.
+CALIBRATION_RUNS = ("omr4_a_exciting", "omr4_b_exciting", "omr4_c_circle")
+HELD_OUT_RUN = "omr4_d_umbmark"
+TRUTH_FILE = "omr4_a_exciting.truth.yaml"
+
+#: The README's reference split of the OptiOdom omni3 sample (session folders).
+OPTIODOM_TRAIN = ("square/221220201934", "circular/221220201701")
+OPTIODOM_TEST = ("joystick/221220202228", "circular/221220201643", "circular/221220201716")
+#: The README's options for it (``--model per-wheel --estimator windowed --mocap-sigma-mm 1
+#: --mocap-sigma-deg 0.3 --slip 0.05``).
+OPTIODOM_OPTIONS = EstimationOptions(model="per-wheel", noise=NoiseModel(1e-3, 0.3, 0.05))
+OPTIODOM_ESTIMATOR: EstimatorName = "windowed"
+#: Lin et al.'s calibration of the same robot on the same test runs (the README's 'Figures').
+LIN_ET_AL = {"mean_final_position_m": 0.077, "max_final_position_m": 0.264,
+             "mean_final_heading_deg": 4.5}
+
+Say = Callable[[str], None]
 
 
-def _run(argv: list[str]) -> None:
-    print("$ omnical " + " ".join(argv), flush=True)
-    code = omnical(argv)
-    if code != 0:
-        raise SystemExit(code)
+def shared_optiodom() -> Path:
+    """Where the shared OptiOdom sample is expected: ``$OMNICAL_SHARED/datasets/optiodom-omni3``
+    (default ``../shared`` beside the checkout, as the tests look for it)."""
+    shared = Path(os.environ.get("OMNICAL_SHARED", REPO.parent / "shared"))
+    return shared / "datasets" / "optiodom-omni3"
 
 
-def main() -> int:
-    """Run the demo; exit code of the first failing step."""
-    OUT.mkdir(exist_ok=True)
-    np.set_printoptions(precision=4, suppress=True)
-    run = OUT / "omr4_run.mcap"
-    held_out = OUT / "omr4_square.mcap"
-    truth = run.with_suffix(".truth.yaml")
-    _run(["simulate", "--robot", "omr4", "--duration", "60", "--seed", "1", "-o", str(run)])
-    # A second run of the same (true) robot, driving squares, to evaluate on.
-    _run(["simulate", "--robot", "omr4", "--truth", str(truth), "--trajectory", "umbmark",
-          "--duration", "60", "--seed", "2", "-o", str(held_out)])
-    _run(["calibrate", str(run), "--robot", "omr4", "--model", "per-wheel",
-          "-o", str(OUT / "omr4_calib.yaml"), "--report", str(OUT / "omr4_report")])
-    print(f"(true values in {truth})")
-    _run(["evaluate", str(held_out), "--robot", str(OUT / "omr4_calib.yaml"),
-          "--baseline", "omr4"])
-    if SHARED.is_dir():
-        train = [str(SHARED / "square/221220201934"), str(SHARED / "circular/221220201701")]
-        test = [str(SHARED / s) for s in ("joystick/221220202228", "circular/221220201643",
-                                          "circular/221220201716")]
-        _run(["calibrate", *train, "--model", "per-wheel", "--estimator", "windowed",
-              "--mocap-sigma-mm", "1", "--mocap-sigma-deg", "0.3", "--slip", "0.05",
-              "-o", str(OUT / "omni3_calib.yaml"), "--report", str(OUT / "omni3_report")])
-        _run(["evaluate", *test, "--robot", str(OUT / "omni3_calib.yaml"),
-              "--baseline", "optiodom-omni3"])
-    print(f"demo outputs in {OUT}/")
+# --------------------------------------------------------------------------- the bundled logs
+@dataclass(frozen=True)
+class Bundled:
+    """The bundled logs, read (:func:`load_bundled`).
+
+    Attributes
+    ----------
+    nominal : Robot
+        OMR IV as designed (the logs' nominal robot).
+    truth : Calibration
+        The true robot behind every log.
+    calibration_runs : list of RunLog
+        :data:`CALIBRATION_RUNS`, in order.
+    held_out : RunLog
+        :data:`HELD_OUT_RUN` (with gyro).
+    """
+
+    nominal: Robot
+    truth: Calibration
+    calibration_runs: list[RunLog]
+    held_out: RunLog
+
+
+def load_bundled(datasets: PathLike = DATASETS) -> Bundled:
+    """Read the bundled logs and their truth file from ``datasets``."""
+    data = Path(datasets)
+    nominal = Robot.nominal_omr4()
+    return Bundled(nominal, Calibration.from_yaml(data / TRUTH_FILE),
+                   [read_log(data / f"{n}.mcap", nominal) for n in CALIBRATION_RUNS],
+                   read_log(data / f"{HELD_OUT_RUN}.mcap", nominal))
+
+
+def calibrate_bundled(bundled: Bundled) -> CalibrationResult:
+    """The demo's calibration: per-wheel model, factor graph, on the calibration runs.
+
+    Raises
+    ------
+    EstimateUnreliable
+        If the calibration is not reliable.
+    """
+    result = calibrate(bundled.calibration_runs, bundled.nominal,
+                       EstimationOptions(model="per-wheel"), "graph")
+    if not result.reliable:
+        raise EstimateUnreliable("the bundled logs cannot determine the calibration: "
+                                 + "; ".join(result.messages))
+    return result
+
+
+# --------------------------------------------------------------------------- evaluation
+def evaluate_robots(runs: Sequence[RunLog],
+                    robots: Mapping[str, Robot]) -> dict[str, list[RunErrors]]:
+    """Dead-reckoning errors of each robot on each run (:func:`calib.evaluate.track_errors`).
+
+    Parameters
+    ----------
+    runs : sequence of RunLog
+        Runs with ground truth.
+    robots : mapping of str to Robot
+        Label -> robot (``"nominal"``, ``"calibrated"``, ...).
+
+    Returns
+    -------
+    dict of str to list of RunErrors
+        Per label, one entry per run in order.
+    """
+    return {label: [track_errors(r.name, *dead_reckon_run(r, robot)) for r in runs]
+            for label, robot in robots.items()}
+
+
+def filter_track_at_truth(log: RunLog, run: OdometryRun) -> tuple[Array, Array, Array]:
+    """An odometry track sampled at the ground-truth stamps it spans.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run the filter was run on, with ground truth.
+    run : OdometryRun
+        Its filtered track, in the world frame (started at the ground-truth pose).
+
+    Returns
+    -------
+    t : ndarray, shape (M,)
+        Ground-truth stamps inside the track's span, s.
+    estimate, truth : ndarray, shape (M, 3)
+        Track (linearly interpolated, heading unwrapped) and ground truth (heading unwrapped),
+        as :func:`calib.evaluate.track_errors` takes them.
+
+    Raises
+    ------
+    InputError
+        If fewer than two ground-truth stamps fall inside the track.
+    """
+    tr = run.track
+    keep = (log.gt_t >= tr.t[0]) & (log.gt_t <= tr.t[-1])
+    if keep.sum() < 2:
+        raise InputError(f"run {log.name!r}: the ground truth does not overlap the track")
+    t = log.gt_t[keep]
+    heading = np.unwrap(tr.pose[:, 2])
+    est = np.column_stack([np.interp(t, tr.t, tr.pose[:, 0]), np.interp(t, tr.t, tr.pose[:, 1]),
+                           np.interp(t, tr.t, heading)])
+    truth = log.gt_pose[keep].copy()
+    truth[:, 2] = np.unwrap(truth[:, 2])
+    est[:, 2] += 2 * np.pi * np.round((truth[0, 2] - est[0, 2]) / (2 * np.pi))
+    return t, est, truth
+
+
+def _start_pose(log: RunLog) -> Array:
+    """The ground-truth pose at the first encoder stamp (clamped to the ground truth's span)."""
+    t0 = log.enc_t[0]
+    heading = np.unwrap(log.gt_pose[:, 2])
+    return np.array([np.interp(t0, log.gt_t, log.gt_pose[:, 0]),
+                     np.interp(t0, log.gt_t, log.gt_pose[:, 1]), np.interp(t0, log.gt_t, heading)])
+
+
+@dataclass(frozen=True)
+class FilterCase:
+    """One odometry-filter configuration run over one log, against its ground truth.
+
+    Attributes
+    ----------
+    label : str
+        ``"<robot>, encoders"`` or ``"<robot>, encoders + gyro"``.
+    errors : RunErrors
+        Errors of the track at the ground-truth stamps (:func:`filter_track_at_truth`).
+    final_position_std_m : float
+        The filter's own final position standard deviation, ``sqrt(trace)`` of the xy block.
+    gated_samples, slip_events : int
+        What the slip gate down-weighted (:class:`calib.odometry.runs.OdometrySummary`).
+    t : ndarray, shape (M,)
+    position_error_m, position_std_m : ndarray, shape (M,)
+        Error and the filter's position std over time, m (for plots).
+    """
+
+    label: str
+    errors: RunErrors
+    final_position_std_m: float
+    gated_samples: int
+    slip_events: int
+    t: Array = field(repr=False)
+    position_error_m: Array = field(repr=False)
+    position_std_m: Array = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The figures (no arrays) for tables and JSON."""
+        return {"label": self.label, **self.errors.as_dict(),
+                "final_position_std_m": self.final_position_std_m,
+                "gated_samples": self.gated_samples, "slip_events": self.slip_events}
+
+
+def filter_runs(log: RunLog, robots: Mapping[str, Robot | Calibration],
+                gyro: Sequence[bool] = (False, True)) -> list[FilterCase]:
+    """Run the odometry EKF over a log for each robot, with and without the gyro.
+
+    Each filter starts at the ground-truth pose of the first encoder stamp; a
+    :class:`calib.robot.Calibration` brings its parameter covariance (consider treatment,
+    :meth:`calib.odometry.ekf.OdometryConfig.from_calibration`), a plain robot is taken as exact.
+    Uses the batched path (:func:`calib.odometry.batch.run_batch`).
+
+    Parameters
+    ----------
+    log : RunLog
+        With ground truth (and a gyro stream for the gyro cases).
+    robots : mapping of str to Robot or Calibration
+    gyro : sequence of bool
+        Which cases to run; ``True`` needs a gyro in the log.
+
+    Returns
+    -------
+    list of FilterCase
+        Robot-major, gyro-minor order.
+
+    Raises
+    ------
+    InputError
+        If a gyro case is asked of a log without gyro.
+    """
+    if any(gyro) and log.gyro_t.size == 0:
+        raise InputError(f"run {log.name!r} has no gyro for the encoders + gyro filter")
+    start = _start_pose(log)[None, :]
+    out = []
+    for name, robot in robots.items():
+        for use_gyro in gyro:
+            g = GyroNoise() if use_gyro else None
+            if isinstance(robot, Calibration):
+                config = OdometryConfig.from_calibration(robot, gyro=g)
+            else:
+                config = OdometryConfig.for_robot(robot, gyro=g)
+            (run,) = run_batch([log], config, start)
+            t, est, truth = filter_track_at_truth(log, run)
+            cov = run.track.pose_cov
+            std = np.sqrt(np.interp(t, run.track.t, cov[:, 0, 0] + cov[:, 1, 1]))
+            label = f"{name}, encoders" + (" + gyro" if use_gyro else "")
+            out.append(FilterCase(label, track_errors(log.name, t, est, truth), float(std[-1]),
+                                  run.summary.gated_samples, len(run.summary.slip_events), t,
+                                  position_errors(est, truth), std))
+    return out
+
+
+# --------------------------------------------------------------------------- real robot
+@dataclass(frozen=True)
+class RealRobotStudy:
+    """The OptiOdom reference split: calibration on the train sessions, errors on the test runs.
+
+    Attributes
+    ----------
+    result : CalibrationResult
+    nominal : Robot
+        The robot of the session metadata (the starting point of the calibration).
+    train, test : list of RunLog
+    errors : dict of str to list of RunErrors
+        ``"nominal"`` (the ``optiodom-omni3`` preset, as the README's baseline) and
+        ``"calibrated"`` on the test runs.
+    seconds : float
+        Wall time of reading, calibrating and evaluating, s.
+    """
+
+    result: CalibrationResult
+    nominal: Robot
+    train: list[RunLog]
+    test: list[RunLog]
+    errors: dict[str, list[RunErrors]]
+    seconds: float
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Mean and max final errors of ``nominal``, ``calibrated`` and ``lin_et_al``."""
+        keys = tuple(LIN_ET_AL)
+        out = {label: {k: summarise(e)[k] for k in keys} for label, e in self.errors.items()}
+        out["lin_et_al"] = dict(LIN_ET_AL)
+        return out
+
+
+def optiodom_study(root: PathLike, train: Sequence[str] = OPTIODOM_TRAIN,
+                   test: Sequence[str] = OPTIODOM_TEST,
+                   options: EstimationOptions = OPTIODOM_OPTIONS,
+                   estimator: EstimatorName = OPTIODOM_ESTIMATOR) -> RealRobotStudy:
+    """Calibrate the OptiOdom omni3 robot on ``train`` and evaluate it on ``test``.
+
+    The same as the README's ``omnical calibrate ... --estimator windowed`` and
+    ``omnical evaluate ... --baseline optiodom-omni3``.
+
+    Parameters
+    ----------
+    root : path-like
+        The ``optiodom-omni3`` folder (:func:`shared_optiodom`).
+    train, test : sequence of str
+        Session folders under ``root``.
+    options : EstimationOptions
+    estimator : {"graph", "lsq", "windowed"}
+
+    Returns
+    -------
+    RealRobotStudy
+
+    Raises
+    ------
+    EstimateUnreliable
+        If the calibration is not reliable.
+    """
+    t0 = time.perf_counter()
+    base = Path(root)
+    nominal = read_optiodom_robot(base / train[0])
+    train_runs = read_logs([base / s for s in train], nominal)
+    test_runs = read_logs([base / s for s in test], nominal)
+    result = calibrate(train_runs, nominal, options, estimator)
+    if not result.reliable:
+        raise EstimateUnreliable("the OptiOdom split cannot determine the calibration: "
+                                 + "; ".join(result.messages))
+    errors = evaluate_robots(test_runs, {"nominal": Robot.preset("optiodom-omni3"),
+                                         "calibrated": result.calibration.robot})
+    return RealRobotStudy(result, nominal, train_runs, test_runs, errors,
+                          time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- plots
+_COLOURS = {"nominal": "tab:red", "calibrated": "tab:blue", "true robot": "tab:green"}
+
+
+def held_out_figure(log: RunLog, robots: Mapping[str, Robot]) -> Any:
+    """Dead reckoning of each robot on a run: paths beside position error over time.
+
+    Parameters
+    ----------
+    log : RunLog
+        With ground truth.
+    robots : mapping of str to Robot
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = pyplot()
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.2))
+    truth = None
+    for label, robot in robots.items():
+        t, est, truth = dead_reckon_run(log, robot)
+        colour = _COLOURS.get(label)
+        ax0.plot(est[:, 0], est[:, 1], lw=1, color=colour, label=label)
+        ax1.plot(t - t[0], position_errors(est, truth) * 1e3, lw=0.8, color=colour, label=label)
+    if truth is not None:
+        ax0.plot(truth[:, 0], truth[:, 1], "k--", lw=1, label="ground truth")
+    ax0.set_aspect("equal", adjustable="datalim")
+    ax0.set_xlabel("x (m)")
+    ax0.set_ylabel("y (m)")
+    ax0.legend(fontsize=7)
+    ax0.set_title(f"held-out run {log.name}: dead reckoning", fontsize=9)
+    ax1.set_xlabel("time (s)")
+    ax1.set_ylabel("position error (mm)")
+    ax1.set_title("position error (mocap noise is 0.5 mm per axis)", fontsize=9)
+    ax1.legend(fontsize=7)
+    return fig
+
+
+def filter_figure(cases: Sequence[FilterCase]) -> Any:
+    """Position error of each :class:`FilterCase` over time with the filter's own std.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, colour in zip(cases, colours * len(cases), strict=False):
+        ax.plot(c.t - c.t[0], c.position_error_m * 1e3, lw=0.8, color=colour, label=c.label)
+        ax.plot(c.t - c.t[0], c.position_std_m * 1e3, lw=1.2, ls="--", color=colour)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position error (mm)")
+    ax.set_title("Odometry EKF on the held-out run: error (solid) and the filter's own std "
+                 "(dashed)", fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
+
+
+# --------------------------------------------------------------------------- the demo
+@dataclass(frozen=True)
+class DemoResult:
+    """What :func:`run_demo` made.
+
+    Attributes
+    ----------
+    report : Path
+        The report folder (``index.html`` inside).
+    calibration_file : Path
+    headline : dict
+        The figures printed and written to ``headline.json`` (JSON types).
+    seconds : dict of str to float
+        Wall time of each step and ``total``.
+    """
+
+    report: Path
+    calibration_file: Path
+    headline: dict[str, Any]
+    seconds: dict[str, float]
+
+
+def _truth_rows(cal: Calibration, truth: Robot) -> list[dict[str, Any]]:
+    rows = []
+    for w, s, t in zip(cal.robot.wheels, cal.std or (), truth.wheels, strict=False):
+        rows.append({"wheel": w.name, "skew_error_deg": w.skew_deg - t.skew_deg,
+                     "skew_error_sigma": (w.skew_deg - t.skew_deg) / s["skew_deg"],
+                     "radius_error_um": (w.radius_m - t.radius_m) * 1e6,
+                     "radius_error_sigma": (w.radius_m - t.radius_m) / s["radius_m"],
+                     "arm_error_um": (w.arm_m - t.arm_m) * 1e6,
+                     "arm_error_sigma": (w.arm_m - t.arm_m) / s["arm_m"]})
+    return rows
+
+
+_ERR_KEYS = ("final_position_m", "max_position_m", "final_heading_deg", "ape_rmse_m")
+
+
+def _real_robot(folder: Path, study: RealRobotStudy) -> Section:
+    """Write the real robot's report into ``folder`` and return the main page's section."""
+    res = study.result
+    errs_cal = study.errors["calibrated"]
+    test_section = Section("Test runs (held out)", [
+        Table.from_records([{"run": a.name, **{f"nominal {k}": getattr(a, k) for k in _ERR_KEYS},
+                             **{f"calibrated {k}": getattr(b, k) for k in _ERR_KEYS}}
+                            for a, b in zip(study.errors["nominal"], errs_cal, strict=True)],
+                           "Dead-reckoning error per test run"),
+    ])
+    write_report(folder, study.train, study.nominal, res.calibration.robot,
+                 res.calibration.to_dict(), res.identifiability.table(), [test_section],
+                 "OptiOdom omni3: calibration on the reference split")
+    s = study.summary()
+    return Section("Real robot (OptiOdom omni3, Sousa et al. 2022)", [
+        Text(f"Calibrated ({OPTIODOM_ESTIMATOR}, per-wheel) on {', '.join(OPTIODOM_TRAIN)}; "
+             f"evaluated on the {len(study.test)} runs of {', '.join(OPTIODOM_TEST)}."),
+        Table(("measure", "nominal", "calibrated", "Lin et al."),
+              [(k, s["nominal"][k], s["calibrated"][k], s["lin_et_al"][k]) for k in LIN_ET_AL],
+              "Test runs: mean and max final position error, mean final heading error"),
+        Files([f"{folder.name}/index.html"], "Its calibration report:"),
+    ])
+
+
+def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
+    with atomic_write(path) as fh:
+        json.dump(to_json_types(doc, nonfinite="null"), fh, indent=2, allow_nan=False)
+
+
+def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
+             optiodom: PathLike | None = None, stream: TextIO | None = None) -> DemoResult:
+    """Run the demo (module notes) into ``out``.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder (created): ``omr4_calib.yaml`` and ``report/``.
+    datasets : path-like
+        The bundled logs.
+    optiodom : path-like, optional
+        The OptiOdom omni3 folder; None skips the real robot.
+    stream : text stream, optional
+        Where the progress and the headline figures are printed (default stdout).
+
+    Returns
+    -------
+    DemoResult
+
+    Raises
+    ------
+    EstimateUnreliable
+        If a calibration is not reliable.
+    """
+    t_start = time.perf_counter()
+    stream = stream or sys.stdout
+
+    def say(text: str) -> None:
+        stream.write(text + "\n")
+        stream.flush()
+
+    seconds: dict[str, float] = {}
+    lap = time.perf_counter()
+
+    def tick(name: str) -> None:
+        nonlocal lap
+        now = time.perf_counter()
+        seconds[name] = now - lap
+        lap = now
+
+    data, root = Path(datasets), Path(out)
+    report = root / "report"
+    report.mkdir(parents=True, exist_ok=True)
+    bundled = load_bundled(data)
+    nominal, truth = bundled.nominal, bundled.truth.robot
+    logs, held = bundled.calibration_runs, bundled.held_out
+    say(f"omnical demo: OMR IV logs in {data}/: {len(logs)} calibration runs "
+        f"({sum(r.duration for r in logs):.0f} s), held-out run {held.name} "
+        f"({held.duration:.0f} s)")
+    tick("read")
+
+    result = calibrate_bundled(bundled)
+    cal = result.calibration
+    cal_file = root / "omr4_calib.yaml"
+    cal.write(cal_file)
+    tick("calibrate")
+    say(f"calibrated the per-wheel model (factor graph) in {seconds['calibrate']:.1f} s "
+        f"-> {cal_file}")
+    truth_rows = _truth_rows(cal, truth)
+    for w, s, row in zip(cal.robot.wheels, cal.std or (), truth_rows, strict=False):
+        say(f"  {w.name}: skew {w.skew_deg:+.4f} +- {s['skew_deg']:.4f} deg "
+            f"(error {row['skew_error_sigma']:+.1f} sigma), r {w.radius_m * 1e3:.4f} mm "
+            f"({row['radius_error_sigma']:+.1f} sigma), L {w.arm_m * 1e3:.3f} mm "
+            f"({row['arm_error_sigma']:+.1f} sigma)")
+
+    robots = {"nominal": nominal, "calibrated": cal.robot, "true robot": truth}
+    held_errs = {k: v[0] for k, v in evaluate_robots([held], robots).items()}
+    tick("evaluate")
+    say(f"held-out run {held.name}, dead reckoning (max position error / APE / final heading):")
+    for label, e in held_errs.items():
+        say(f"  {label:<11} {e.max_position_m:.4f} m / {e.ape_rmse_m:.4f} m / "
+            f"{e.final_heading_deg:.2f} deg")
+
+    cases = filter_runs(held, {"nominal": nominal, "calibrated": cal})
+    tick("odometry_filter")
+    say(f"odometry EKF on {held.name} (final / max position error, own final std, "
+        "slip-gated samples):")
+    for c in cases:
+        say(f"  {c.label:<28} {c.errors.final_position_m:.4f} m / "
+            f"{c.errors.max_position_m:.4f} m, std {c.final_position_std_m:.4f} m, "
+            f"gated {c.gated_samples}")
+
+    real_section: list[Section] = []
+    real: dict[str, Any] | None = None
+    if optiodom is not None:
+        study = optiodom_study(optiodom)
+        real_section = [_real_robot(report / "omni3", study)]
+        real = study.summary()
+        tick("real_robot")
+        say(f"real robot (OptiOdom omni3, {len(study.test)} test runs; mean final / max final / "
+            f"mean heading):")
+        for label in ("nominal", "calibrated", "lin_et_al"):
+            v = real[label]
+            say(f"  {label:<11} {v['mean_final_position_m']:.3f} m / "
+                f"{v['max_final_position_m']:.3f} m / {v['mean_final_heading_deg']:.1f} deg")
+
+    save_png(held_out_figure(held, robots), report / "held_out.png", bbox_inches="tight")
+    save_png(filter_figure(cases), report / "odometry.png", bbox_inches="tight")
+    headline: dict[str, Any] = {
+        "calibration": {"file": str(cal_file), "runs": list(CALIBRATION_RUNS),
+                        "against_truth": truth_rows},
+        "held_out": {"run": held.name, **{k: v.as_dict() for k, v in held_errs.items()}},
+        "odometry_filter": [c.as_dict() for c in cases],
+        "real_robot": real,
+    }
+    sections = [
+        Section("Against the true robot", [
+            Text(f"The bundled logs were simulated from {TRUTH_FILE}; the calibration's error "
+                 "in units of its own standard deviation should mostly lie within +-2."),
+            Table.from_records(truth_rows, "Calibrated minus true"),
+        ]),
+        Section(f"Held-out run ({held.name})", [
+            Table.from_records([{"robot": k, **v.as_dict()} for k, v in held_errs.items()],
+                               "Dead reckoning from the first ground-truth pose"),
+            Figure("held_out.png", "Paths and position error over time."),
+        ]),
+        Section("Odometry EKF on the held-out run", [
+            Text("calib.odometry's filter (batched path), started at the ground-truth pose; "
+                 "the calibrated robot brings its parameter covariance (consider treatment)."),
+            Table.from_records([c.as_dict() for c in cases], "Filter against ground truth"),
+            Figure("odometry.png", "Position error and the filter's own standard deviation."),
+        ]),
+        *real_section,
+        Section("Headline figures", [Files(["headline.json"])]),
+    ]
+    _write_json(report / "headline.json", headline)
+    write_report(report, logs, nominal, cal.robot, cal.to_dict(), result.identifiability.table(),
+                 sections, "omnical demo: OMR IV calibration, held-out run and odometry EKF")
+    tick("report")
+    seconds["total"] = time.perf_counter() - t_start
+    headline["seconds"] = dict(seconds)
+    _write_json(report / "headline.json", headline)  # again, now with every step's time
+    say(f"report: {report / 'index.html'}")
+    say(f"done in {seconds['total']:.0f} s")
+    return DemoResult(report, cal_file, headline, seconds)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m calib.demo``; returns the exit code (module notes)."""
+    ap = argparse.ArgumentParser(prog="python -m calib.demo", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-o", "--output", default="demo-output", help="output folder (demo-output)")
+    ap.add_argument("--no-real-data", action="store_true",
+                    help="skip the OptiOdom real-robot part even if the sample is there")
+    args = ap.parse_args(argv)
+    real = shared_optiodom()
+    use_real = not args.no_real_data and real.is_dir()
+    if not args.no_real_data and not use_real:
+        print(f"(no OptiOdom sample at {real}: the real-robot part is skipped)")
+    try:
+        run_demo(args.output, optiodom=real if use_real else None)
+    except OmnicalError as exc:
+        sys.stderr.write(f"omnical demo: error: {exc}\n")
+        return exc.exit_code
     return 0
 
 

@@ -1,0 +1,144 @@
+"""calib.demo (``make demo``): the bundled logs calibrated, evaluated, filtered and reported."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+
+import numpy as np
+import pytest
+
+from calib.demo import (
+    CALIBRATION_RUNS,
+    DATASETS,
+    HELD_OUT_RUN,
+    LIN_ET_AL,
+    TRUTH_FILE,
+    filter_track_at_truth,
+    optiodom_study,
+    run_demo,
+)
+from calib.html import read_page
+from calib.odometry.runs import OdometryRun, OdometrySummary
+from calib.odometry.track import OdometryTrack
+from calib.robot import Calibration
+from calib.runlog import RunLog
+from calib.se2 import wrap_angle
+from sim.datasets import Manifest
+
+FLOAT = r"([-+]?\d+\.\d+)"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    stream = io.StringIO()
+    result = run_demo(out, optiodom=None, stream=stream)
+    return out, result, stream.getvalue()
+
+
+def test_demo_runs_on_the_manifest_logs() -> None:
+    m = Manifest.read()
+    assert [r.name for r in m.by_role("calibration")] == list(CALIBRATION_RUNS)
+    assert [r.name for r in m.by_role("held-out")] == [HELD_OUT_RUN]
+    assert {r.truth for r in m.runs} == {TRUTH_FILE}
+
+
+def test_demo_prints_sane_headline_figures(demo) -> None:
+    out, result, text = demo
+    assert result.report == out / "report"
+    assert f"report: {out / 'report' / 'index.html'}" in text
+    assert result.seconds["total"] < 120.0
+
+    # The calibration recovers the robot the logs were simulated from, within a few sigma.
+    wheels = re.findall(r"(wheel_\d): skew " + FLOAT + r" \+- " + FLOAT + r" deg \(error "
+                        + FLOAT + r" sigma\)", text)
+    truth = Calibration.from_yaml(DATASETS / TRUTH_FILE).robot
+    assert [w[0] for w in wheels] == list(truth.wheel_names)
+    for (_, skew, std, sigma), t in zip(wheels, truth.wheels, strict=True):
+        assert abs(float(skew) - t.skew_deg) < 4 * float(std)
+        assert float(sigma) == pytest.approx((float(skew) - t.skew_deg) / float(std), abs=0.3)
+    for row in result.headline["calibration"]["against_truth"]:
+        assert all(abs(row[k]) < 4 for k in ("skew_error_sigma", "radius_error_sigma",
+                                             "arm_error_sigma"))
+
+    # Held-out dead reckoning: the calibrated robot is as good as the true one, the nominal
+    # one far worse.
+    held = {m[0]: [float(v) for v in m[1:]] for m in re.findall(
+        r"^  (nominal|calibrated|true robot)\s+" + FLOAT + " m / " + FLOAT + " m / " + FLOAT
+        + " deg$", text, flags=re.M)}
+    assert set(held) == {"nominal", "calibrated", "true robot"}
+    assert held["calibrated"][0] < 0.1 * held["nominal"][0]
+    assert held["calibrated"][0] < 1.5 * held["true robot"][0]
+    assert held["calibrated"][1] < 0.1 * held["nominal"][1]
+    h = result.headline["held_out"]
+    assert h["run"] == HELD_OUT_RUN
+    assert h["calibrated"]["max_position_m"] == pytest.approx(held["calibrated"][0], abs=6e-5)
+    assert h["nominal"]["ape_rmse_m"] == pytest.approx(held["nominal"][1], abs=6e-5)
+
+    # The EKF with the calibrated robot stays within a few mm; with the nominal one its slip
+    # gate fires all the time (the wheels disagree with the wrong geometry).
+    cases = {c["label"]: c for c in result.headline["odometry_filter"]}
+    assert set(cases) == {f"{r}, encoders{g}" for r in ("nominal", "calibrated")
+                          for g in ("", " + gyro")}
+    for label, c in cases.items():
+        line = re.search(re.escape(label) + r"\s+" + FLOAT + " m / " + FLOAT + r" m, std "
+                         + FLOAT + r" m, gated (\d+)", text)
+        assert line is not None, label
+        assert float(line[2]) == pytest.approx(c["max_position_m"], abs=6e-5)
+        assert int(line[4]) == c["gated_samples"]
+    cal, nom = cases["calibrated, encoders + gyro"], cases["nominal, encoders + gyro"]
+    assert cal["max_position_m"] < 0.01 < nom["max_position_m"]
+    assert nom["gated_samples"] > 100 and cal["gated_samples"] < 0.1 * nom["gated_samples"]
+    assert cases["calibrated, encoders"]["final_position_std_m"] > 0
+    assert result.headline["real_robot"] is None
+
+
+def test_demo_report_folder(demo) -> None:
+    _, result, _ = demo
+    folder = result.report
+    page = read_page((folder / "index.html").read_text(encoding="utf-8"))
+    assert page.headings[1:] == ["Fit summary", "Parameters", "Identifiability", "Runs", "Plots",
+                                 "Against the true robot", f"Held-out run ({HELD_OUT_RUN})",
+                                 "Odometry EKF on the held-out run", "Headline figures", "Files"]
+    assert {"held_out.png", "odometry.png", "trajectories.png"} <= set(page.images)
+    for ref in page.images + page.links:
+        assert (folder / ref).is_file() and (folder / ref).stat().st_size > 0, ref
+    assert not any(":" in ref for ref in page.images + page.links)  # no URL of any scheme
+    doc = json.loads((folder / "headline.json").read_text())
+    assert doc["seconds"]["total"] == pytest.approx(result.seconds["total"])
+    assert doc["held_out"] == result.headline["held_out"]
+    filt = page.table("Filter against ground truth")
+    assert [r[0] for r in filt[1:]] == [c["label"] for c in doc["odometry_filter"]]
+    assert Calibration.from_yaml(result.calibration_file).model == "per-wheel"
+    runs = page.table("Dead-reckoning error per run (from the first ground-truth pose)")
+    assert [r[0] for r in runs[1:]] == list(CALIBRATION_RUNS)
+
+
+def test_filter_track_at_truth_samples_the_track_at_truth_stamps() -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    # The heading crosses +pi; the track is on another branch (2 pi lower) than the truth.
+    pose = np.column_stack([t, 0.5 * t, 3.0 + 0.3 * t - 2 * np.pi])
+    gt_t = np.linspace(-0.5, 2.5, 31)
+    gt = np.column_stack([gt_t, 0.5 * gt_t, wrap_angle(3.0 + 0.3 * gt_t)])
+    log = RunLog(name="r", wheel_names=("a", "b", "c"), enc_t=t, ticks=np.zeros((201, 3)),
+                 gt_t=gt_t, gt_pose=gt)
+    cov = np.tile(np.eye(3) * 1e-6, (201, 1, 1))
+    run = OdometryRun(OdometryTrack(t, pose, np.zeros((201, 3)), cov, cov), OdometrySummary())
+    ts, est, truth = filter_track_at_truth(log, run)
+    np.testing.assert_allclose(ts, gt_t[5:26])
+    np.testing.assert_allclose(est[:, :2], truth[:, :2], atol=1e-12)
+    np.testing.assert_allclose(est[:, 2], truth[:, 2], atol=1e-9)  # unwrapped alike
+    np.testing.assert_allclose(truth[:, 2], 3.0 + 0.3 * ts, atol=1e-12)
+
+
+def test_optiodom_study_beats_the_nominal_robot_and_lin_et_al(optiodom_dir) -> None:
+    study = optiodom_study(optiodom_dir)
+    s = study.summary()
+    assert len(study.test) == 12
+    assert s["lin_et_al"] == LIN_ET_AL
+    assert s["nominal"]["mean_final_position_m"] == pytest.approx(0.159, abs=0.001)
+    for key, lin in LIN_ET_AL.items():
+        assert s["calibrated"][key] < lin
+        assert s["calibrated"][key] < 0.6 * s["nominal"][key]
