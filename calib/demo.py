@@ -5,8 +5,9 @@
 1. calibrates the per-wheel model on the three calibration runs (factor graph) and compares the
    estimate with the true robot behind the logs (``omr4_a_exciting.truth.yaml``);
 2. dead-reckons the held-out run (UMBmark squares) with the nominal, calibrated and true robots;
-3. runs the odometry EKF (:mod:`calib.odometry`) over the held-out run with the nominal and the
-   calibrated robot, with encoders only and with the gyro, against the ground truth;
+3. runs the odometry EKF (:mod:`calib.odometry`) over the held-out run against the ground
+   truth: the calibrated robot with encoders only and with the gyro, the nominal robot with the
+   gyro (with encoders only it is the nominal dead reckoning of step 2);
 4. optionally (when the shared OptiOdom sample is beside the checkout, or ``optiodom`` is
    given) calibrates that real robot on the README's reference split and evaluates it on the
    test runs against the nominal robot and the figures of Lin et al.;
@@ -579,7 +580,9 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
         say(f"  {label:<11} {e.max_position_m:.4f} m / {e.ape_rmse_m:.4f} m / "
             f"{e.final_heading_deg:.2f} deg")
 
-    cases = filter_runs(held, {"nominal": nominal, "calibrated": cal})
+    # Without a gyro the nominal filter is the nominal dead reckoning above: not run again.
+    cases = (filter_runs(held, {"nominal": nominal}, gyro=(True,))
+             + filter_runs(held, {"calibrated": cal}, gyro=(False, True)))
     tick("odometry_filter")
     say(f"odometry EKF on {held.name} (final / max position error, own final std, "
         "slip-gated samples):")
@@ -624,7 +627,8 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
         ]),
         Section("Odometry EKF on the held-out run", [
             Text("calib.odometry's filter (batched path), started at the ground-truth pose; "
-                 "the calibrated robot brings its parameter covariance (consider treatment)."),
+                 "the calibrated robot brings its parameter covariance (consider treatment). "
+                 "The nominal robot with encoders only is its dead reckoning above."),
             Table.from_records([c.as_dict() for c in cases], "Filter against ground truth"),
             Figure("odometry.png", "Position error and the filter's own standard deviation."),
         ]),

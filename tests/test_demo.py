@@ -80,8 +80,8 @@ def test_demo_prints_sane_headline_figures(demo) -> None:
     # The EKF with the calibrated robot stays within a few mm; with the nominal one its slip
     # gate fires all the time (the wheels disagree with the wrong geometry).
     cases = {c["label"]: c for c in result.headline["odometry_filter"]}
-    assert set(cases) == {f"{r}, encoders{g}" for r in ("nominal", "calibrated")
-                          for g in ("", " + gyro")}
+    assert list(cases) == ["nominal, encoders + gyro", "calibrated, encoders",
+                           "calibrated, encoders + gyro"]
     for label, c in cases.items():
         line = re.search(re.escape(label) + r"\s+" + FLOAT + " m / " + FLOAT + r" m, std "
                          + FLOAT + r" m, gated (\d+)", text)
