@@ -49,7 +49,7 @@ from calib.io import read_log, read_logs, read_optiodom_robot
 from calib.odometry.batch import run_batch
 from calib.odometry.ekf import GyroNoise, OdometryConfig
 from calib.odometry.runs import OdometryRun
-from calib.report import pyplot, save_png, write_report
+from calib.report import RUN_COLUMNS, pyplot, run_rows, save_png, write_report
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
 
@@ -75,6 +75,7 @@ __all__ = [
     "load_bundled",
     "main",
     "optiodom_study",
+    "real_robot_section",
     "run_demo",
     "shared_optiodom",
 ]
@@ -476,17 +477,41 @@ def _truth_rows(cal: Calibration, truth: Robot) -> list[dict[str, Any]]:
 
 
 _ERR_KEYS = ("final_position_m", "max_position_m", "final_heading_deg", "ape_rmse_m")
+#: Header text of the demo's tables, per key.
+_HEADERS = {
+    "skew_error_deg": "skew error (deg)", "skew_error_sigma": "skew error / std",
+    "radius_error_um": "radius error (um)", "radius_error_sigma": "radius error / std",
+    "arm_error_um": "L error (um)", "arm_error_sigma": "L error / std",
+    "final_position_m": "final position error (m)", "max_position_m": "max position error (m)",
+    "final_heading_deg": "final heading error (deg)", "ape_rmse_m": "APE (m)",
+    "rpe_rmse_m": "RPE (m)", "duration_s": "duration (s)", "path_length_m": "path (m)",
+    "final_position_std_m": "filter's final position std (m)",
+    "gated_samples": "slip-gated samples", "slip_events": "slip events", "label": "filter",
+}
 
 
-def _real_robot(folder: Path, study: RealRobotStudy) -> Section:
-    """Write the real robot's report into ``folder`` and return the main page's section."""
+def real_robot_section(folder: PathLike, study: RealRobotStudy) -> Section:
+    """Write the real robot's calibration report into ``folder``; the main page's section.
+
+    Parameters
+    ----------
+    folder : path-like
+        Its report folder (:func:`calib.report.write_report` plus the test runs' errors),
+        a subfolder of the main report so that the section can link to it.
+    study : RealRobotStudy
+
+    Returns
+    -------
+    calib.html.Section
+        The summary against the nominal robot and Lin et al., with a link to the folder.
+    """
+    folder = Path(folder)
     res = study.result
     errs_cal = study.errors["calibrated"]
     test_section = Section("Test runs (held out)", [
-        Table.from_records([{"run": a.name, **{f"nominal {k}": getattr(a, k) for k in _ERR_KEYS},
-                             **{f"calibrated {k}": getattr(b, k) for k in _ERR_KEYS}}
-                            for a, b in zip(study.errors["nominal"], errs_cal, strict=True)],
-                           "Dead-reckoning error per test run"),
+        Table.from_records(run_rows(study.errors["nominal"], errs_cal),
+                           "Dead-reckoning error per test run", columns=[k for k, _ in RUN_COLUMNS],
+                           headers=dict(RUN_COLUMNS)),
     ])
     write_report(folder, study.train, study.nominal, res.calibration.robot,
                  res.calibration.to_dict(), res.identifiability.table(), [test_section],
@@ -595,7 +620,7 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
     real: dict[str, Any] | None = None
     if optiodom is not None:
         study = optiodom_study(optiodom)
-        real_section = [_real_robot(report / "omni3", study)]
+        real_section = [real_robot_section(report / "omni3", study)]
         real = study.summary()
         tick("real_robot")
         say(f"real robot (OptiOdom omni3, {len(study.test)} test runs; mean final / max final / "
@@ -618,18 +643,21 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
         Section("Against the true robot", [
             Text(f"The bundled logs were simulated from {TRUTH_FILE}; the calibration's error "
                  "in units of its own standard deviation should mostly lie within +-2."),
-            Table.from_records(truth_rows, "Calibrated minus true"),
+            Table.from_records(truth_rows, "Calibrated minus true", headers=_HEADERS),
         ]),
         Section(f"Held-out run ({held.name})", [
             Table.from_records([{"robot": k, **v.as_dict()} for k, v in held_errs.items()],
-                               "Dead reckoning from the first ground-truth pose"),
+                               "Dead reckoning from the first ground-truth pose",
+                               columns=("robot", *_ERR_KEYS, "rpe_rmse_m"), headers=_HEADERS),
             Figure("held_out.png", "Paths and position error over time."),
         ]),
         Section("Odometry EKF on the held-out run", [
             Text("calib.odometry's filter (batched path), started at the ground-truth pose; "
                  "the calibrated robot brings its parameter covariance (consider treatment). "
                  "The nominal robot with encoders only is its dead reckoning above."),
-            Table.from_records([c.as_dict() for c in cases], "Filter against ground truth"),
+            Table.from_records([c.as_dict() for c in cases], "Filter against ground truth",
+                               columns=("label", *_ERR_KEYS, "final_position_std_m",
+                                        "gated_samples", "slip_events"), headers=_HEADERS),
             Figure("odometry.png", "Position error and the filter's own standard deviation."),
         ]),
         *real_section,

@@ -259,7 +259,7 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
         Text("Natural units: skew 0.01 rad (0.57 deg), radius and arm 1 % of their value, "
              "marker offset 1 cm, clock offset 10 ms."),
         Table.from_mapping({"condition number (natural units)": fit.get("condition_number"),
-                            "identifiable": fit.get("identifiable")}),
+                            "identifiable": fit.get("identifiable")}, "Conditioning"),
     ]
     ident += [Text(f"Weakly observable: {w}") for w in fit.get("weak_directions", [])]
     ident += [Text(f"Note: {n}") for n in fit.get("notes", [])]

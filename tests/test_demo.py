@@ -17,9 +17,10 @@ from calib.demo import (
     TRUTH_FILE,
     filter_track_at_truth,
     optiodom_study,
+    real_robot_section,
     run_demo,
 )
-from calib.html import read_page
+from calib.html import Files, Table, read_page
 from calib.odometry.runs import OdometryRun, OdometrySummary
 from calib.odometry.track import OdometryTrack
 from calib.robot import Calibration
@@ -133,7 +134,7 @@ def test_filter_track_at_truth_samples_the_track_at_truth_stamps() -> None:
     np.testing.assert_allclose(truth[:, 2], 3.0 + 0.3 * ts, atol=1e-12)
 
 
-def test_optiodom_study_beats_the_nominal_robot_and_lin_et_al(optiodom_dir) -> None:
+def test_optiodom_study_beats_the_nominal_robot_and_lin_et_al(optiodom_dir, tmp_path) -> None:
     study = optiodom_study(optiodom_dir)
     s = study.summary()
     assert len(study.test) == 12
@@ -142,3 +143,19 @@ def test_optiodom_study_beats_the_nominal_robot_and_lin_et_al(optiodom_dir) -> N
     for key, lin in LIN_ET_AL.items():
         assert s["calibrated"][key] < lin
         assert s["calibrated"][key] < 0.6 * s["nominal"][key]
+
+    # Its report folder and the demo page's section.
+    section = real_robot_section(tmp_path / "omni3", study)
+    page = read_page((tmp_path / "omni3" / "index.html").read_text(encoding="utf-8"))
+    rows = page.table("Dead-reckoning error per test run")[1:]
+    assert [r[0] for r in rows] == [r.name for r in study.test]
+    for row, a, b in zip(rows, study.errors["nominal"], study.errors["calibrated"], strict=True):
+        assert float(row[3]) == pytest.approx(a.final_position_m, rel=1e-5)
+        assert float(row[4]) == pytest.approx(b.final_position_m, rel=1e-5)
+    table = next(i for i in section.items if isinstance(i, Table))
+    assert [r[0] for r in table.rows] == list(LIN_ET_AL)
+    for key, nominal, calibrated, lin in table.rows:
+        assert (nominal, calibrated, lin) == (s["nominal"][key], s["calibrated"][key],
+                                              LIN_ET_AL[key])
+    links = [p for i in section.items if isinstance(i, Files) for p in i.paths]
+    assert links == ["omni3/index.html"]
