@@ -105,13 +105,12 @@ def _propagate(p: Array, f_pose: Array, q: Array, lay: model.StateLayout) -> Arr
     """
     ne = lay.n_est
     ep, ec = lay.e_prev, lay.e_cur
-    g = p.copy()  # F P
-    g[:, model.POSE, :] = f_pose @ p[:, :ne, :]
-    g[:, ep, :] = p[:, ec, :]
-    g[:, ec, :] = 0.0
-    out = g.copy()  # (F P) F^T
-    out[:, :, model.POSE] = g[:, :, :ne] @ np.swapaxes(f_pose, -1, -2)
-    out[:, :, ep] = g[:, :, ec]
+    out = p.copy()
+    out[:, model.POSE, :] = f_pose @ p[:, :ne, :]  # rows: F P
+    out[:, ep, :] = p[:, ec, :]
+    out[:, ec, :] = 0.0
+    out[:, :, model.POSE] = out[:, :, :ne] @ np.swapaxes(f_pose, -1, -2)  # columns: (F P) F^T
+    out[:, :, ep] = out[:, :, ec]
     out[:, :, ec] = 0.0
     out[:, :ne, :ne] += q
     return 0.5 * (out + np.swapaxes(out, -1, -2))
