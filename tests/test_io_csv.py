@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from calib.errors import InputError, LogFormatError, WheelMismatchError
 from calib.io import read_log, read_tum, write_log, write_tum
 from calib.io.counters import unwrap_counter
+from calib.io.detect import log_footprint
 from calib.io.text import first_line, parse_time_ns, split_rows, text_lines
 from calib.robot import Robot
 from calib.runlog import RunLog
@@ -224,3 +225,57 @@ def test_split_rows_skips_blanks_and_comments_and_names_the_line(tmp_path: Path)
         next(rows)
     assert first_line(text_lines(p)) == (1, "# c")
     assert first_line(iter([(1, " "), (2, "")])) is None
+
+
+# ---------------------------------------------------------------- boundaries of the text readers
+def test_byte_order_marks_are_skipped(tmp_path: Path) -> None:
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "encoders.csv").write_bytes(b"\xef\xbb\xbft,a,b,c\n0,0,0,0\n0.01,1,2,3\n")
+    (folder / "groundtruth.tum").write_bytes(b"\xef\xbb\xbf0 1 2 0 0 0 0 1\n")
+    (folder / "imu.csv").write_bytes(b"\xef\xbb\xbft,gyro_z\n0,0.5\n")
+    (folder / "omnical.json").write_bytes(b'\xef\xbb\xbf{"name": "bom", "ticks_per_rev": 100}')
+    run = read_log(folder)
+    assert run.wheel_names == ("a", "b", "c") and run.name == "bom"
+    assert run.gt_pose[0, 0] == 1.0 and run.gyro_z[0] == 0.5 and run.ticks_per_rev == 100
+
+
+@pytest.mark.parametrize(("row", "message"), [
+    ("1e30,1,2,3", r"time 1e30 s is out of range .* milliseconds"),
+    ("9000000001,1,2,3", r"time 9000000001 s is out of range"),
+    ("0.01,9007199254740993,2,3", r"tick count 9007199254740993 is out of range"),
+    ("0.01,-1e16,2,3", r"tick count -1e16 is out of range"),
+    ("0.01," + "9" * 100 + ",2,3", r"tick count 9{37}\.\.\. is out of range"),
+])
+def test_values_beyond_the_arrays_ranges_are_refused(tmp_path: Path, row: str,
+                                                     message: str) -> None:
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "encoders.csv").write_text(f"t,a,b,c\n0,0,0,0\n{row}\n")
+    with pytest.raises(LogFormatError, match=message):
+        read_log(folder)
+
+
+def test_the_largest_values_still_read(tmp_path: Path) -> None:
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "encoders.csv").write_text(
+        f"t,a,b,c\n0,0,0,0\n8999999999.5,{2**53},{-(2**53)},0\n")
+    run = read_log(folder)
+    assert run.ticks[1, 0] == 2**53 and run.enc_t[1] == 8999999999.5
+
+
+def test_log_footprint(tmp_path: Path) -> None:
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for name in ("encoders.csv", "groundtruth.tum", "imu.csv"):
+        (folder / name).write_text("")
+    assert log_footprint(folder) == ([], [folder])
+    assert log_footprint(folder / "encoders.csv") == ([folder / "encoders.csv"], [folder])
+    (tmp_path / "a.csv").write_text("")
+    (tmp_path / "a.tum").write_text("")
+    assert log_footprint(tmp_path / "a.csv") == ([tmp_path / "a.csv", tmp_path / "a.tum",
+                                                   tmp_path / "a.tum"], [])
+    (tmp_path / "x.mcap").write_bytes(b"")
+    assert log_footprint(tmp_path / "x.mcap") == ([tmp_path / "x.mcap"], [])
+    assert log_footprint(tmp_path / "missing") == ([], [])

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +25,11 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from calib.errors import InputError, WheelMismatchError
-from calib.io import read_log, read_tum, write_log, write_odometry
+from calib.errors import InputError, RobotMismatchError, WheelMismatchError
+from calib.io import read_log, read_logs, read_tum, write_log, write_odometry
+from calib.io.api import check_distinct, run_fingerprint
 from calib.io.mcap_io import infer_ticks_per_rev, write_mcap
-from calib.io.records import StreamBuffer
+from calib.io.records import StreamBuffer, check_wheel_speeds
 from calib.odometry import UNUSED_VARIANCE, OdometryTrack, covariance_3x3, covariance_6x6
 from calib.robot import Robot, Topics
 from calib.runlog import RunLog
@@ -413,3 +415,46 @@ def test_reading_streams_instead_of_keeping_messages(tmp_path: Path,
     p1, a1 = peak(1000)
     p2, a2 = peak(4000)
     assert p2 - p1 < 3 * (a2 - a1) + 500_000, (p1, p2, a1, a2)
+
+
+# ---------------------------------------------------------------- robots and logs that disagree
+def test_a_robot_with_another_resolution_than_the_record_is_refused(
+        tmp_path: Path, rng: np.random.Generator) -> None:
+    path = write_log(tmp_path / "r.mcap", sample_run(rng), Robot.nominal_omr4())[0]
+    other = Robot.optiodom_omni3()
+    with pytest.raises(RobotMismatchError, match=r"records 28000 ticks per revolution \(its "
+                       r"omnical record\), the robot 'optiodom-omni3' 12288"):
+        read_log(path, other)
+    assert read_log(path, Robot.nominal_omr4()).ticks_per_rev == 28000
+
+
+def test_impossible_wheel_speeds_are_a_corrupt_log(rng: np.random.Generator) -> None:
+    run = sample_run(rng)
+    robot = Robot.nominal_omr4()
+    check_wheel_speeds(run, robot)  # 300 ticks per 10 ms: 0.27 m/s
+    ticks = run.ticks.copy()
+    ticks[50:, 1] += 10**9
+    with pytest.raises(RobotMismatchError, match=r"wheel wheel_2 counts 1000000\d\d\d ticks in "
+                       r"[0-9.]+ ms at [0-9.]+ s, [0-9.e+]+ m/s at its rim"):
+        check_wheel_speeds(replace(run, ticks=ticks), robot)
+    # Two ticks of jitter are always allowed, however close the stamps.
+    close = replace(run, enc_t=np.r_[run.enc_t[:1], run.enc_t[:1] + 1e-9, run.enc_t[2:]],
+                    ticks=np.r_[run.ticks[:1], run.ticks[:1] + 2, run.ticks[2:]])
+    check_wheel_speeds(close, robot)
+
+
+def test_a_run_given_twice_is_refused(tmp_path: Path, rng: np.random.Generator) -> None:
+    run = sample_run(rng)
+    path = write_log(tmp_path / "a.mcap", run, Robot.nominal_omr4())[0]
+    shutil.copy(path, tmp_path / "b.mcap")
+    os.symlink(path, tmp_path / "c.mcap")
+    write_log(tmp_path / "d.mcap", sample_run(rng), Robot.nominal_omr4())
+    assert len(read_logs([path, tmp_path / "d.mcap"])) == 2
+    for other, message in ((path, "a.mcap: given twice"),
+                           (tmp_path / "c.mcap", "a.mcap and .*c.mcap are the same file"),
+                           (tmp_path / "b.mcap", "a.mcap and .*b.mcap hold the same data")):
+        with pytest.raises(InputError, match=message):
+            read_logs([path, other])
+    assert run_fingerprint(read_log(path)) == run_fingerprint(read_log(tmp_path / "b.mcap"))
+    with pytest.raises(InputError, match="give each log once"):
+        check_distinct([run, replace(run, name="renamed", source="elsewhere")])

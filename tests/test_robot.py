@@ -7,7 +7,16 @@ import pytest
 import yaml
 
 from calib.errors import RobotFileError
-from calib.robot import PRESETS, Calibration, MocapExtrinsic, Robot, load_robot
+from calib.robot import (
+    PRESETS,
+    Calibration,
+    MocapExtrinsic,
+    NoiseRecord,
+    Robot,
+    direction_condition,
+    load_robot,
+    load_yaml,
+)
 
 
 def test_presets():
@@ -126,3 +135,89 @@ def test_fit_record_with_numpy_values_nan_and_paths_round_trips(tmp_path):
     assert back["clock_offsets_s"][0] == 0.01 and np.isnan(back["clock_offsets_s"][1])
     with pytest.raises(TypeError, match="not JSON serialisable"):
         Calibration(Robot.nominal_omr4(), "shared", fit={"bad": {1, 2}}).to_dict()
+
+
+# ---------------------------------------------------------------- the stricter reader
+def test_degeneracy_does_not_depend_on_scale(tmp_path):
+    base = Robot.nominal_omr4()
+    for r, arm in ((400.0, 2000.0), (1e-300, 5e-300), (0.04, 0.2)):
+        scaled = base.with_params("shared", [0.0, 0.0, 0.0, r, arm])
+        path = tmp_path / "r.yaml"
+        scaled.write(path)
+        assert load_robot(path).radius[0] == r
+        assert direction_condition(scaled) == pytest.approx(direction_condition(base))
+    assert direction_condition(base) < 10
+    d = base.to_dict()
+    d["wheels"][1]["beta_deg"] = 360.0  # parallel to wheel 1
+    with pytest.raises(RobotFileError, match="degenerate"):
+        Robot.from_dict(d)
+
+
+def test_yaml_numbers_duplicates_and_expansion(tmp_path):
+    path = tmp_path / "n.yaml"
+    path.write_text("a: 4e-2\nb: 2.8E4\nc: 28000\nd: -1.5e+3\ne: 1_000\nf: 1e5x\n")
+    assert load_yaml(path) == {"a": 0.04, "b": 28000.0, "c": 28000, "d": -1500.0, "e": 1000,
+                               "f": "1e5x"}
+    assert type(load_yaml(path)["c"]) is int
+    path.write_text("a: 1\nb: 2\na: 3\n")
+    with pytest.raises(RobotFileError, match=r"line 3 \(duplicate key 'a'\)"):
+        load_yaml(path)
+    path.write_text("base: &b {x: 1}\nmerged: {<<: *b, x: 2}\n")  # merge keys may override
+    assert load_yaml(path)["merged"] == {"x": 2}
+    path.write_text("a: &a [1, 2]\nb: [*a, *a, *a]\n")  # shared nodes are fine
+    assert load_yaml(path)["b"] == [[1, 2]] * 3
+    path.write_text("a: &a [x]\n" + "".join(
+        f"{k}: &{k} [{', '.join([f'*{p}'] * 20)}]\n" for p, k in zip("abcd", "bcde", strict=True)))
+    with pytest.raises(RobotFileError, match="expands to more than"):
+        load_yaml(path)
+    path.write_bytes(b"\xef\xbb\xbfformat: x\n")
+    assert load_yaml(path) == {"format": "x"}
+    path.write_bytes(b"format: \xff\n")
+    with pytest.raises(RobotFileError, match="not UTF-8 text"):
+        load_yaml(path)
+
+
+def test_noise_record_round_trip(tmp_path):
+    cal = Calibration(Robot.nominal_omr4(), noise=NoiseRecord(0.01, 0.5, None, True))
+    path = tmp_path / "c.yaml"
+    cal.write(path)
+    back = Calibration.from_yaml(path)
+    assert back.noise == NoiseRecord(0.01, 0.5, None, True)
+    assert "mocap_sigma_deg" not in yaml.safe_load(path.read_text())["noise"]
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda d: d["wheels"][0].update(skew=1.0), r"wheels\[0\]: unknown field 'skew'; did you "
+                                                r"mean 'skew_deg'\?"),
+    (lambda d: d.update(tick_per_rev=1), r"unknown field 'tick_per_rev'; did you mean "
+                                         r"'ticks_per_rev'\?"),
+    (lambda d: d.update(colour="red"), r"unknown field 'colour'; expected one of format"),
+    (lambda d: d["wheels"][0].update(encoder_sign=True), "'encoder_sign' must be 1 or -1"),
+    (lambda d: d["wheels"][0].update(encoder_sign=-1.0), None),
+    (lambda d: d.update(fit=5), "field 'fit' must be a mapping"),
+    (lambda d: d.update(fit=None), None),
+    (lambda d: d.update(covariance={"order": ["a", "b"], "matrix": [[1, 2], [3, 1]]}),
+     "must be symmetric"),
+    (lambda d: d.update(covariance={"order": ["a"], "matrix": [[True]]}), "numbers only"),
+    (lambda d: d.update(covariance={"order": ["a"], "matrix": [[-1.0]]}), "negative variance"),
+    (lambda d: d.update(covariance={"order": ["a", "a"], "matrix": [[1, 0], [0, 1]]}),
+     "names a parameter twice"),
+    (lambda d: d.update(mocap_extrinsic={"x_m": 1e400}), "'x_m' must be finite"),
+    (lambda d: d.update(model=["shared"]), "field 'model' must be one of"),
+    (lambda d: d.update(name={"a": 1}), "field 'name' must be a string"),
+    (lambda d: d["wheels"][1].update(std={"radius_m": -1.0}), "must not be negative"),
+    (lambda d: d.update(topics={"pose": 5}), r"topics\.pose must be a topic name"),
+    (lambda d: d.update(noise={"slip": -0.1}), r"'noise\.slip' must be a non-negative number"),
+])
+def test_every_level_of_the_schema_is_checked(tmp_path, edit, message):
+    d = Robot.nominal_omr4().to_dict()
+    edit(d)
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(d))
+    if message is None:
+        Calibration.from_yaml(path)
+        return
+    with pytest.raises(RobotFileError, match=message):
+        Calibration.from_yaml(path)
+    with pytest.raises(RobotFileError, match=message):
+        load_robot(path)  # a robot file is validated whole too

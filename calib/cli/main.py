@@ -9,11 +9,14 @@ Subcommands register themselves through ``register(subparsers)`` functions: thos
 are listed here, others (the simulator's ``simulate`` and ``power``) come through the
 ``omnical.commands`` entry-point group, so ``calib`` never imports ``sim``.
 
-Interrupts: :func:`main` catches ``KeyboardInterrupt`` around everything it does, including the
-imports of the subcommand modules and the plug-in loading (which take most of the first
-second), and answers ``omnical: interrupted`` with exit code 130. That is why this module
-imports only light modules at its top and :mod:`importlib.metadata` inside
-:func:`build_parser`. An interrupt that lands before :func:`main` runs, in the Python
+Interrupts: :func:`main` installs its own SIGINT handler first, then catches
+``KeyboardInterrupt`` around everything it does, including the imports of the subcommand modules
+and the plug-in loading (which take most of the first second), and answers
+``omnical: interrupted`` with exit code 130. The handler also records that an interrupt came:
+an extension module whose import is interrupted raises ``ImportError: initialization failed``
+instead (pybind11 modules such as gtsam do), and any error after an interrupt is reported as the
+interrupt. This module imports only light modules at its top and :mod:`importlib.metadata`
+inside :func:`build_parser`. An interrupt that lands before :func:`main` runs, in the Python
 interpreter's own start-up (its ``site`` import), is a fatal error of the interpreter that no
 program can catch.
 """
@@ -27,6 +30,8 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any
 
 from calib import __version__
 from calib.errors import OmnicalError
@@ -80,19 +85,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _InterruptWatch:
+    """A SIGINT handler that raises ``KeyboardInterrupt`` as Python's does and remembers that it
+    fired; :meth:`restore` puts the previous handler back (for callers of :func:`main`)."""
+
+    def __init__(self) -> None:
+        self.fired = False
+        self._previous: Any = None
+        with contextlib.suppress(ValueError):  # signal.signal works in the main thread only
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.fired = True
+        raise KeyboardInterrupt
+
+    def restore(self, *, exiting: bool) -> None:
+        """Put the previous handler back, or with ``exiting`` (the program's own run, about
+        to exit) ignore further interrupts, so that one after the work is done is silent."""
+        if self._previous is not None:
+            with contextlib.suppress(ValueError, TypeError):
+                signal.signal(signal.SIGINT, signal.SIG_IGN if exiting else self._previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``omnical`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
 
     Usage errors, ``--help`` and ``--version`` raise :class:`SystemExit` (with code 2 or 0),
-    as :mod:`argparse` does; everything else returns its code, an interrupt 130.
+    as :mod:`argparse` does; everything else returns its code, an interrupt 130. Called with
+    ``argv=None`` (the ``omnical`` program) it leaves SIGINT ignored when it returns, as the
+    process is about to exit; otherwise it restores the caller's handler.
     """
+    watch = _InterruptWatch()
     try:
-        return _main(argv)
+        return _main(argv, watch)
     except KeyboardInterrupt:
         return _interrupted()
+    finally:
+        watch.restore(exiting=argv is None)
 
 
-def _main(argv: Sequence[str] | None) -> int:
+def _main(argv: Sequence[str] | None, watch: _InterruptWatch) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -100,23 +132,31 @@ def _main(argv: Sequence[str] | None) -> int:
             parser.print_help(sys.stderr)
             return 2
         return int(args.func(args) or 0)
-    except OmnicalError as exc:
+    except Exception as exc:
+        if watch.fired:  # an interrupt that a library turned into another error
+            return _interrupted()
+        return _report(exc)
+
+
+def _report(exc: Exception) -> int:
+    """Print the one line of an error and return its exit code."""
+    if isinstance(exc, OmnicalError):
         _error(str(exc))
         return exc.exit_code
-    except OSError as exc:
+    if isinstance(exc, OSError):
         name = f" {exc.filename}:" if getattr(exc, "filename", None) else ""
         _error(f"{name} {exc.strerror or exc}".strip())
         return 2
-    except MemoryError:
+    if isinstance(exc, MemoryError):
         _error("not enough memory for this input (try a shorter log or a smaller setting)")
         return 2
-    except Exception as exc:  # an internal bug: one line unless debugging is asked for
-        if os.environ.get("OMNICAL_DEBUG"):
-            raise
-        sys.stderr.write(_one_line(
-            f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 for "
-            "details)") + "\n")
-        return 70
+    # An internal bug: one line unless debugging is asked for.
+    if os.environ.get("OMNICAL_DEBUG"):
+        raise exc
+    sys.stderr.write(_one_line(
+        f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 for "
+        "details)") + "\n")
+    return 70
 
 
 def _one_line(text: str) -> str:
