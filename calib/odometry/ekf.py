@@ -422,6 +422,7 @@ class OdometryEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is un
         self.Q = np.zeros((config.dim, config.dim))
         self.R = np.eye(self.dim_z)
         self._dt = 0.0
+        self._predicted = x0[: config.n_est]
         self._n_est = config.n_est
         self._layout = config.layout
         self._w = config.w_matrix
@@ -484,8 +485,8 @@ class OdometryEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is un
             raise InputError(f"prediction interval must be positive and finite, got {dt!r}")
         cfg = self.config
         ne = self._n_est
-        _, f, q = odom_model.predict_model(self.state[:ne], dt, self._layout, cfg.accel_var,
-                                      cfg.bias_var_rate, cfg.quant_var)
+        new, f, q = odom_model.predict_model(self.state[:ne], dt, self._layout, cfg.accel_var,
+                                             cfg.bias_var_rate, cfg.quant_var)
         big_f = np.eye(cfg.dim)
         big_f[:ne, :ne] = f
         big_q = np.zeros((cfg.dim, cfg.dim))
@@ -494,18 +495,19 @@ class OdometryEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is un
             self.F = big_f
             self.Q = big_q
         self._dt = dt
+        self._predicted = new
         super().predict()  # x via self.predict_x, then P = F P F^T + Q
         self.P = 0.5 * (self.P + self.P.T)
         self.P_prior = self.P.copy()
 
     def predict_x(self, u: Any = 0) -> None:
-        """The state propagation filterpy's ``predict`` calls: the exact SE(2) arc."""
-        ne = self._n_est
-        cfg = self.config
-        new, _, _ = odom_model.predict_model(self.state[:ne], self._dt, self._layout, cfg.accel_var,
-                                        cfg.bias_var_rate, cfg.quant_var)
+        """The state propagation filterpy's ``predict`` calls: the exact SE(2) arc.
+
+        :meth:`predict` computed it with ``F`` and ``Q`` (one call of
+        :func:`calib.odometry.model.predict_model`); this puts it into ``x``.
+        """
         x = self.x.copy()
-        x[:ne, 0] = new
+        x[: self._n_est, 0] = self._predicted
         self.x = x
 
     def predict_update(self, *args: Any, **kwargs: Any) -> None:

@@ -23,25 +23,22 @@ prediction keeps ``v``, and ``F`` is the analytic Jacobian of ``pose * exp(v dt)
 shift) at the prior state; ``Q = G Qw G^T`` with ``G = d pose_k / d v_k`` stacked over the
 identity, since the step ``w_k`` moves both.
 
-Measurements at the end of the interval: the wheel angle increments
-``dphi = W(p) v_k dt + e_cur - e_prev`` (rad, positive along the drive direction; ``W`` the
-wheel matrix of :mod:`calib.kinematics`, so they measure exactly the twist that moved the pose)
-and, with a
-gyro, its mean rate over the interval, ``omega_k + b`` (the mean of the samples' linear
-interpolant, :func:`calib.odometry.runs.gyro_interval_mean`, with variance ``sigma_g^2 / k`` for
-``k`` samples in the interval: the interpolant shares a sample between neighbouring intervals,
-and ``1/k`` is what the heading integrated over many intervals sees). The quantisation errors
-are states because they telescope: an increment is off by the difference of two counts' errors,
-so treating increment errors as white noise of variance ``q^2 / 6`` would make the wheel angles
-random walks and overstate the pose covariance (by a third of the variance on the simulated
-OMR IV). The white part of an increment's variance (:func:`wheel_variance`) is the slip: the
-simulator's (and the calibration's) slip is a relative white wheel-rate slip of standard
-deviation ``sigma_s`` per step of ``tau`` (1 ms), i.e. each of the ``dt / tau`` steps of the
-interval adds ``sigma_s`` times its own increment, so the interval's increment ``dphi`` carries
-``sigma_s^2 * dphi^2 * tau / dt`` at a constant rate (the measured increment stands in for the
-true one). No measurement is an angle modulo 2 pi (wheel increments are unwrapped rotations, the
-gyro a rate), so innovations are plain differences; theta is wrapped to ``[-pi, pi)`` after
-every prediction and update.
+Measurements at the end of the interval: the wheel angle increments ``dphi = W(p) v_k dt + e_cur -
+e_prev`` (rad, positive along the drive direction; ``W`` the wheel matrix of
+:mod:`calib.kinematics`, so they measure exactly the twist that moved the pose) and, with a gyro,
+its mean rate over the interval, ``omega_k + b`` (the mean of the samples' linear interpolant,
+with variance ``sigma_g^2 * spacing / dt``: :mod:`calib.odometry.gyro`). The quantisation errors
+are states because they telescope: an increment is off by the difference of two counts' errors, so
+treating increment errors as white noise of variance ``q^2 / 6`` would make the wheel angles
+random walks and overstate the pose covariance (the mean pose NEES of 30 simulated OMR IV runs
+fell from 3.1 to 2.4 at 60 s and 90 s that way). The white part of an increment's variance
+(:func:`wheel_variance`) is the slip: the simulator's (and the calibration's) slip is a relative
+white wheel-rate slip of standard deviation ``sigma_s`` per step of ``tau`` (1 ms), i.e. each of
+the ``dt / tau`` steps of the interval adds ``sigma_s`` times its own increment, so the interval's
+increment ``dphi`` carries ``sigma_s^2 * dphi^2 * tau / dt`` at a constant rate (the measured
+increment stands in for the true one). No measurement is an angle modulo 2 pi (wheel increments
+are unwrapped rotations, the gyro a rate), so innovations are plain differences; theta is wrapped
+to ``[-pi, pi)`` after every prediction and update.
 
 Slip gating (:func:`gate_wheels`): wheel ``i``'s deleted residual, its increment minus what the
 prior and every other measurement predict for it, ``r_i = (S^-1 y)_i / (S^-1)_ii`` with variance
