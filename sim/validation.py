@@ -1,31 +1,83 @@
-"""Synthetic validation: the standard scenario and an estimation-error study over seeds.
+"""Synthetic validation: the standard scenario, an error study over seeds, and the Monte Carlo
+batches of ``omnical validate``.
 
 The standard scenario (issue 4): OMR IV, true skews within +-3 deg, one radius and one arm
 within +-2 % (the shared model), an exciting run, 100 Hz encoders at 28 000 ticks/rev, 100 Hz
 mocap with 0.5 mm / 0.1 deg noise, 1 % white wheel slip per 1 kHz step. The benchmarks, the
 notebooks and the tests use these functions so they all mean the same scenario.
+
+Monte Carlo batches (issue 9)
+-----------------------------
+A :class:`Scenario` (bundled by name from ``sim/scenarios/*.yaml`` or read from a YAML file by
+:func:`load_scenario`) says how random robots are drawn (skews, radii, arms, marker offset),
+simulated (run length, mocap noise, slip) and calibrated (models, back end), and optionally a
+sweep of one of :data:`SWEEP_PARAMETERS`. :func:`run_validation` runs ``N`` robots per sweep
+point: each is simulated, calibrated with every model, bounded (:func:`cramer_rao_bound`),
+dead-reckoned and filtered (EKF) on a held-out run with the nominal, calibrated and true robots
+(:func:`run_robot`). Robot ``i`` draws from child ``i`` of ``SeedSequence(seed)``, so the rows
+do not depend on the number of workers or on the scheduler: in process, a process pool, or a
+Dask cluster (:func:`execute`). Each row is written atomically to ``RESULTS_DIR/robots/`` as
+soon as it is done; ``resume`` computes only the missing ones. The rows are gathered into
+``results.parquet`` (``results.csv`` without pyarrow), summarised in ``summary.json``
+(:func:`summarise_batch`: RMSE against the bound, coverage of the 95 % intervals, odometry
+improvement), plotted, and shown by ``index.html``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import difflib
+import json
+import logging
+import math
+import sys
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, fields, replace
 from functools import partial
-from typing import Any
+from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from calib import kinematics
-from calib._typing import Array, EstimatorName
-from calib.estimate import EstimationOptions, calibrate, cramer_rao_bound
-from calib.robot import Robot
+from calib._files import atomic_write
+from calib._json import to_json_types
+from calib._typing import (
+    ESTIMATOR_NAMES,
+    MODEL_NAMES,
+    Array,
+    EstimatorName,
+    ModelName,
+    PathLike,
+)
+from calib.demo import evaluate_robots, filter_track_at_truth
+from calib.errors import InputError, OmnicalError, RobotFileError
+from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
+from calib.evaluate import track_errors
+from calib.html import Figure, Files, Page, Section, Table, Text, write_index
+from calib.odometry.batch import run_batch
+from calib.odometry.ekf import OdometryConfig
+from calib.report import pyplot, save_png
+from calib.robot import Calibration, Robot, load_yaml
 from calib.runlog import RunLog
 from sim.kinematic import SlipSettings
-from sim.sensors import SensorSettings, SimResult, simulate_run
-from sim.trajectories import exciting
+from sim.sensors import EncoderSettings, MocapSettings, SensorSettings, SimResult, simulate_run
+from sim.trajectories import TRAJECTORY_NAMES, exciting, make_trajectory
 from sim.truth import draw_truth
+
+try:  # the columnar results file; CSV without it
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
+    pa = pq = None  # type: ignore[assignment]
+try:  # --scheduler (the dist extra)
+    import distributed
+except ImportError:  # pragma: no cover
+    distributed = None  # type: ignore[assignment]
 
 #: From internal units (rad, m) to report units (deg, um, um) of the shared model.
 REPORT_UNITS = np.array([np.degrees(1.0)] * 3 + [1e6, 1e6])
@@ -135,3 +187,1118 @@ def naive_fit(log: RunLog, nominal: Robot) -> Array:
     p0 = nominal.params("shared")
     scale = np.concatenate([np.ones(nominal.n_wheels), [nominal.radius[0], nominal.arm[0]]])
     return np.asarray(least_squares(resid, p0, x_scale=scale).x, dtype=np.float64)
+
+
+# ============================================================================ Monte Carlo
+# ``omnical validate``: a batch of random robots drawn from a named scenario, each simulated,
+# calibrated with both models, bounded, dead-reckoned and filtered on a held-out run.
+
+#: Where the named scenario files live (package data).
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+#: What a sweep may vary, and the scenario field each name sets.
+SWEEP_PARAMETERS = {"run_length": "duration_s", "mocap_noise": "mocap_noise_mm",
+                    "slip": "slip_sigma", "skew_size": "skew_max_deg"}
+#: Units of the swept values, for plots and tables.
+SWEEP_UNITS = {"run_length": "s", "mocap_noise": "mm", "slip": "relative",
+               "skew_size": "deg"}
+#: Robots the odometry rows are computed for, in order.
+ODOMETRY_ROBOTS = ("nominal", "shared", "per_wheel", "true")
+#: Quantile of the two-sided 95 % interval of a normal estimate.
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A Monte Carlo scenario: how robots are drawn, simulated and calibrated.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    duration_s : float
+        Length of the calibration run, s.
+    trajectory : str
+        Commanded motion of the calibration run (:data:`sim.trajectories.TRAJECTORY_NAMES`).
+    held_out_s : float
+        Length of the held-out run the odometry is evaluated on, s.
+    held_out_trajectory : str
+    truth_model : {"shared", "per-wheel"}
+        ``shared``: one true radius and one arm per robot (both models can then be unbiased);
+        ``per-wheel``: each wheel its own (only the per-wheel model is then estimated).
+    skew_max_deg : float
+        True skews are nominal + U(-skew_max_deg, +skew_max_deg), deg.
+    radius_frac, arm_frac : float
+        Relative half-widths of the true radius and arm scatter.
+    marker_offset_mm, marker_yaw_deg : float
+        Half-widths of the true mocap marker offset (mm, x and y) and yaw (deg).
+    mocap_rate_hz, mocap_noise_mm, mocap_noise_deg : float
+        Mocap rate (Hz) and white noise std (mm per axis, deg).
+    encoder_rate_hz : float
+    slip_sigma : float
+        White relative slip std per 1 kHz integration step (the estimator assumes it too).
+    slip_burst_rate_hz, burst_slip_sigma : float
+        Slip bursts (not in the estimator's noise model).
+    models : tuple of str
+        The models calibrated per robot.
+    estimator : str
+        Calibration back end.
+    estimate_marker : bool
+        Also estimate the marker offset (its errors then join the parameter errors).
+    sweep_parameter : str or None
+        One of :data:`SWEEP_PARAMETERS`, with ``sweep_values``.
+    sweep_values : tuple of float
+    """
+
+    name: str = "custom"
+    description: str = ""
+    duration_s: float = 60.0
+    trajectory: str = "exciting"
+    held_out_s: float = 20.0
+    held_out_trajectory: str = "exciting"
+    truth_model: ModelName = "shared"
+    skew_max_deg: float = 3.0
+    radius_frac: float = 0.02
+    arm_frac: float = 0.02
+    marker_offset_mm: float = 0.0
+    marker_yaw_deg: float = 0.0
+    mocap_rate_hz: float = 100.0
+    mocap_noise_mm: float = 0.5
+    mocap_noise_deg: float = 0.1
+    encoder_rate_hz: float = 100.0
+    slip_sigma: float = 0.01
+    slip_burst_rate_hz: float = 0.0
+    burst_slip_sigma: float = 0.3
+    models: tuple[ModelName, ...] = ("shared", "per-wheel")
+    estimator: EstimatorName = "graph"
+    estimate_marker: bool = False
+    sweep_parameter: str | None = None
+    sweep_values: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        for key in _NUMBER_FIELDS:
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"scenario {self.name!r}: {key} must be a finite number, "
+                                 f"got {v!r}")
+            if v < 0 or (key in _POSITIVE_FIELDS and v == 0):
+                raise InputError(f"scenario {self.name!r}: {key} must be "
+                                 f"{'> 0' if key in _POSITIVE_FIELDS else '>= 0'}, got {v!r}")
+        for key in ("trajectory", "held_out_trajectory"):
+            if getattr(self, key) not in TRAJECTORY_NAMES:
+                raise InputError(f"scenario {self.name!r}: {key} must be one of "
+                                 f"{', '.join(TRAJECTORY_NAMES)}, got {getattr(self, key)!r}")
+        if self.truth_model not in MODEL_NAMES:
+            raise InputError(f"scenario {self.name!r}: truth_model must be one of "
+                             f"{', '.join(MODEL_NAMES)}, got {self.truth_model!r}")
+        if not self.models or any(m not in MODEL_NAMES for m in self.models) \
+                or len(set(self.models)) != len(self.models):
+            raise InputError(f"scenario {self.name!r}: models must be distinct names of "
+                             f"{', '.join(MODEL_NAMES)}, got {list(self.models)!r}")
+        if self.truth_model == "per-wheel" and "shared" in self.models:
+            raise InputError(f"scenario {self.name!r}: a per-wheel truth cannot be estimated "
+                             "without bias by the shared model; use models: [per-wheel]")
+        if self.estimator not in ESTIMATOR_NAMES:
+            raise InputError(f"scenario {self.name!r}: estimator must be one of "
+                             f"{', '.join(ESTIMATOR_NAMES)}, got {self.estimator!r}")
+        if self.sweep_parameter is not None:
+            if self.sweep_parameter not in SWEEP_PARAMETERS:
+                raise InputError(f"scenario {self.name!r}: sweep parameter must be one of "
+                                 f"{', '.join(SWEEP_PARAMETERS)}, got {self.sweep_parameter!r}")
+            if not self.sweep_values:
+                raise InputError(f"scenario {self.name!r}: a sweep needs values")
+            for v in self.sweep_values:
+                self.at(float(v))
+        elif self.sweep_values:
+            raise InputError(f"scenario {self.name!r}: sweep values without a sweep parameter")
+        # what draw_truth refuses, refused here before any robot is drawn
+        if self.skew_max_deg >= 45 or self.radius_frac >= 0.5 or self.arm_frac >= 0.5:
+            raise InputError(f"scenario {self.name!r}: skew_max_deg must be below 45 and "
+                             "radius_frac, arm_frac below 0.5")
+
+    @property
+    def points(self) -> list[tuple[float | None, Scenario]]:
+        """``(swept value, scenario at that value)``; one ``(None, self)`` without a sweep."""
+        if self.sweep_parameter is None:
+            return [(None, self)]
+        return [(float(v), self.at(float(v))) for v in self.sweep_values]
+
+    def with_sweep(self, parameter: str, values: Sequence[float]) -> Scenario:
+        """This scenario with its sweep replaced (checked as a scenario file's sweep is)."""
+        return replace(self, sweep_parameter=parameter, sweep_values=tuple(map(float, values)))
+
+    def at(self, value: float) -> Scenario:
+        """This scenario without its sweep, its swept field set to ``value``."""
+        if self.sweep_parameter is None:
+            raise InputError(f"scenario {self.name!r} has no sweep")
+        changes: dict[str, Any] = {"sweep_parameter": None, "sweep_values": (),
+                                   SWEEP_PARAMETERS[self.sweep_parameter]: value}
+        return replace(self, **changes)
+
+    def noise_model(self) -> NoiseModel:
+        """The noise model the estimators assume: the scenario's own white noise."""
+        return NoiseModel(self.mocap_noise_mm * 1e-3, self.mocap_noise_deg, self.slip_sigma)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain mapping (the fields a scenario file holds)."""
+        d = asdict(self)
+        d["models"] = list(self.models)
+        d["sweep_values"] = list(self.sweep_values)
+        return d
+
+
+_SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
+_NUMBER_FIELDS = ("duration_s", "held_out_s", "skew_max_deg", "radius_frac", "arm_frac",
+                  "marker_offset_mm", "marker_yaw_deg", "mocap_rate_hz", "mocap_noise_mm",
+                  "mocap_noise_deg", "encoder_rate_hz", "slip_sigma", "slip_burst_rate_hz",
+                  "burst_slip_sigma")
+_POSITIVE_FIELDS = ("duration_s", "held_out_s", "mocap_rate_hz", "mocap_noise_mm",
+                    "mocap_noise_deg", "encoder_rate_hz")
+
+
+def scenario_names() -> tuple[str, ...]:
+    """Names of the bundled scenario files (``sim/scenarios/NAME.yaml``), sorted."""
+    return tuple(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+
+
+def scenario_from_mapping(data: Any, source: str = "scenario") -> Scenario:
+    """A :class:`Scenario` from a parsed scenario document.
+
+    The document is a mapping of :class:`Scenario` fields, plus an optional
+    ``sweep: {parameter: NAME, values: [...]}``.
+
+    Raises
+    ------
+    InputError
+        For a document that is not a mapping, an unknown field (named with the closest one), a
+        value of the wrong type or out of range.
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(f"{source}: a scenario file is a mapping of fields, got "
+                         f"{type(data).__name__}")
+    allowed = [f for f in _SCENARIO_FIELDS if f not in ("sweep_parameter", "sweep_values")]
+    allowed.append("sweep")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if not isinstance(key, str) or key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}?" if close else f"expected {', '.join(allowed)}"
+            raise InputError(f"{source}: unknown field {key!r}; {hint}")
+        if key == "sweep":
+            param, values = _parse_sweep(value, source)
+            kwargs["sweep_parameter"], kwargs["sweep_values"] = param, values
+        elif key == "models":
+            if isinstance(value, str) or not isinstance(value, Sequence):
+                raise InputError(f"{source}: models must be a list of model names")
+            kwargs[key] = tuple(value)
+        elif key in ("name", "description", "trajectory", "held_out_trajectory",
+                     "truth_model", "estimator"):
+            if not isinstance(value, str):
+                raise InputError(f"{source}: {key} must be a string, got {value!r}")
+            kwargs[key] = value
+        elif key == "estimate_marker":
+            if not isinstance(value, bool):
+                raise InputError(f"{source}: estimate_marker must be true or false")
+            kwargs[key] = value
+        else:
+            kwargs[key] = value
+    try:
+        return Scenario(**kwargs)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def _parse_sweep(value: Any, source: str) -> tuple[str, tuple[float, ...]]:
+    if not isinstance(value, Mapping) or set(value) != {"parameter", "values"}:
+        raise InputError(f"{source}: sweep must be a mapping with 'parameter' and 'values'")
+    values = value["values"]
+    if isinstance(values, str) or not isinstance(values, Sequence) or not values or any(
+            isinstance(v, bool) or not isinstance(v, (int, float)) for v in values):
+        raise InputError(f"{source}: sweep values must be a non-empty list of numbers")
+    return str(value["parameter"]), tuple(float(v) for v in values)
+
+
+def load_scenario(spec: PathLike) -> Scenario:
+    """A scenario by bundled name (:func:`scenario_names`) or from a YAML file.
+
+    Raises
+    ------
+    InputError
+        For an unknown name, an unreadable file or an invalid scenario (the message says which
+        field and why).
+    """
+    text = str(spec)
+    path = Path(spec)
+    if text in scenario_names() and not path.exists():
+        path = SCENARIO_DIR / f"{text}.yaml"
+    elif not path.exists():
+        raise InputError(f"{text}: no such scenario file or name; bundled scenarios: "
+                         f"{', '.join(scenario_names())}")
+    try:
+        data = load_yaml(path, "scenario file")
+    except RobotFileError as exc:
+        raise InputError(str(exc)) from None
+    return scenario_from_mapping(data, str(path))
+
+
+def parse_sweep_option(text: str) -> tuple[str, tuple[float, ...]]:
+    """``--sweep NAME=V1,V2,...`` as ``(NAME, values)``.
+
+    Raises
+    ------
+    InputError
+        If it is not ``NAME=numbers`` or the name is not in :data:`SWEEP_PARAMETERS`.
+    """
+    name, sep, rest = text.partition("=")
+    name = name.strip()
+    if not sep or name not in SWEEP_PARAMETERS:
+        raise InputError(f"--sweep: expected NAME=V1,V2,... with NAME one of "
+                         f"{', '.join(SWEEP_PARAMETERS)}, got {text!r}")
+    try:
+        values = tuple(float(v) for v in rest.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--sweep: values must be numbers, got {rest!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise InputError(f"--sweep: needs at least one finite value, got {rest!r}")
+    return name, values
+
+
+# ---------------------------------------------------------------------------- one robot
+def robot_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """Robot ``index``'s seed: child ``index`` of ``SeedSequence(seed)``.
+
+    The same as ``SeedSequence(seed).spawn(n)[index]`` for any ``n > index``, so a robot's
+    draws depend on neither the batch size nor the order or place it is computed in.
+    """
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+def draw_robot(scenario: Scenario, nominal: Robot, rng: np.random.Generator) -> Calibration:
+    """A true robot of the scenario (:func:`sim.truth.draw_truth`; a shared truth keeps wheel
+    1's radius and arm for all wheels) with its marker offset."""
+    cal = draw_truth(nominal, rng, scenario.skew_max_deg, scenario.radius_frac,
+                     scenario.arm_frac, scenario.marker_offset_mm * 1e-3, scenario.marker_yaw_deg)
+    if scenario.truth_model == "shared":
+        p = cal.robot.params("per-wheel")
+        n = nominal.n_wheels
+        robot = cal.robot.with_params("shared", np.r_[p[:n], p[n], p[2 * n]])
+        cal = replace(cal, robot=robot)
+    return cal
+
+
+def _sensors(scenario: Scenario) -> tuple[SensorSettings, SlipSettings]:
+    sensors = SensorSettings(
+        encoder=EncoderSettings(rate_hz=scenario.encoder_rate_hz),
+        mocap=MocapSettings(rate_hz=scenario.mocap_rate_hz,
+                            sigma_pos_m=scenario.mocap_noise_mm * 1e-3,
+                            sigma_yaw_deg=scenario.mocap_noise_deg))
+    slip = SlipSettings(slip_sigma=scenario.slip_sigma,
+                        burst_rate_hz=scenario.slip_burst_rate_hz,
+                        burst_slip_sigma=scenario.burst_slip_sigma)
+    return sensors, slip
+
+
+def _one_line(exc: BaseException, limit: int = 200) -> str:
+    """An exception as one short line (gtsam's messages span many)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _model_key(model: str) -> str:
+    return model.replace("-", "_")
+
+
+def parameter_names(scenario: Scenario, model: ModelName, n_wheels: int = 3) -> tuple[str, ...]:
+    """Names of the parameters compared with the truth for ``model`` (model, then marker)."""
+    names = kinematics.ParamModel.named(model, n_wheels).names
+    return tuple(names) + (("marker_x", "marker_y") if scenario.estimate_marker else ())
+
+
+def run_robot(scenario: Scenario, seed: int, index: int,
+              nominal: Robot | None = None) -> dict[str, Any]:
+    """Simulate, calibrate, bound and evaluate one robot of a scenario: one result row.
+
+    The robot's four random streams (truth, trajectory, calibration run, held-out run) are the
+    children of :func:`robot_seed`; the row is the same wherever and whenever it is computed,
+    except its ``seconds_*`` timings.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Without a sweep (one of :attr:`Scenario.points`).
+    seed : int
+        The batch seed.
+    index : int
+        The robot's number in the batch.
+    nominal : Robot, optional
+        Default OMR IV.
+
+    Returns
+    -------
+    dict
+        Flat row: ``robot``, ``seed``; the truth ``true_<param>``; per model ``<m>`` (``shared``,
+        ``per_wheel``): ``<m>_status`` (``ok``, ``unreliable`` or ``failed``), ``<m>_reason``,
+        and per parameter ``<m>_err_<p>`` (estimate - truth), ``<m>_std_<p>`` (reported std)
+        and ``<m>_crb_<p>`` (Cramer-Rao std) in rad and m; held-out odometry
+        ``dr_final_<robot>_m``, ``dr_ape_<robot>_m`` (dead reckoning) and ``ekf_final_<robot>_m``
+        (EKF) for the robots of :data:`ODOMETRY_ROBOTS` (NaN for a model that failed); and
+        ``seconds_<step>`` for simulate, crb/calibrate per model, evaluate, ekf and total.
+    """
+    t_start = time.perf_counter()
+    nominal = nominal or Robot.nominal_omr4()
+    truth_rng, traj_rng, sim_rng, held_rng = (np.random.default_rng(s) for s in
+                                              robot_seed(seed, index).spawn(4))
+    row: dict[str, Any] = {"robot": index, "seed": seed}
+    seconds: dict[str, float] = {}
+    truth = draw_robot(scenario, nominal, truth_rng)
+    true_pw = truth.robot.params("per-wheel")
+    for name, v in zip(kinematics.ParamModel.per_wheel(nominal.n_wheels).names, true_pw,
+                       strict=True):
+        row[f"true_{name}"] = float(v)
+    row["true_marker_x"] = truth.mocap_extrinsic.x_m
+    row["true_marker_y"] = truth.mocap_extrinsic.y_m
+
+    t = time.perf_counter()
+    sensors, slip = _sensors(scenario)
+    cal_run = simulate_run(nominal, truth, make_trajectory(scenario.trajectory,
+                                                           scenario.duration_s, traj_rng),
+                           scenario.duration_s, sim_rng, sensors, slip, name=f"robot{index}")
+    held = simulate_run(nominal, truth, make_trajectory(scenario.held_out_trajectory,
+                                                        scenario.held_out_s, held_rng),
+                        scenario.held_out_s, held_rng, sensors, slip,
+                        name=f"robot{index}-held-out")
+    seconds["simulate"] = time.perf_counter() - t
+
+    calibrated: dict[str, Calibration | None] = {}
+    for model in scenario.models:
+        key = _model_key(model)
+        names = parameter_names(scenario, model, nominal.n_wheels)
+        true_vec = np.r_[truth.robot.params(model),
+                         [truth.mocap_extrinsic.x_m, truth.mocap_extrinsic.y_m]
+                         if scenario.estimate_marker else []]
+        opts = EstimationOptions(model=model, marker_offset=scenario.estimate_marker,
+                                 noise=scenario.noise_model())
+        status, reason = "ok", ""
+        err = std = crb = np.full(len(names), np.nan)
+        calibrated[key] = None
+        t = time.perf_counter()
+        try:
+            result = calibrate([cal_run.log], nominal, opts, scenario.estimator)
+            sol = result.solution
+            err = sol.p[: len(names)] - true_vec
+            std = np.sqrt(np.diag(sol.covariance))[: len(names)]
+            calibrated[key] = result.calibration
+            if not result.reliable:
+                status, reason = "unreliable", "; ".join(result.messages)
+        except OmnicalError as exc:
+            status, reason = "failed", f"{type(exc).__name__}: {_one_line(exc)}"
+        seconds[f"calibrate_{key}"] = time.perf_counter() - t
+        t = time.perf_counter()
+        try:
+            bound, _ = cramer_rao_bound([cal_run.log], truth.robot, opts, [cal_run.truth_pose])
+            crb = np.sqrt(np.diag(bound))[: len(names)]
+        except (OmnicalError, RuntimeError, np.linalg.LinAlgError) as exc:
+            # gtsam reports an indeterminate system as a bare RuntimeError
+            if status == "ok":
+                status = "failed"
+            reason = "; ".join(x for x in (reason, f"bound: {_one_line(exc)}") if x)
+        seconds[f"crb_{key}"] = time.perf_counter() - t
+        row[f"{key}_status"], row[f"{key}_reason"] = status, reason
+        for i, name in enumerate(names):
+            row[f"{key}_err_{name}"] = float(err[i])
+            row[f"{key}_std_{name}"] = float(std[i])
+            row[f"{key}_crb_{name}"] = float(crb[i])
+
+    # held-out odometry, against the noise-free true base pose
+    truth_log = replace(held.log, gt_pose=held.truth_pose)
+    robots = {"nominal": nominal}
+    for key in ("shared", "per_wheel"):
+        cal = calibrated.get(key)
+        if cal is not None:
+            robots[key] = cal.robot
+    robots["true"] = truth.robot
+    t = time.perf_counter()
+    dr = evaluate_robots([truth_log], robots)
+    seconds["evaluate"] = time.perf_counter() - t
+    t = time.perf_counter()
+    ekf = ekf_final_errors(truth_log, robots)
+    seconds["ekf"] = time.perf_counter() - t
+    for key in ODOMETRY_ROBOTS:
+        errs = dr.get(key)
+        row[f"dr_final_{key}_m"] = errs[0].final_position_m if errs else math.nan
+        row[f"dr_ape_{key}_m"] = errs[0].ape_rmse_m if errs else math.nan
+        row[f"ekf_final_{key}_m"] = ekf.get(key, math.nan)
+    seconds["total"] = time.perf_counter() - t_start
+    for step, s in seconds.items():
+        row[f"seconds_{step}"] = float(s)
+    return row
+
+
+def ekf_final_errors(log: RunLog, robots: Mapping[str, Robot]) -> dict[str, float]:
+    """Final position error (m) of the odometry EKF (encoders only) per robot on one run.
+
+    All robots are filtered together by the batched path (:func:`calib.odometry.batch.run_batch`,
+    each robot taken as exact), each started at the ground-truth pose of the first encoder
+    stamp; the error is taken at the last ground-truth stamp the track spans.
+
+    Parameters
+    ----------
+    log : RunLog
+        With ground truth.
+    robots : mapping of str to Robot
+
+    Returns
+    -------
+    dict of str to float
+    """
+    labels = list(robots)
+    configs = [OdometryConfig.for_robot(robots[k]) for k in labels]
+    heading = np.unwrap(log.gt_pose[:, 2])
+    t0 = log.enc_t[0]
+    start = np.array([np.interp(t0, log.gt_t, log.gt_pose[:, 0]),
+                      np.interp(t0, log.gt_t, log.gt_pose[:, 1]),
+                      np.interp(t0, log.gt_t, heading)])
+    runs = run_batch([log] * len(labels), configs, np.tile(start, (len(labels), 1)))
+    out = {}
+    for label, run in zip(labels, runs, strict=True):
+        t, est, truth = filter_track_at_truth(log, run)
+        out[label] = track_errors(log.name, t, est, truth).final_position_m
+    return out
+
+
+# ---------------------------------------------------------------------------- the batch
+@dataclass(frozen=True)
+class Task:
+    """One robot of one sweep point of a batch."""
+
+    point: int
+    sweep_value: float | None
+    scenario: Scenario
+    robot: int
+
+    @property
+    def file_name(self) -> str:
+        """The robot's row file under ``RESULTS_DIR/robots/``."""
+        return f"p{self.point:03d}-r{self.robot:06d}.json"
+
+
+#: Files of a results folder.
+ROBOTS_DIR = "robots"
+BATCH_FILE = "batch.json"
+SUMMARY_FILE = "summary.json"
+RESULTS_PARQUET = "results.parquet"
+RESULTS_CSV = "results.csv"
+
+
+def batch_tasks(scenario: Scenario, n_robots: int) -> list[Task]:
+    """Every robot of every sweep point, point-major."""
+    return [Task(k, value, point, i) for k, (value, point) in enumerate(scenario.points)
+            for i in range(n_robots)]
+
+
+def run_task(task: Task, seed: int) -> dict[str, Any]:
+    """One task's row: :func:`run_robot` plus ``point`` and ``sweep_value``; a robot whose
+    simulation or evaluation fails (an :class:`OmnicalError`) is a row of its reason."""
+    head: dict[str, Any] = {"point": task.point, "sweep_value": task.sweep_value}
+    try:
+        return {**head, **run_robot(task.scenario, seed, task.robot)}
+    except OmnicalError as exc:
+        out = {**head, "robot": task.robot, "seed": seed}
+        for m in task.scenario.models:
+            out[f"{_model_key(m)}_status"] = "failed"
+            out[f"{_model_key(m)}_reason"] = f"{type(exc).__name__}: {_one_line(exc)}"
+        return out
+
+
+class BatchProgress:
+    """A progress bar on ``stream`` (stderr) with robots done, time per robot and time left.
+
+    On a terminal the bar is redrawn in place; otherwise a line is written every 5 % of the
+    batch. ``quiet`` silences it.
+    """
+
+    def __init__(self, total: int, done: int = 0, stream: TextIO | None = None,
+                 quiet: bool = False, width: int = 30) -> None:
+        self.total, self.done, self.start_done = total, done, done
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet, self.width = quiet, width
+        self.failed = 0
+        self.t0 = time.perf_counter()
+        self._last_step = -1
+
+    def line(self) -> str:
+        """The bar as text: ``[####....] 12/200 robots, 1 failed, 3.4 s/robot, ~11 min left``."""
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * round(frac * self.width)
+        text = f"validate: [{bar:<{self.width}}] {self.done}/{self.total} robots"
+        if self.failed:
+            text += f", {self.failed} failed"
+        new = self.done - self.start_done
+        if new > 0:
+            per = (time.perf_counter() - self.t0) / new
+            left = per * (self.total - self.done)
+            text += f", {per:.2f} s/robot, about {_duration(left)} left"
+        return text
+
+    def advance(self, failed: bool = False) -> None:
+        """One more robot done."""
+        self.done += 1
+        self.failed += int(failed)
+        if self.quiet:
+            return
+        if self.stream.isatty():
+            self.stream.write("\r" + self.line())
+            if self.done == self.total:
+                self.stream.write("\n")
+        else:
+            step = int(20 * self.done / max(self.total, 1))
+            if step != self._last_step or self.done == self.total:
+                self._last_step = step
+                self.stream.write(self.line() + "\n")
+        self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def parse_scheduler(text: str) -> tuple[str, int | str]:
+    """``local:K`` as ``("local", K)``, an address ``tcp://HOST:PORT`` as ``("address", it)``.
+
+    Raises
+    ------
+    InputError
+        For anything else.
+    """
+    if text.startswith("local:"):
+        k = text.partition(":")[2]
+        if not k.isdigit() or int(k) < 1:
+            raise InputError(f"--scheduler: local:K needs a worker count K >= 1, got {text!r}")
+        return "local", int(k)
+    if "://" in text and text.split("://", 1)[1]:
+        return "address", text
+    raise InputError(f"--scheduler: expected local:K or an address such as tcp://HOST:8786, "
+                     f"got {text!r}")
+
+
+OnRow = Callable[[Task, dict[str, Any]], None]
+
+
+def execute(tasks: Sequence[Task], seed: int, on_row: OnRow, workers: int = 1,
+            scheduler: str | None = None) -> None:
+    """Run ``tasks`` and hand each row to ``on_row`` (in this process) as soon as it is done.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+    seed : int
+    on_row : callable
+        ``on_row(task, row)``, called in completion order.
+    workers : int
+        Without ``scheduler``: 1 runs in this process, more a
+        :class:`concurrent.futures.ProcessPoolExecutor` of that many processes.
+    scheduler : str, optional
+        ``local:K``: a Dask ``LocalCluster`` of K single-threaded worker processes on the
+        loopback interface, dashboard off; an address (``tcp://HOST:8786``): the Dask cluster
+        there (its workers need omnical installed).
+
+    Raises
+    ------
+    InputError
+        For a bad scheduler, a missing ``dask.distributed`` or a cluster that cannot be reached.
+    """
+    if scheduler is None:
+        if workers <= 1:
+            for task in tasks:
+                on_row(task, run_task(task, seed))
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(run_task, task, seed): task for task in tasks}
+            try:
+                for fut in as_completed(futures):
+                    on_row(futures[fut], fut.result())
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+        return
+    kind, value = parse_scheduler(scheduler)
+    if distributed is None:
+        raise InputError("--scheduler needs dask.distributed: pip install 'omnical[dist]'")
+    with contextlib.ExitStack() as stack:
+        if kind == "local":
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=int(value), threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, silence_logs=logging.ERROR))
+            client = stack.enter_context(distributed.Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(distributed.Client(str(value), timeout=30))
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--scheduler {value}: cannot reach the cluster ({exc})") from None
+        submitted = {}
+        for task in tasks:
+            remote = client.submit(run_task, task, seed, pure=False)
+            submitted[remote.key] = (remote, task)
+        for remote in distributed.as_completed([f for f, _ in submitted.values()]):
+            on_row(submitted[remote.key][1], remote.result())
+
+
+def _batch_record(scenario: Scenario, seed: int) -> dict[str, Any]:
+    return {"scenario": scenario.as_dict(), "seed": seed}
+
+
+def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
+                        resume: bool) -> set[str]:
+    """Create or check a results folder; the names of the robot files already in it.
+
+    Raises
+    ------
+    InputError
+        If the folder is not empty and ``resume`` is false; if ``resume`` is true and the folder
+        was made by another scenario or seed; if it is a file.
+    """
+    out = Path(results_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: is a file; expected a results folder")
+    record = _batch_record(scenario, seed)
+    if out.is_dir() and any(out.iterdir()):
+        if not resume:
+            raise InputError(f"{out}: results folder is not empty; pass --resume to continue "
+                             "its batch, or choose a new folder")
+        try:
+            stored = json.loads((out / BATCH_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{out}: not a validate results folder (no readable {BATCH_FILE}: "
+                             f"{exc})") from None
+        if stored.get("seed") != seed:
+            raise InputError(f"{out}: --resume with seed {seed}, but the batch was started with "
+                             f"seed {stored.get('seed')}")
+        if stored.get("scenario") != to_json_types(record["scenario"]):
+            diff = sorted(k for k, v in record["scenario"].items()
+                          if stored.get("scenario", {}).get(k) != to_json_types(v))
+            raise InputError(f"{out}: --resume with a different scenario than the stored one "
+                             f"(differs in {', '.join(diff) or 'its fields'})")
+        robots = out / ROBOTS_DIR
+        return {p.name for p in robots.glob("p*-r*.json")} if robots.is_dir() else set()
+    try:
+        (out / ROBOTS_DIR).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create results folder ({exc.strerror or exc})") from None
+    with atomic_write(out / BATCH_FILE) as fh:
+        json.dump(to_json_types(record), fh, indent=2)
+    return set()
+
+
+def write_row(results_dir: PathLike, task: Task, row: Mapping[str, Any]) -> Path:
+    """Write one robot's row atomically as ``robots/<task file>`` (non-finite values as null)."""
+    path = Path(results_dir) / ROBOTS_DIR / task.file_name
+    with atomic_write(path) as fh:
+        json.dump(to_json_types(dict(row), nonfinite="null"), fh, allow_nan=False)
+    return path
+
+
+def read_rows(results_dir: PathLike) -> list[dict[str, Any]]:
+    """Every robot row of a results folder, ordered by sweep point then robot."""
+    rows = [json.loads(p.read_text(encoding="utf-8"))
+            for p in (Path(results_dir) / ROBOTS_DIR).glob("p*-r*.json")]
+    return sorted(rows, key=lambda r: (r["point"], r["robot"]))
+
+
+def row_failed(row: Mapping[str, Any]) -> bool:
+    """Whether any model of the row did not give a reliable estimate."""
+    return any(v != "ok" for k, v in row.items() if k.endswith("_status"))
+
+
+def columns_of(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Column names in first-seen order over the rows."""
+    cols: dict[str, None] = {}
+    for r in rows:
+        cols.update(dict.fromkeys(r))
+    return list(cols)
+
+
+def write_table(results_dir: PathLike, rows: Sequence[Mapping[str, Any]]) -> Path:
+    """The rows as one columnar file: ``results.parquet`` (pyarrow) or ``results.csv``.
+
+    Missing and non-finite values are nulls (NaN in pandas); status and reason columns are
+    strings, every other column a float64 or int64.
+    """
+    cols = columns_of(rows)
+    data = {c: [r.get(c) for r in rows] for c in cols}
+    if pa is not None and pq is not None:
+        types = {c: pa.string() if c.endswith(("_status", "_reason")) else
+                 pa.int64() if c in ("point", "robot", "seed") else pa.float64() for c in cols}
+        table = pa.table({c: pa.array(v, type=types[c]) for c, v in data.items()})
+        path = Path(results_dir) / RESULTS_PARQUET
+        with atomic_write(path, "wb") as fh:
+            pq.write_table(table, fh)
+        return path
+    path = Path(results_dir) / RESULTS_CSV
+    with atomic_write(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(cols)
+        for r in rows:
+            w.writerow(["" if r.get(c) is None else r.get(c) for c in cols])
+    return path
+
+
+def read_table(path: PathLike) -> dict[str, list[Any]]:
+    """A results file (Parquet or CSV) as columns of Python values (None for missing)."""
+    p = Path(path)
+    if p.suffix == ".parquet":
+        if pq is None:
+            raise InputError(f"{p}: reading Parquet needs pyarrow")
+        return dict(pq.read_table(p).to_pydict())
+    with p.open(encoding="utf-8", newline="") as fh:
+        reader = csv.DictReader(fh)
+        out: dict[str, list[Any]] = {c: [] for c in reader.fieldnames or []}
+        for r in reader:
+            for c, v in r.items():
+                out[c].append(None if v == "" else v)
+        return out
+
+
+def timing_column(name: str) -> bool:
+    """Whether a column holds wall-clock timings (the only ones that differ between reruns)."""
+    return name.startswith("seconds_")
+
+
+# ---------------------------------------------------------------------------- summaries
+def report_scale(param: str) -> tuple[float, str]:
+    """Factor and unit of a parameter in reports: skews in deg, lengths in mm."""
+    return (float(np.degrees(1.0)), "deg") if param.startswith("skew") else (1e3, "mm")
+
+
+def _column(rows: Sequence[Mapping[str, Any]], key: str) -> Array:
+    return np.array([math.nan if r.get(key) is None else float(r[key]) for r in rows])
+
+
+def summarise_model(rows: Sequence[Mapping[str, Any]], scenario: Scenario,
+                    model: ModelName) -> dict[str, Any]:
+    """Figures of one model over the rows of one sweep point.
+
+    Returns
+    -------
+    dict
+        ``robots``, ``ok``, ``unreliable``, ``failed`` (counts), ``reasons`` (the first few
+        failure reasons) and ``parameters``: per parameter ``unit``, ``rmse`` and ``crb`` (the
+        root-mean-square Cramer-Rao std) in report units, ``rmse_over_crb``,
+        ``mean_reported_std`` and ``coverage_95`` (fraction of robots whose true value is inside
+        the reported 95 % interval), over the robots with a reliable estimate.
+    """
+    key = _model_key(model)
+    status = [r.get(f"{key}_status") for r in rows]
+    ok = [r for r, s in zip(rows, status, strict=True) if s == "ok"]
+    params = {}
+    for p in parameter_names(scenario, model):
+        scale, unit = report_scale(p)
+        err = _column(ok, f"{key}_err_{p}") * scale
+        std = _column(ok, f"{key}_std_{p}") * scale
+        crb = _column(ok, f"{key}_crb_{p}") * scale
+        rmse = float(np.sqrt(np.mean(err**2))) if ok else math.nan
+        crb_rms = float(np.sqrt(np.mean(crb**2))) if ok else math.nan
+        params[p] = {"unit": unit, "rmse": rmse, "crb": crb_rms,
+                     "rmse_over_crb": rmse / crb_rms if ok else math.nan,
+                     "mean_reported_std": float(np.mean(std)) if ok else math.nan,
+                     "coverage_95": float(np.mean(np.abs(err) <= Z95 * std)) if ok
+                     else math.nan}
+    reasons = [r.get(f"{key}_reason") for r, s in zip(rows, status, strict=True) if s != "ok"]
+    return {"robots": len(rows), "ok": len(ok), "unreliable": status.count("unreliable"),
+            "failed": status.count("failed"), "reasons": sorted({str(x) for x in reasons})[:5],
+            "parameters": params}
+
+
+def summarise_odometry(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Median held-out final position errors (m) of dead reckoning and the EKF per robot, and
+    the improvement of each calibrated robot over the nominal one (median ratio)."""
+    out: dict[str, Any] = {}
+    for kind in ("dr_final", "ekf_final", "dr_ape"):
+        med = {}
+        for robot in ODOMETRY_ROBOTS:
+            col = _column(rows, f"{kind}_{robot}_m")
+            med[robot] = float(np.nanmedian(col)) if np.isfinite(col).any() else math.nan
+        out[f"{kind}_median_m"] = med
+        nominal = _column(rows, f"{kind}_nominal_m")
+        gains = {}
+        for robot in ("shared", "per_wheel", "true"):
+            ratio = nominal / _column(rows, f"{kind}_{robot}_m")
+            gains[robot] = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else math.nan
+        out[f"{kind}_improvement"] = gains
+    return out
+
+
+def summarise_batch(rows: Sequence[Mapping[str, Any]], scenario: Scenario) -> dict[str, Any]:
+    """The ``summary.json`` of a batch: per sweep point, per model and the odometry."""
+    points = []
+    for k, (value, point) in enumerate(scenario.points):
+        sub = [r for r in rows if r["point"] == k]
+        seconds = _column(sub, "seconds_total")
+        points.append({
+            "point": k, "sweep_value": value, "robots": len(sub),
+            "models": {m: summarise_model(sub, point, m) for m in point.models},
+            "odometry": summarise_odometry(sub),
+            "seconds_per_robot": float(np.mean(seconds)) if sub else math.nan,
+        })
+    return {"scenario": scenario.name, "sweep_parameter": scenario.sweep_parameter,
+            "robots": len(rows), "points": points}
+
+
+# ---------------------------------------------------------------------------- plots, page
+def _short(model: str) -> str:
+    return "per-wheel" if model in ("per-wheel", "per_wheel") else model
+
+
+def plot_bound(summary_point: Mapping[str, Any], path: PathLike) -> Path:
+    """RMSE over the bound and coverage of the 95 % intervals per parameter, per model."""
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=False)
+    models = list(summary_point["models"])
+    for j, m in enumerate(models):
+        params = summary_point["models"][m]["parameters"]
+        names = list(params)
+        x = np.arange(len(names)) + (j - (len(models) - 1) / 2) * 0.35
+        ax1.bar(x, [params[p]["rmse_over_crb"] for p in names], 0.35, label=_short(m))
+        ax2.bar(x, [params[p]["coverage_95"] for p in names], 0.35, label=_short(m))
+        if j == 0 or len(names) > len(ax1.get_xticks()):
+            for ax in (ax1, ax2):
+                ax.set_xticks(np.arange(len(names)), names, rotation=30, fontsize=8)
+    ax1.axhline(1.0, color="k", lw=0.8)
+    ax1.axhline(1.5, color="r", ls="--", lw=0.8, label="1.5x bound")
+    ax1.set_ylabel("RMSE / Cramer-Rao bound")
+    ax2.axhspan(0.90, 0.98, color="g", alpha=0.15, label="90-98 %")
+    ax2.axhline(0.95, color="k", lw=0.8)
+    ax2.set_ylim(0.0, 1.05)
+    ax2.set_ylabel("coverage of 95 % intervals")
+    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def plot_normalised(rows: Sequence[Mapping[str, Any]], scenario: Scenario,
+                    path: PathLike) -> Path:
+    """Histogram of error / reported std over every parameter, against N(0, 1), per model."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    grid = np.linspace(-4, 4, 200)
+    for m in scenario.models:
+        key = _model_key(m)
+        ok = [r for r in rows if r.get(f"{key}_status") == "ok"]
+        z = np.concatenate([_column(ok, f"{key}_err_{p}") / _column(ok, f"{key}_std_{p}")
+                            for p in parameter_names(scenario, m)]) if ok else np.array([])
+        z = z[np.isfinite(z)]
+        if z.size:
+            ax.hist(np.clip(z, -4, 4), bins=40, range=(-4, 4), density=True, alpha=0.5,
+                    label=f"{_short(m)} ({z.size} values)")
+    ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k", label="N(0, 1)")
+    ax.set_xlabel("(estimate - truth) / reported std")
+    ax.set_ylabel("density")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def plot_odometry(rows: Sequence[Mapping[str, Any]], path: PathLike) -> Path:
+    """Held-out final position errors of dead reckoning and the EKF, per robot (box plots)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), sharey=True)
+    for ax, kind, title in zip(axes, ("dr_final", "ekf_final"), ("dead reckoning", "EKF"),
+                               strict=True):
+        data, labels = [], []
+        for robot in ODOMETRY_ROBOTS:
+            col = _column(rows, f"{kind}_{robot}_m") * 1e3
+            col = col[np.isfinite(col)]
+            if col.size:
+                data.append(col)
+                labels.append(_short(robot))
+        if data:
+            ax.boxplot(data)
+            ax.set_xticks(np.arange(1, len(data) + 1), labels)
+        ax.set_title(f"held-out final position error, {title}")
+        ax.set_yscale("log")
+    axes[0].set_ylabel("mm")
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def plot_sweep(summary: Mapping[str, Any], scenario: Scenario, path: PathLike) -> Path:
+    """RMSE against the swept value beside the Cramer-Rao bound, per model and parameter."""
+    plt = pyplot()
+    models = list(scenario.models)
+    fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 4), squeeze=False)
+    values = [p["sweep_value"] for p in summary["points"]]
+    param = scenario.sweep_parameter or ""
+    for ax, m in zip(axes[0], models, strict=True):
+        names = parameter_names(scenario, m)
+        show = [n for n in names if n in ("skew_1", "radius", "arm", "radius_1", "arm_1",
+                                          "marker_x")]
+        for k, name in enumerate(show):
+            pts = [p["models"][m]["parameters"][name] for p in summary["points"]]
+            color = f"C{k}"
+            unit = pts[0]["unit"]
+            ax.plot(values, [q["rmse"] for q in pts], "o-", color=color,
+                    label=f"{name} RMSE ({unit})")
+            ax.plot(values, [q["crb"] for q in pts], "--", color=color,
+                    label=f"{name} bound")
+        ax.set_xlabel(f"{param} ({SWEEP_UNITS.get(param, '')})")
+        ax.set_ylabel("error (deg or mm)")
+        ax.set_yscale("log")
+        ax.set_title(f"{_short(m)} model")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def _parameter_table(point: Mapping[str, Any], model: str) -> Table:
+    s = point["models"][model]
+    recs = [{"parameter": p, "unit": v["unit"], "RMSE": v["rmse"], "bound": v["crb"],
+             "RMSE/bound": v["rmse_over_crb"], "mean reported std": v["mean_reported_std"],
+             "coverage 95 %": v["coverage_95"]} for p, v in s["parameters"].items()]
+    caption = (f"{_short(model)} model: {s['ok']} of {s['robots']} robots reliable, "
+               f"{s['unreliable']} unreliable, {s['failed']} failed")
+    return Table.from_records(recs, caption=caption)
+
+
+def write_page(results_dir: PathLike, scenario: Scenario, summary: Mapping[str, Any],
+               figures: Sequence[tuple[str, str]], files: Sequence[str]) -> Path:
+    """The folder's ``index.html`` (:mod:`calib.html`): scenario, tables, plots, files."""
+    sections = [Section("Scenario", [Text(scenario.description or scenario.name),
+                                     Table.from_mapping(scenario.as_dict())])]
+    for point in summary["points"]:
+        title = ("Results" if point["sweep_value"] is None else
+                 f"{scenario.sweep_parameter} = {point['sweep_value']:g}")
+        items: list[Any] = [_parameter_table(point, m) for m in point["models"]]
+        odo = point["odometry"]
+        items.append(Table(
+            ["robot", "dead reckoning final (median, m)", "EKF final (median, m)",
+             "dead reckoning improvement over nominal (median ratio)"],
+            [[_short(r), odo["dr_final_median_m"][r], odo["ekf_final_median_m"][r],
+              odo["dr_final_improvement"].get(r, math.nan) if r != "nominal" else 1.0]
+             for r in ODOMETRY_ROBOTS],
+            caption=f"held-out run, {point['robots']} robots, "
+                    f"{point['seconds_per_robot']:.2f} s per robot"))
+        sections.append(Section(title, items))
+    sections.append(Section("Plots", [Figure(name, caption) for name, caption in figures]))
+    sections.append(Section("Files", [Files(list(files))]))
+    page = Page(f"Validation batch: {scenario.name}", sections,
+                subtitle=f"{summary['robots']} robots")
+    return write_index(results_dir, page)
+
+
+# ---------------------------------------------------------------------------- entry point
+@dataclass(frozen=True)
+class BatchResult:
+    """What :func:`run_validation` wrote and found.
+
+    Attributes
+    ----------
+    results_dir : Path
+    table : Path
+        ``results.parquet`` (or ``results.csv`` without pyarrow).
+    summary : dict
+        The content of ``summary.json``.
+    computed, resumed : int
+        Robots computed now, and robots found done in the folder.
+    files : list of Path
+        Every file written beside the robot rows.
+    """
+
+    results_dir: Path
+    table: Path
+    summary: dict[str, Any]
+    computed: int
+    resumed: int
+    files: list[Path]
+
+
+def run_validation(scenario: Scenario, n_robots: int, seed: int, results_dir: PathLike, *,
+                   workers: int = 1, scheduler: str | None = None, resume: bool = False,
+                   progress: BatchProgress | None = None, quiet: bool = False,
+                   on_row: OnRow | None = None) -> BatchResult:
+    """Run a validation batch into ``results_dir`` and write its table, summary, plots and page.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        With or without a sweep.
+    n_robots : int
+        Robots per sweep point (>= 1).
+    seed : int
+        Batch seed (>= 0): robot ``i`` uses :func:`robot_seed` ``(seed, i)``.
+    results_dir : path-like
+        Created if missing; must be empty unless ``resume``.
+    workers, scheduler
+        Where the robots run (:func:`execute`).
+    resume : bool
+        Continue the batch already in ``results_dir`` (same scenario and seed), computing only
+        the robots without a row file.
+    progress : BatchProgress, optional
+        Default: a bar on stderr unless ``quiet``.
+    on_row : callable, optional
+        Also called with each new row after it is written (tests use it to interrupt a batch).
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    InputError
+        For bad counts, a results folder that is not empty without ``resume``, or one from
+        another scenario or seed with it.
+    """
+    if isinstance(n_robots, bool) or not isinstance(n_robots, int) or n_robots < 1:
+        raise InputError(f"robots must be a positive integer, got {n_robots!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    if scheduler is not None:
+        parse_scheduler(scheduler)
+    out = Path(results_dir)
+    done = prepare_results_dir(out, scenario, seed, resume)
+    tasks = batch_tasks(scenario, n_robots)
+    todo = [t for t in tasks if t.file_name not in done]
+    bar = progress or BatchProgress(len(tasks), len(tasks) - len(todo), quiet=quiet)
+
+    def keep(task: Task, row: dict[str, Any]) -> None:
+        write_row(out, task, row)
+        bar.advance(row_failed(row))
+        if on_row is not None:
+            on_row(task, row)
+
+    execute(todo, seed, keep, workers, scheduler)
+    wanted = {t.file_name for t in tasks}
+    rows = [r for r in read_rows(out)
+            if Task(r["point"], None, scenario, r["robot"]).file_name in wanted]
+    table = write_table(out, rows)
+    summary = summarise_batch(rows, scenario)
+    summary.update({"seed": seed, "robots_per_point": n_robots, "table": table.name})
+    figures: list[tuple[str, str]] = []
+    for k, point in enumerate(summary["points"]):
+        sub = [r for r in rows if r["point"] == k]
+        tag = "" if point["sweep_value"] is None else f"_p{k}"
+        label = "" if point["sweep_value"] is None else \
+            f" ({scenario.sweep_parameter} = {point['sweep_value']:g})"
+        plot_bound(point, out / f"bound{tag}.png")
+        figures.append((f"bound{tag}.png", f"RMSE over the bound and coverage{label}"))
+        if k == 0 or scenario.sweep_parameter is None:
+            plot_normalised(sub, point_scenario(scenario, k), out / "normalised.png")
+            plot_odometry(sub, out / "odometry.png")
+            figures += [("normalised.png", f"normalised errors{label}"),
+                        ("odometry.png", f"held-out odometry{label}")]
+    if scenario.sweep_parameter is not None:
+        name = f"sweep_{scenario.sweep_parameter}.png"
+        plot_sweep(summary, scenario, out / name)
+        figures.insert(0, (name, f"error against {scenario.sweep_parameter}, beside the bound"))
+    with atomic_write(out / SUMMARY_FILE) as fh:
+        json.dump(to_json_types(summary, nonfinite="null"), fh, indent=2, allow_nan=False)
+    page = write_page(out, scenario, summary, figures, [table.name, SUMMARY_FILE, BATCH_FILE])
+    files = [table, out / SUMMARY_FILE, *[out / f for f, _ in figures], page]
+    return BatchResult(out, table, summary, len(todo), len(tasks) - len(todo), files)
+
+
+def point_scenario(scenario: Scenario, k: int) -> Scenario:
+    """The scenario of sweep point ``k`` (the scenario itself without a sweep)."""
+    return scenario.points[k][1]
