@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo test lint bench clean venv datasets
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,8 +22,11 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy calib sim
 
 test: $(STAMP) lint
-	$(VENV)/bin/pytest -q --nbmake notebooks
+	OMNICAL_FAST=1 $(VENV)/bin/pytest -q --nbmake notebooks
 	$(VENV)/bin/pytest -q
+
+datasets: $(STAMP)
+	$(PY) -m sim.datasets
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

@@ -116,7 +116,7 @@ def test_calibrate_synthetic_log_with_report(sim_log, tmp_path, capsys):
         assert pixels.shape[:2] == (height, width)
         assert np.ptp(pixels[..., :3]) > 0.5, name  # dark lines on a white background
     assert sorted(p.name for p in rep.iterdir()) == [
-        "identifiability.md", "residuals.png", "run_errors.png", "summary.json",
+        "identifiability.md", "index.html", "residuals.png", "run_errors.png", "summary.json",
         "trajectories.png"]
 
 
