@@ -3,12 +3,15 @@
 Two references, two kinds of plan:
 
 - **mocap** (ground truth at every mocap stamp): one excitation. It is a waypoint list (the
-  simulator's ``x y v omega`` rows, :func:`sim.trajectories.waypoints`) built from a cyclic
-  *pattern* of segment types, each a body-frame direction of travel (at the segment's start) and
-  a turn rate in rad per metre driven. The segments bounce inside the capture volume (a disc of
-  radius ``max_extent_m`` round the start, every segment a chord of it), each at the highest speed
-  the wheel-speed limit allows over its heading sweep, with speed ramps at the acceleration limit.
-  The pattern is optimised to minimise the mean log standard deviation of the Cramer-Rao bound
+  simulator's ``x y v omega`` rows, :func:`sim.trajectories.waypoints`): chords of the capture
+  volume (a disc of radius ``max_extent_m`` round the start) from vertex to vertex on its edge,
+  following a cyclic *pattern* of steps round the edge and turns while driving
+  (:func:`pattern_waypoints`), each chord at the highest speed the wheel-speed limit allows over
+  its heading sweep, with speed ramps at the acceleration limit. The search starts from the
+  inscribed triangle, whose chords drive across each wheel of a 120-degree robot (the wheel
+  being measured stands still, so its skew is seen against the slip of the other two), with a
+  chord that turns about twice round for the arm (:data:`_MOCAP_STARTS`). The pattern is
+  optimised by Nelder-Mead to minimise the mean log standard deviation of the Cramer-Rao bound
   over the calibration parameters (the log of their geometric mean, which does not depend on
   their units).
 - **fixes** (ground truth only at the start and the end of each run, measured by hand on floor
@@ -545,41 +548,49 @@ def fix_run_data(log: RunLog, robot: Robot) -> RunData:
     return RunData(log.name, log.gt_t[keep], pose, log.enc_t, phi, robot.ticks_per_rev)
 
 
-#: Length unit of the fixes problems handed to the graph back end, in m (see :func:`_to_mm`).
-_MM = 1e-3
+#: Length units (m) the fixes problems are handed to the graph back end in, tried in turn
+#: (see :func:`_in_unit`).
+_FIX_UNITS_M = (1e-3, 1e-4, 1e-5)
 
 
-def _to_mm(robot: Robot, logs: Sequence[RunLog], poses: Sequence[Array] | None,
-           options: EstimationOptions) -> tuple[Robot, list[RunLog], list[Array] | None,
-                                                EstimationOptions, Array]:
-    """The same fixes problem with every length in millimetres.
+def _in_unit(robot: Robot, logs: Sequence[RunLog], poses: Sequence[Array] | None,
+             options: EstimationOptions, unit_m: float
+             ) -> tuple[Robot, list[RunLog], list[Array] | None, EstimationOptions, Array]:
+    """The same fixes problem with every length in units of ``unit_m`` metres.
 
-    The kinematics are unchanged by a change of length unit (wheel angles and ticks are
-    dimensionless, slip is relative). In metres, a run whose ground truth is two poses has one
-    odometry factor spanning the whole run, and its whitened Jacobian columns for the radius and
-    the arm reach ~1e5 against ~1e3 for the skews; GTSAM's elimination in the graph back end
-    (``calib.estimate.graph._calibration_covariance``) then reports the well-posed system as
-    indeterminate on some runs (``EstimateUnreliable: the factor graph is singular``). In
-    millimetres the columns are of one size and it does not.
+    The kinematics do not change with the length unit (wheel angles and ticks are
+    dimensionless, slip is relative), so the information is the same up to the unit. The graph
+    back end needs this: with two ground-truth poses per run, one odometry factor spans a whole
+    run and, in metres, its whitened Jacobian columns for the radius and the arm reach ~1e5
+    against ~1e3 for the skews. GTSAM's elimination of the calibration proxy
+    (``calib.estimate.graph._calibration_covariance``, ``eliminatePartialSequential``) then
+    reports a well-posed system as indeterminate on some runs (``EstimateUnreliable: the factor
+    graph is singular``; the dense whitened Jacobian of such a case has full rank, smallest
+    singular value 0.5). In millimetres it does so more rarely, in 0.1 mm more rarely still.
 
     Returns
     -------
     robot, logs, poses, options
-        The problem in millimetres.
+        The problem in the new unit.
     to_si : ndarray, shape (P,)
-        Per-parameter factor from the millimetre problem back to rad and m.
+        Per-parameter factor from the new problem back to rad and m.
     """
-    k = 1.0 / _MM
+    k = 1.0 / unit_m
     model = kinematics.ParamModel.named(options.model, robot.n_wheels)
     is_len = np.array([not n.startswith("skew") for n in model.names])
-    p_mm = robot.params(model) * np.where(is_len, k, 1.0)
-    robot_mm = robot.with_params(model, p_mm)
+    robot_u = robot.with_params(model, robot.params(model) * np.where(is_len, k, 1.0))
     xy = np.array([k, k, 1.0])
-    logs_mm = [replace(lg, gt_pose=lg.gt_pose * xy) for lg in logs]
-    poses_mm = None if poses is None else [np.asarray(tp, dtype=float) * xy for tp in poses]
+    logs_u = [replace(lg, gt_pose=lg.gt_pose * xy) for lg in logs]
+    poses_u = None if poses is None else [np.asarray(tp, dtype=float) * xy for tp in poses]
     noise = replace(options.noise, sigma_pos_m=options.noise.sigma_pos_m * k)
-    return robot_mm, logs_mm, poses_mm, replace(options, noise=noise), \
-        np.where(is_len, _MM, 1.0)
+    return robot_u, logs_u, poses_u, replace(options, noise=noise), \
+        np.where(is_len, unit_m, 1.0)
+
+
+def _singular(exc: Exception) -> EstimateUnreliable:
+    return EstimateUnreliable(
+        "the graph back end reports these fixes runs singular in every length unit tried "
+        f"({', '.join(f'{u:g} m' for u in _FIX_UNITS_M)}): {str(exc).splitlines()[0]}")
 
 
 def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions,
@@ -591,24 +602,37 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     preparation needs 20 ground-truth poses per run. With two poses per run the graph has one
     odometry factor over the whole run (its noise propagated over every encoder increment) and
     two pose priors at the fix noise (``options.noise``'s mocap fields). Evaluated in
-    millimetres (:func:`_to_mm`).
+    millimetres, or a smaller unit if GTSAM needs it (:func:`_in_unit`).
 
     Returns
     -------
     covariance : ndarray, shape (P, P)
         Skews in rad, lengths in m.
     names : tuple of str
+
+    Raises
+    ------
+    EstimateUnreliable
+        If the graph back end finds the system singular in every unit.
     """
-    robot_mm, logs_mm, poses_mm, opt_mm, to_si = _to_mm(truth, logs, true_poses, options)
-    assert poses_mm is not None
-    runs = [replace(fix_run_data(lg, robot_mm), gt_pose=tp)
-            for lg, tp in zip(logs_mm, poses_mm, strict=True)]
-    layout = Layout(kinematics.ParamModel.named(opt_mm.model, truth.n_wheels),
-                    opt_mm.marker_offset, 0)
-    p = np.zeros(layout.size)
-    p[: layout.n_model] = robot_mm.params(layout.model)
-    cov = graph_backend.marginal_covariance(runs, layout, p, robot_mm.beta, opt_mm)
-    return cov * np.outer(to_si, to_si), layout.names
+    layout = Layout(kinematics.ParamModel.named(options.model, truth.n_wheels),
+                    options.marker_offset, 0)
+    last: Exception | None = None
+    for unit in _FIX_UNITS_M:
+        robot_u, logs_u, poses_u, opt_u, to_si = _in_unit(truth, logs, true_poses, options, unit)
+        assert poses_u is not None
+        runs = [replace(fix_run_data(lg, robot_u), gt_pose=tp)
+                for lg, tp in zip(logs_u, poses_u, strict=True)]
+        p = np.zeros(layout.size)
+        p[: layout.n_model] = robot_u.params(layout.model)
+        try:
+            cov = graph_backend.marginal_covariance(runs, layout, p, robot_u.beta, opt_u)
+        except RuntimeError as exc:
+            last = exc
+            continue
+        return cov * np.outer(to_si, to_si), layout.names
+    assert last is not None
+    raise _singular(last)
 
 
 def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions,
@@ -620,8 +644,8 @@ def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions
     the graph back end started at the nominal robot (the linear initialiser fits windows of
     ``options.window_s`` along the ground truth, which two poses per run do not have), and no
     excitation check (``calibrate``'s measures rotation and travel on the ground-truth poses,
-    which for two poses is only the net turn and distance). Solved in millimetres
-    (:func:`_to_mm`); the solution is returned in rad and m.
+    which for two poses is only the net turn and distance). Solved in millimetres, or a smaller
+    unit if GTSAM needs it (:func:`_in_unit`); the solution is returned in rad and m.
 
     Parameters
     ----------
@@ -635,20 +659,37 @@ def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions
     Returns
     -------
     Solution
-        The graph back end's result (full vector, covariance and information in rad and m).
+        The graph back end's result (full vector, covariance and information in rad and m;
+        the poses in ``extra["poses"]`` in m).
+
+    Raises
+    ------
+    EstimateUnreliable
+        If the graph back end finds the system singular in every unit.
     """
-    robot_mm, logs_mm, _, opt_mm, to_si = _to_mm(nominal, logs, None, options)
-    runs = [fix_run_data(lg, robot_mm) for lg in logs_mm]
-    layout = Layout(kinematics.ParamModel.named(opt_mm.model, nominal.n_wheels),
-                    opt_mm.marker_offset, 0)
-    p0 = np.zeros(layout.size)
-    p0[: layout.n_model] = robot_mm.params(layout.model)
-    sol = BACKENDS["graph"](runs, layout, p0, robot_mm.beta, opt_mm, log)
-    extra = dict(sol.extra)
-    if "poses" in extra:
-        extra["poses"] = [np.asarray(x) * np.array([_MM, _MM, 1.0]) for x in extra["poses"]]
-    return replace(sol, p=sol.p * to_si, covariance=sol.covariance * np.outer(to_si, to_si),
-                   information=sol.information / np.outer(to_si, to_si), extra=extra)
+    layout = Layout(kinematics.ParamModel.named(options.model, nominal.n_wheels),
+                    options.marker_offset, 0)
+    last: Exception | None = None
+    for unit in _FIX_UNITS_M:
+        robot_u, logs_u, _, opt_u, to_si = _in_unit(nominal, logs, None, options, unit)
+        runs = [fix_run_data(lg, robot_u) for lg in logs_u]
+        p0 = np.zeros(layout.size)
+        p0[: layout.n_model] = robot_u.params(layout.model)
+        try:
+            sol = BACKENDS["graph"](runs, layout, p0, robot_u.beta, opt_u, log)
+        except EstimateUnreliable as exc:
+            if "singular" not in str(exc):
+                raise
+            last = exc
+            continue
+        extra = dict(sol.extra)
+        if "poses" in extra:
+            extra["poses"] = [np.asarray(x) * np.array([unit, unit, 1.0])
+                              for x in extra["poses"]]
+        return replace(sol, p=sol.p * to_si, covariance=sol.covariance * np.outer(to_si, to_si),
+                       information=sol.information / np.outer(to_si, to_si), extra=extra)
+    assert last is not None
+    raise _singular(last)
 
 
 def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,
@@ -694,11 +735,12 @@ class Plan:
         Cramer-Rao bound at the nominal robot (rad, m).
     names : tuple of str
     pattern : ndarray
-        The optimised parameters (mocap: pattern rows ``[body_dir_rad, turn_frac]``; fixes: one
-        such row per run).
+        The optimised search vector (mocap: ``[rotation_rad, step_rad, turns, ...]`` of
+        :func:`pattern_waypoints`, turns in whole turns; fixes: rows ``[body_dir_rad,
+        turn_frac]``, one per run, of :func:`line_waypoints`).
     baseline : dict
-        Name and bound of the comparison motion (mocap: ``exciting`` at the same duration;
-        fixes: lines only), or empty.
+        Name, bound (``std``, rad and m) and peak demands of the comparison motion (mocap:
+        ``exciting`` at the same duration), or empty.
     evaluations : int
         Bounds computed by the optimiser.
     """
@@ -744,8 +786,10 @@ def objective(cov: Array) -> float:
     return float(0.5 * np.mean(np.log(d)))
 
 
-#: Starting patterns of the mocap search, in whole turns per chord of the inscribed triangle.
-_MOCAP_STARTS = ((2, 0, 0, 0), (2, 0, 0, -2, 0, 0), (2, 0, 0, 0, -2, 0, 0, 0))
+#: Starting patterns of the mocap search: the turns (in whole turns) of successive chords of the
+#: inscribed triangle. Two turns keep the heading; 5/3 turns rotate it by 240 deg per cycle,
+#: which hands each wheel's chord to the next wheel (a 120-degree robot looks the same).
+_MOCAP_STARTS = ((2, 0, 0, 0), (5 / 3, 0, 0, 0), (2, 0, 0, -2, 0, 0), (2, 0, 0, 0, -2, 0, 0, 0))
 
 
 def _mocap_start(robot: Robot, turns: Sequence[float]) -> Array:
@@ -772,18 +816,22 @@ def _fixes_initial(n_runs: int) -> Array:
 
 def _optimise(fun: Callable[[Array], float], x0: Array, rng: np.random.Generator,
               max_evals: int, restarts: int) -> tuple[Array, float, int]:
-    """Nelder-Mead from ``x0`` and from ``restarts`` random perturbations of the best point."""
+    """Nelder-Mead from ``x0`` and from ``restarts`` random perturbations of the best point.
+
+    The budget ``max_evals`` is shared among the starts; a start whose share cannot pay for its
+    first simplex is skipped. Returns the best point, its value and the evaluations made (which
+    may exceed a share by the few evaluations of Nelder-Mead's last iteration).
+    """
     best_x, best_f = x0.copy(), fun(x0)
     evals = 1
     budget = max(max_evals - 1, 0)
     starts = [x0] + [None] * restarts
     for k, start in enumerate(starts):
-        if budget <= 0:
-            break
+        share = budget // (len(starts) - k)
+        if share < x0.size + 1:  # not even one simplex: keep the best so far
+            continue
         if start is None:
             start = best_x + rng.normal(0.0, 0.3, size=best_x.shape)
-        n_left = len(starts) - k
-        share = max(budget // n_left, 2 * x0.size + 2)
         res = minimize(fun, start, method="Nelder-Mead",
                        options={"maxfev": share, "xatol": 1e-3, "fatol": 1e-4,
                                 "initial_simplex": _simplex(start, 0.25)})
