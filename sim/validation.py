@@ -1052,28 +1052,31 @@ def _short(model: str) -> str:
 
 
 def plot_bound(summary_point: Mapping[str, Any], path: PathLike) -> Path:
-    """RMSE over the bound and coverage of the 95 % intervals per parameter, per model."""
+    """RMSE over the bound and coverage of the 95 % intervals per parameter, one column of
+    panels per model."""
     plt = pyplot()
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=False)
     models = list(summary_point["models"])
+    fig, axes = plt.subplots(2, len(models), figsize=(4.5 * len(models), 6), squeeze=False)
     for j, m in enumerate(models):
         params = summary_point["models"][m]["parameters"]
         names = list(params)
-        x = np.arange(len(names)) + (j - (len(models) - 1) / 2) * 0.35
-        ax1.bar(x, [params[p]["rmse_over_crb"] for p in names], 0.35, label=_short(m))
-        ax2.bar(x, [params[p]["coverage_95"] for p in names], 0.35, label=_short(m))
-        if j == 0 or len(names) > len(ax1.get_xticks()):
-            for ax in (ax1, ax2):
-                ax.set_xticks(np.arange(len(names)), names, rotation=30, fontsize=8)
-    ax1.axhline(1.0, color="k", lw=0.8)
-    ax1.axhline(1.5, color="r", ls="--", lw=0.8, label="1.5x bound")
-    ax1.set_ylabel("RMSE / Cramer-Rao bound")
-    ax2.axhspan(0.90, 0.98, color="g", alpha=0.15, label="90-98 %")
-    ax2.axhline(0.95, color="k", lw=0.8)
-    ax2.set_ylim(0.0, 1.05)
-    ax2.set_ylabel("coverage of 95 % intervals")
-    ax1.legend(fontsize=8)
-    ax2.legend(fontsize=8, loc="lower right")
+        x = np.arange(len(names))
+        ax1, ax2 = axes[0, j], axes[1, j]
+        ax1.bar(x, [params[p]["rmse_over_crb"] for p in names], 0.6, color="C0")
+        ax2.bar(x, [params[p]["coverage_95"] for p in names], 0.6, color="C1")
+        ax1.axhline(1.0, color="k", lw=0.8)
+        ax1.axhline(1.5, color="r", ls="--", lw=0.8, label="1.5x bound")
+        ax2.axhspan(0.90, 0.98, color="g", alpha=0.15, label="90-98 %")
+        ax2.axhline(0.95, color="k", lw=0.8)
+        ax2.set_ylim(0.0, 1.05)
+        ax1.set_title(f"{_short(m)} model")
+        for ax in (ax1, ax2):
+            ax.set_xticks(x, names, rotation=30, fontsize=8)
+        if j == 0:
+            ax1.set_ylabel("RMSE / Cramer-Rao bound")
+            ax2.set_ylabel("coverage of 95 % intervals")
+            ax1.legend(fontsize=8)
+            ax2.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     return save_png(fig, path)
 
