@@ -30,6 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from calib._files import safe_component
 from calib.cli.common import (
     add_read_options,
@@ -45,6 +47,7 @@ from calib.odometry import (
     GyroNoise,
     OdometryConfig,
     OdometryRun,
+    OdometryTrack,
     config_summary,
     covariance_6x6,
     run_odometry,
@@ -54,6 +57,13 @@ from calib.runlog import RunLog
 
 #: Suffix of an odometry MCAP file; an ``-o`` without it is a folder.
 MCAP_SUFFIX = ".mcap"
+
+#: Smallest eigenvalue of a published 3x3 covariance (m^2, m rad, rad^2; twist per s^2): a
+#: standard deviation of 10 um (10 urad). The odom frame starts exactly at the first encoder
+#: sample, so the filter's pose covariance starts at zero and stays rank-deficient, with rounding
+#: below zero, for the first intervals; robot_localization clamps such a matrix and fuse drops
+#: the message. The floor changes nothing once the covariance has grown.
+COVARIANCE_FLOOR = 1e-10
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -149,8 +159,37 @@ def odometry_config(calibration: Calibration, noise: NoiseChoice, *, gyro: bool,
                                            gyro=GyroNoise() if gyro else None)
 
 
+def floored_covariance(cov: np.ndarray, floor: float = COVARIANCE_FLOOR) -> np.ndarray:
+    """Symmetric covariances with every eigenvalue raised to at least ``floor``.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (N, 3, 3)
+    floor : float
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        Positive definite: ``V max(w, floor) V^T`` of the symmetric part's ``V w V^T``.
+    """
+    c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    w, v = np.linalg.eigh(c)
+    if np.all(w >= floor):
+        return c
+    w = np.maximum(w, floor)
+    out: np.ndarray = np.einsum("nij,nj,nkj->nik", v, w, v)
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+
+def publishable(track: OdometryTrack) -> OdometryTrack:
+    """The track with :func:`floored_covariance` pose and twist covariances."""
+    return OdometryTrack(track.t, track.pose, track.twist, floored_covariance(track.pose_cov),
+                         floored_covariance(track.twist_cov), topic=track.topic,
+                         frame_id=track.frame_id, child_frame_id=track.child_frame_id)
+
+
 # ---------------------------------------------------------------------- summary
-def run_summary(run: RunLog, result: OdometryRun) -> dict[str, Any]:
+def run_summary(run: RunLog, result: OdometryRun, track: OdometryTrack) -> dict[str, Any]:
     """The figures of one filtered run (for the stderr summary and ``--json``).
 
     Returns
@@ -160,9 +199,9 @@ def run_summary(run: RunLog, result: OdometryRun) -> dict[str, Any]:
         mappings), ``gated_samples``, ``dropped`` (by reason and ``total``), ``gaps``,
         ``final_pose`` (x m, y m, theta rad), ``final_pose_cov`` and ``final_twist_cov``
         (3x3 over x, y, yaw), ``final_pose_cov_6x6`` (ROS layout, 36 values) and
-        ``final_pose_std`` (m, m, deg).
+        ``final_pose_std`` (m, m, deg), all of ``track`` (the published one).
     """
-    tr, s = result.track, result.summary
+    tr, s = track, result.summary
     pcov = tr.pose_cov[-1]
     return {
         "name": run.name,
@@ -261,14 +300,14 @@ def run(args: argparse.Namespace) -> int:
             cfg = odometry_config(calibration, noise, gyro=True,
                                   consider=not args.no_consider) if use_gyro else config
             result = run_odometry(r, cfg)
-            tr = result.track
+            tr = publishable(result.track)
             origin = int(r.meta.get("time_origin_ns", 0))
             write_odometry(odo_path, tr.t, tr.pose, tr.twist, tr.pose_cov, tr.twist_cov,
                            time_origin_ns=origin)
             if tum_path is not None:
                 write_odometry(tum_path, tr.t, tr.pose, tr.twist, tr.pose_cov, tr.twist_cov,
                                time_origin_ns=origin)
-            row = run_summary(r, result)
+            row = run_summary(r, result, tr)
             row.update(output=str(shown), tum=None if shown_tum is None else str(shown_tum),
                        gyro=use_gyro, config=dict(config_summary(cfg)))
             rows.append(row)
