@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import shutil
 import subprocess
 import sys
 from contextlib import redirect_stderr, redirect_stdout
@@ -17,7 +16,7 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from calib.cli.main import main
-from calib.io import read_log
+from calib.io import read_log, write_odometry
 from calib.odometry import UNUSED_VARIANCE, covariance_3x3
 from calib.robot import Calibration
 
@@ -77,6 +76,20 @@ def odom_out(sim_log: Path, tmp_path_factory: pytest.TempPathFactory
         assert main(argv) == 0
     assert "warning" not in se.getvalue()
     return out, tum, json.loads(so.getvalue())
+
+
+@pytest.mark.xfail(strict=True, reason="calib.io.write_odometry writes /odom only; /tf "
+                   "(tf2_msgs/msg/TFMessage, odom -> base_link) belongs to calib.io (H8)")
+def test_odom_mcap_has_tf(odom_out):
+    out, _, _ = odom_out
+    with AnyReader([out]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/tf"]
+        assert conns and conns[0].msgtype == "tf2_msgs/msg/TFMessage"
+        n_odom = sum(c.msgcount for c in reader.connections if c.topic == "/odom")
+        assert conns[0].msgcount == n_odom
+        _, _, raw = next(iter(reader.messages(connections=conns)))
+        tf = reader.deserialize(raw, conns[0].msgtype).transforms[0]
+        assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
 
 
 def _read_odom(path: Path) -> list:
@@ -203,11 +216,10 @@ def _bad_cases(sim_log: Path, tmp: Path) -> dict[str, tuple[list[str], str]]:
     bad_cov = _param_cov()
     bad_cov[0, 1] = bad_cov[1, 0] = 1.0  # |corr| >> 1: an eigenvalue < 0
     not_psd = _calibration(tmp / "notpsd.yaml", slip=0.01, cov=bad_cov)
-    no_enc = tmp / "no_encoders.mcap"
-    shutil.copy(ROOT / "datasets" / "omr4_c_circle.mcap", tmp / "circle.mcap")
-    # an odometry output is a log with no /joint_states
-    assert main(["odom", str(tmp / "circle.mcap"), "--robot", str(good), "-o", str(no_enc),
-                 "--json"]) == 0
+    no_enc = tmp / "no_encoders.mcap"  # an odometry file: a log without /joint_states
+    n = 5
+    write_odometry(no_enc, np.arange(n) * 0.01, np.zeros((n, 3)), np.zeros((n, 3)),
+                   np.tile(np.eye(3), (n, 1, 1)), np.tile(np.eye(3), (n, 1, 1)))
     return {
         "wheels": (["--robot", str(wheels)], "wheel"),
         "no_encoders": (["--robot", str(good), "LOG", str(no_enc)], "joint_states"),
@@ -218,8 +230,7 @@ def _bad_cases(sim_log: Path, tmp: Path) -> dict[str, tuple[list[str], str]]:
 
 @pytest.fixture(scope="module")
 def bad_cases(sim_log, tmp_path_factory) -> dict[str, tuple[list[str], str]]:
-    with redirect_stdout(io.StringIO()):
-        return _bad_cases(sim_log, tmp_path_factory.mktemp("bad"))
+    return _bad_cases(sim_log, tmp_path_factory.mktemp("bad"))
 
 
 def _argv(case: tuple[list[str], str], log: Path, out: Path) -> list[str]:
