@@ -2,12 +2,17 @@
 
 The calibration file (``-o``) and the report folder (``--report``) are checked before the logs
 are read and written together at the end: both or neither, never over an input.
+
+Without ``--slip`` / ``--mocap-sigma-*`` the noise levels are estimated from the data (variance
+components, :mod:`calib.estimate.variance`) into the file's ``noise`` section (``estimated:
+true``); any of those flags fixes the levels as given (``estimated: false``).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 
 from calib.cli.common import (
     Progress,
@@ -23,6 +28,13 @@ from calib.errors import EstimateUnreliable
 from calib.estimate import calibrate
 from calib.report import write_report
 
+#: The flags that fix the noise levels instead of estimating them.
+NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg")
+
+
+class _Default(float):
+    """A flag's default value, told apart from the same value given on the command line."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``calibrate`` subcommand."""
@@ -35,12 +47,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", metavar="DIR", help="write plots and tables into DIR")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, **{n: _Default(p.get_default(n)) for n in NOISE_FLAGS})
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical calibrate``."""
     options = estimation_options(args)
+    given = any(not isinstance(getattr(args, n), _Default) for n in NOISE_FLAGS)
+    options = replace(options, estimate_noise=not given)
     progress = Progress(quiet=args.quiet)
     inputs = command_inputs(args.logs, (args.robot, args.ground_truth))
     with guarded_outputs(inputs) as out:

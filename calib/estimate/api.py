@@ -23,7 +23,8 @@ from calib.estimate.initial import geometry_from_forward, linear_forward_matrix
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
-from calib.robot import Calibration, MocapExtrinsic, Robot
+from calib.estimate.variance import estimate_noise
+from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
 
 __all__ = ["ESTIMATORS", "CalibrationResult", "calibrate", "cramer_rao_bound", "initial_guess"]
@@ -152,6 +153,24 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: Esti
     return Calibration(fitted, model.name, std, layout.names, cov, ext, fit)
 
 
+def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot: Robot,
+                  options: EstimationOptions, log: Callable[[str], None]) -> NoiseRecord:
+    """The file's ``noise`` section: estimated by variance components, else the options'."""
+    given = options.noise
+    if options.estimate_noise:
+        try:
+            est = estimate_noise(runs, layout, sol.p, robot.beta, given)
+        except EstimationError as exc:
+            log(f"noise: not estimated ({exc}); the section keeps the assumed levels")
+        else:
+            n = est.noise
+            log(f"noise: slip {n.slip_sigma:.4g} per {n.slip_tau_s * 1e3:g} ms, mocap "
+                f"{n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg (variance "
+                f"components, {est.iterations} iterations)")
+            return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True)
+    return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False)
+
+
 def calibrate(
     logs: Sequence[RunLog], robot: Robot, options: EstimationOptions | None = None,
     estimator: EstimatorName = "graph", log: Callable[[str], None] = lambda m: None,
@@ -205,6 +224,7 @@ def calibrate(
     sol = BACKENDS[estimator](runs, layout, p0, robot.beta, options, log)
     ident = analyse(sol.information, layout, sol.p, runs)
     cal = _to_calibration(robot, layout, sol, estimator, runs, ident)
+    cal = replace(cal, noise=_noise_record(runs, layout, sol, robot, options, log))
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
 
 

@@ -119,6 +119,10 @@ class EstimationOptions:
         all runs is down-weighted by that ratio and listed in the report.
     solver : SolverParams
         Iteration limit, damping and tolerances of the optimisers.
+    estimate_noise : bool
+        After the fit, estimate slip and mocap noise from the residuals by variance components
+        (:mod:`calib.estimate.variance`) into the calibration's ``noise`` section; False when
+        the noise levels were given (flags), which then go into that section as given.
 
     Raises
     ------
@@ -135,6 +139,7 @@ class EstimationOptions:
     window_s: float = 0.5
     run_outlier_ratio: float = 4.0
     solver: SolverParams = field(default_factory=SolverParams)
+    estimate_noise: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_NAMES:
