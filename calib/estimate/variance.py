@@ -43,6 +43,11 @@ __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
 #: is the slip's; a small share keeps a standing window's covariance invertible.
 QUANTISATION_SHARE = 0.01
 
+#: Gauss-Newton pose steps at the start levels before the first variance-component iteration
+#: (the first step from the raw mocap poses is not yet at the optimum; later iterations start
+#: from the previous one's poses and take one step).
+WARM_UP_STEPS = 2
+
 #: The residual classes, in the order of :attr:`NoiseEstimate.redundancy`.
 CLASSES = ("slip", "mocap_position", "mocap_yaw")
 
@@ -231,6 +236,8 @@ def estimate_noise(
     poses = []
     for k, r in enumerate(runs):
         s, x = _run_system(r, k, layout, p, beta, noise)
+        for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
+            x = _run_step(r, layout, p, s, x, noise)[0]
         systems.append(s)
         poses.append(x)
     sig = np.array([noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg])
