@@ -36,12 +36,6 @@ pytestmark = [
     pytest.mark.skipif(not OPTIODOM.is_dir(), reason=f"no OptiOdom sample at {OPTIODOM}"),
 ]
 
-#: Mean NEES of the final pose measured with the calibration's missing noise section (the
-#: documented default slip, 0.01 per 1 ms): the encoder-only filter's pose standard deviations
-#: are a few mm and 0.3-1 deg against final errors of 3-15 cm and up to 14 deg.
-MEASURED_NEES = 10713.0
-
-
 @pytest.fixture(scope="module")
 def split(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Calibration of the calibration sessions, the test runs and the EKF's final poses."""
@@ -81,11 +75,10 @@ def test_ekf_final_error_beats_nominal_and_matches_dead_reckoning(split):
     assert split["ekf"] <= 1.1 * split["calibrated"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    f"mean NEES of the final pose measured {MEASURED_NEES:.0f} (issue: 1-9): the calibration "
-    "has no noise section, so the filter runs with the default slip 0.01 per 1 ms; the real "
-    "robot's unmodelled wheel error needs ~0.5-1 per 1 ms (NEES 2.8 at 1.0)"))
 def test_final_pose_nees_between_1_and_9(split):
+    """With the slip calibrate estimates into the noise section (measured: slip 1.23 per 1 ms,
+    mean NEES 1.8; the documented default slip 0.01 gives about 10700)."""
+    assert split["noise"].source == "calibration"
     print(f"mean NEES {split['nees']:.1f} (slip {split['noise'].slip_sigma:g}, "
           f"{split['noise'].source})")
     assert 1.0 <= split["nees"] <= 9.0
