@@ -26,17 +26,30 @@ NOMINAL = Robot.nominal_omr4()
 YAW_DEG = 0.1
 
 
-def _log(slip: float, mocap_mm: float, duration_s: float, seed: int):
+def _logs(slip: float, mocap_mm: float, duration_s: float, seed: int, n_runs: int = 1):
     rng = np.random.default_rng(seed)
     truth = shared_truth(NOMINAL, rng)
     sensors = SensorSettings(mocap=MocapSettings(sigma_pos_m=mocap_mm * 1e-3,
                                                  sigma_yaw_deg=YAW_DEG))
-    # A brisk motion (1 m/s, 3 rad/s): slip shows in proportion to the wheel rotation.
-    motion = exciting(rng, duration_s=duration_s, max_speed_mps=1.0, max_yaw_rate_radps=3.0,
-                      max_accel_mps2=3.0)
-    res = simulate_run(NOMINAL, truth, motion, duration_s, rng, sensors,
-                       SlipSettings(slip_sigma=slip))
-    return truth, res.log
+    logs = []
+    for k in range(n_runs):
+        # A brisk motion (1 m/s, 3 rad/s): slip shows in proportion to the wheel rotation.
+        motion = exciting(rng, duration_s=duration_s, max_speed_mps=1.0, max_yaw_rate_radps=3.0,
+                          max_accel_mps2=3.0)
+        logs.append(simulate_run(NOMINAL, truth, motion, duration_s, rng, sensors,
+                                 SlipSettings(slip_sigma=slip), name=f"sim{k}").log)
+    return truth, logs
+
+
+def _log(slip: float, mocap_mm: float, duration_s: float, seed: int):
+    truth, logs = _logs(slip, mocap_mm, duration_s, seed)
+    return truth, logs[0]
+
+
+#: Runs of 90 s per grid point. The slip is seen where its random walk rises above the mocap
+#: noise, so its information grows with slip^2 / mocap^2 and the log length: 0.5 % slip under
+#: 2 mm mocap gets three runs (one 90 s run leaves its estimate about 20 % uncertain).
+RUNS = {(0.005, 2.0): 3}
 
 
 def test_tridiagonal_solve_and_selected_inverse_match_dense():
@@ -65,9 +78,10 @@ def test_tridiagonal_solve_and_selected_inverse_match_dense():
 @pytest.mark.parametrize("slip", [0.005, 0.01, 0.02])
 @pytest.mark.parametrize("mocap_mm", [0.5, 2.0])
 def test_recovers_planted_noise_levels_within_25_percent(slip, mocap_mm):
-    truth, log = _log(slip, mocap_mm, 90.0, seed=int(slip * 1e4 + mocap_mm * 10))
+    truth, logs = _logs(slip, mocap_mm, 90.0, seed=int(slip * 1e4 + mocap_mm * 10),
+                        n_runs=RUNS.get((slip, mocap_mm), 1))
     opt = EstimationOptions()
-    runs, layout = prepare_runs([log], truth, opt)
+    runs, layout = prepare_runs(logs, truth, opt)
     # Start away from the truth (the default levels) so the iteration has to move.
     est = estimate_noise(runs, layout, truth.params("shared"), NOMINAL.beta, NoiseModel(),
                          max_iterations=40, tol=1e-3)
