@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
+from calib.cli.main import main
 from calib.errors import EstimationError
 from calib.estimate import EstimationOptions, calibrate
 from calib.estimate.noise import NoiseModel
@@ -114,3 +116,20 @@ def test_rejects_non_positive_start_levels():
     with pytest.raises(EstimationError, match="positive start"):
         estimate_noise(runs, layout, truth.params("shared"), NOMINAL.beta,
                        NoiseModel(slip_sigma=0.0))
+
+
+def test_cli_estimates_noise_unless_a_noise_flag_is_given(tmp_path):
+    log = tmp_path / "run.mcap"
+    assert main(["simulate", "--robot", "omr4", "--duration", "30", "--seed", "4",
+                 "-o", str(log), "--quiet"]) == 0
+    est, fixed = tmp_path / "est.yaml", tmp_path / "fixed.yaml"
+    assert main(["calibrate", str(log), "--robot", "omr4", "-o", str(est), "--quiet"]) == 0
+    noise = yaml.safe_load(est.read_text())["noise"]
+    assert noise["estimated"] is True and set(noise) == {"slip", "mocap_sigma_mm",
+                                                         "mocap_sigma_deg", "estimated"}
+    # The default value given explicitly still counts as given.
+    assert main(["calibrate", str(log), "--robot", "omr4", "-o", str(fixed), "--quiet",
+                 "--mocap-sigma-mm", "0.5"]) == 0
+    noise = yaml.safe_load(fixed.read_text())["noise"]
+    assert noise == {"slip": 0.01, "mocap_sigma_mm": 0.5, "mocap_sigma_deg": 0.1,
+                     "estimated": False}
