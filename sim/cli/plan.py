@@ -159,6 +159,12 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
         name = key.rsplit("_", 1)[0]
         extra = f"  ({ratio[name]:.2f} x {base})" if name in ratio else ""
         lines.append(f"  predicted std {key:<12} {std:.3g}{extra}")
+    if ratio:
+        pk = summary["baseline"]["peaks"]
+        lines.append(f"  ({base} at the same duration peaks at {pk['wheel_speed_radps']:.1f} "
+                     f"rad/s and {pk['accel_mps2']:.2f} m/s^2; this plan may use "
+                     f"{summary['limits']['max_wheel_speed_radps']:.1f} rad/s and "
+                     f"{summary['limits']['max_accel_mps2']:.2f} m/s^2)")
     if summary.get("target_std") is not None:
         lines.append(f"time needed for the target {summary['target_std']}: "
                      f"{summary['time_needed_s']:.0f} s")
