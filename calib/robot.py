@@ -51,6 +51,14 @@ MAX_YAML_NODES = 200_000
 #: Longest quotation of file content in an error message (characters).
 MAX_QUOTE = 60
 
+#: Ranges a robot file's values must lie in: far beyond any real robot, but where the model's
+#: arithmetic cannot overflow (a radius of 1e-300 m or an arm of 1e308 m is a typing mistake).
+LENGTH_RANGE_M = (1e-6, 1e3)
+TICKS_PER_REV_RANGE = (1.0, 1e12)
+ANGLE_RANGE_DEG = 360.0
+OFFSET_RANGE_M = 1e3
+NOISE_MAX = {"slip": 10.0, "mocap_sigma_mm": 1e4, "mocap_sigma_deg": 360.0}
+
 #: Condition number of the wheel directions in natural units (:func:`direction_condition`)
 #: from which a robot counts as degenerate.
 MAX_DIRECTION_CONDITION = 1e6
@@ -516,6 +524,10 @@ def load_yaml(path: PathLike, what: str = "robot file") -> Any:
         raise RobotFileError(f"{p}: not valid YAML{where}{why}") from None
     except RecursionError:
         raise RobotFileError(f"{p}: not valid YAML (nested too deeply)") from None
+    except (ValueError, TypeError, AttributeError, OverflowError) as exc:
+        # A value whose explicit tag it does not fit (``!!int 1.5``, ``!!float x``).
+        raise RobotFileError(f"{p}: not valid YAML (a tagged value: {_clip(str(exc))})") \
+            from None
 
 
 # -------------------------------------------------------------------- helpers
@@ -641,16 +653,17 @@ def _number_matrix(rows: Any, where: str) -> Array:
     if not isinstance(rows, Sequence) or isinstance(rows, (str, bytes)) or not all(
             isinstance(r, Sequence) and not isinstance(r, (str, bytes)) for r in rows):
         raise RobotFileError(f"{where} must be a list of rows of numbers, got {_quote(rows)}")
-    bad = next((v for r in rows for v in r if not _is_number(v)), None)
-    if bad is not None or any(not _is_number(v) for r in rows for v in r):
-        raise RobotFileError(f"{where} must hold numbers only, got {_quote(bad)}")
+    bad = [v for r in rows for v in r if not _is_number(v)]
+    if bad:
+        raise RobotFileError(f"{where} must hold numbers only, got {_quote(bad[0])}")
     if len({len(r) for r in rows}) > 1:
         raise RobotFileError(f"{where}: rows of different lengths")
-    with np.errstate(over="ignore"):
-        try:
-            return np.array(rows, dtype=float).reshape(len(rows), -1)
-        except OverflowError:
-            raise RobotFileError(f"{where} must hold finite numbers") from None
+    if not rows:
+        return np.zeros((0, 0))
+    try:
+        return np.array(rows, dtype=float).reshape(len(rows), -1)
+    except OverflowError:
+        raise RobotFileError(f"{where} must hold finite numbers") from None
 
 
 def _parse_covariance(c: Any, source: str) -> tuple[tuple[str, ...], Array | None]:
@@ -687,12 +700,18 @@ def _parse_covariance(c: Any, source: str) -> tuple[tuple[str, ...], Array | Non
 def _parse_extrinsic(e: Any, source: str) -> MocapExtrinsic:
     where = f"{source}: mocap_extrinsic"
     e = _mapping(e, where, EXTRINSIC_FIELDS)
-    return MocapExtrinsic(
+    ext = MocapExtrinsic(
         _float(e, "x_m", where, default=0.0),
         _float(e, "y_m", where, default=0.0),
         _float(e, "yaw_deg", where, default=0.0),
         _bool(e, "estimated", where),
     )
+    for key, value, limit in (("x_m", ext.x_m, OFFSET_RANGE_M), ("y_m", ext.y_m, OFFSET_RANGE_M),
+                              ("yaw_deg", ext.yaw_deg, ANGLE_RANGE_DEG)):
+        if abs(value) > limit:
+            raise RobotFileError(f"{where}: field '{key}' must be within +-{limit:g}, "
+                                 f"got {value:g}")
+    return ext
 
 
 def _parse_fit(fit: Any, source: str) -> dict[str, Any]:
@@ -714,6 +733,9 @@ def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
         if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
             raise RobotFileError(f"{source}: field 'noise.{key}' must be a non-negative "
                                  f"number, got {_quote(v)}")
+        if v is not None and v > NOISE_MAX[key]:
+            raise RobotFileError(f"{source}: field 'noise.{key}' must be at most "
+                                 f"{NOISE_MAX[key]:g}, got {_quote(v)}")
         values[key] = None if v is None else float(v)
     return NoiseRecord(values["slip"], values["mocap_sigma_mm"], values["mocap_sigma_deg"],
                        _bool(n, "estimated", f"{source}: noise"))
@@ -740,6 +762,10 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
         )
     if not (tpr > 0 and math.isfinite(tpr)):
         raise RobotFileError(f"{source}: field 'ticks_per_rev' must be positive, got {tpr:g}")
+    lo, hi = TICKS_PER_REV_RANGE
+    if not lo <= tpr <= hi:
+        raise RobotFileError(f"{source}: field 'ticks_per_rev' must be between {lo:g} and "
+                             f"{hi:g} ticks per wheel revolution, got {tpr:g}")
     raw = data.get("wheels")
     if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)):
         raise RobotFileError(f"{source}: field 'wheels' must be a list of wheel entries")
@@ -767,6 +793,14 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
         )
         if wheel.radius_m <= 0 or wheel.arm_m <= 0:
             raise RobotFileError(f"{where}: fields 'radius_m' and 'arm_m' must be positive")
+        lo, hi = LENGTH_RANGE_M
+        for key, value in (("radius_m", wheel.radius_m), ("arm_m", wheel.arm_m)):
+            if not lo <= value <= hi:
+                raise RobotFileError(f"{where}: field '{key}' must be between {lo:g} and "
+                                     f"{hi:g} m, got {value:g}")
+        if abs(wheel.beta_deg) > ANGLE_RANGE_DEG:
+            raise RobotFileError(f"{where}: field 'beta_deg' must be within +-{ANGLE_RANGE_DEG:g}"
+                                 f" deg, got {wheel.beta_deg:g}")
         if abs(wheel.skew_deg) >= 45:
             raise RobotFileError(f"{where}: field 'skew_deg' must be within +-45 deg")
         wheels.append(wheel)

@@ -16,6 +16,24 @@ from numpy.typing import ArrayLike
 from calib._typing import Array
 from calib.errors import LogFormatError, TimestampError, WheelMismatchError
 
+#: Largest ground-truth position magnitude (m, beyond UTM or any other map frame), heading
+#: magnitude (rad, continuous) and gyro rate magnitude (rad/s) a run may hold: a larger value is
+#: a corrupt sample, and would overflow the estimators' arithmetic.
+MAX_POSITION_M = 1e9
+MAX_HEADING_RAD = 1e9
+MAX_GYRO_RADPS = 1e9
+
+
+def _check_range(values: Array, limit: float, what: str, source: str) -> None:
+    bad = np.abs(values) > limit
+    if np.any(bad):
+        k = int(np.argwhere(bad)[0][0])
+        raise LogFormatError(
+            f"{source}: {what} {float(values.reshape(values.shape[0], -1)[k].max()):.6g} at "
+            f"sample {k + 1} is out of range; expected at most {limit:g} in magnitude (a "
+            "corrupt sample, or another unit?)"
+        )
+
 
 def _check_stamps(t: Array, what: str, source: str) -> None:
     if t.ndim != 1:
@@ -101,14 +119,18 @@ class RunLog:
             )
         if not np.all(np.isfinite(self.gt_pose)):
             raise LogFormatError(f"{src}: ground-truth poses contain NaN or infinite values")
+        _check_range(self.gt_pose[:, :2], MAX_POSITION_M, "ground-truth position (m)", src)
+        _check_range(self.gt_pose[:, 2], MAX_HEADING_RAD, "ground-truth heading (rad)", src)
         _check_stamps(self.gt_t, "ground-truth", src)
         if self.gyro_z.shape != self.gyro_t.shape:
             raise LogFormatError(f"{src}: gyro stamps and rates differ in length")
         if not np.all(np.isfinite(self.gyro_z)):
             raise LogFormatError(f"{src}: gyro rates contain NaN or infinite values")
+        _check_range(self.gyro_z, MAX_GYRO_RADPS, "gyro rate (rad/s)", src)
         _check_stamps(self.gyro_t, "gyro", src)
-        if self.ticks_per_rev is not None and not self.ticks_per_rev > 0:
-            raise LogFormatError(f"{src}: ticks_per_rev must be positive")
+        if self.ticks_per_rev is not None and not (
+                self.ticks_per_rev > 0 and np.isfinite(self.ticks_per_rev)):
+            raise LogFormatError(f"{src}: ticks_per_rev must be positive and finite")
 
     # ---------------------------------------------------------------- views
     @property

@@ -322,10 +322,11 @@ ROWS = [
                    "optiodom-omni3"], 2, r"counts 99999999 ticks in 40 ms"),
     # ---- item 3: options
     Row("window-s-nan", lambda t: _calibrate(t, "-o", str(t / "c.yaml"), "--window-s", "nan"), 2,
-        r"--window-s must be positive \(a finite number > 0\), got 'nan'", subprocess=True),
+        r"--window-s must be positive \(a finite number > 0\), at most 1e\+06, got 'nan'",
+        subprocess=True),
     Row("max-iterations-negative",
         lambda t: _calibrate(t, "-o", str(t / "c.yaml"), "--max-iterations", "-5"), 2,
-        r"--max-iterations must be a positive integer, got '-5'"),
+        r"--max-iterations must be a positive integer, at most 1e\+06, got '-5'"),
     Row("mocap-sigma-inf",
         lambda t: _calibrate(t, "-o", str(t / "c.yaml"), "--mocap-sigma-mm", "inf"), 2,
         r"--mocap-sigma-mm must be positive"),
@@ -343,10 +344,11 @@ ROWS = [
     Row("simulate-step-hz-a-word",
         lambda t: ["simulate", "--robot", "omr4", "--duration", "1", "--seed", "1",
                    "--step-hz", "fast", "-o", str(t / "x.mcap")], 2,
-        r"--step-hz must be positive \(a finite number > 0\), got 'fast'"),
+        r"--step-hz must be at least 1, at most 100000, got 'fast'"),
     Row("export-rate-nan",
         lambda t: ["export", str(robot_yaml(t)), "--to", "omni-wheel-drive-controller", "-o",
-                   str(t / "p.yaml"), "--rate-hz", "nan"], 2, r"--rate-hz must be positive"),
+                   str(t / "p.yaml"), "--rate-hz", "nan"], 2,
+        r"--rate-hz must be at least 0\.1, at most 100000, got 'nan'"),
     # ---- item 3: YAML
     Row("yaml-alias-bomb", lambda t: ["info", str(mcap(t)), "--robot", str(alias_bomb(t))], 2,
         r"bomb\.yaml: the document expands to more than 200000 nodes \(YAML aliases\); "
@@ -398,6 +400,64 @@ ROWS = [
     Row("parallel-wheels-are-degenerate",
         _info_robot(lambda d: d["wheels"][1].update(beta_deg=360.0)), 2,
         r"the wheel directions are degenerate \(condition number .* in natural units"),
+    # ---- found by fuzzing every subcommand (truncated and corrupted files, wrong types, NaN,
+    # huge numbers, empty folders, folders where files are expected)
+    Row("tum-position-1e308",
+        lambda t: ["info", str(encoders(t, ENC, "0 1e308 0 0 0 0 0 1\n"))], 2,
+        r"ground-truth position \(m\) 1e\+308 at sample 1 is out of range; expected at most "
+        r"1e\+09"),
+    Row("optiodom-ngear-1e308",
+        lambda t: (session(t), (t / "S1" / "S1_metadata.csv").write_text(
+            "type,omni3\nngear,1e308\nencRes,1024\nLi,0.195\nDi,0.102,0.102,0.102\nN,2\n"),
+            ["info", str(t / "S1")])[2], 2,
+        r"ngear x encRes = inf ticks per revolution; expected 1 to 1e\+12"),
+    Row("robot-radius-1e-300", _info_robot(_set("wheels.0.radius_m", 1e-300)), 2,
+        r"field 'radius_m' must be between 1e-06 and 1000 m, got 1e-300"),
+    Row("robot-arm-1e308-as-truth",
+        lambda t: ["simulate", "--robot", "omr4", "--truth", str(robot_yaml(
+            t, _set("wheels.1.arm_m", 1e308))), "--duration", "1", "--seed", "1", "-o",
+            str(t / "s.mcap")], 2, r"field 'arm_m' must be between"),
+    Row("yaml-tag-that-does-not-fit",
+        lambda t: ["info", str(mcap(t)), "--robot", str(robot_yaml(
+            t, text_edit=_sub("ticks_per_rev: 28000", "ticks_per_rev: !!int 1.5")))], 2,
+        r"not valid YAML \(a tagged value: invalid literal for int\(\)"),
+    Row("yaml-python-tag",
+        lambda t: ["info", str(mcap(t)), "--robot", str(robot_yaml(
+            t, text_edit=_sub("name: omr4", "name: !!python/object/apply:os.system ['true']")))],
+        2, r"not valid YAML at line 2 \(could not determine a constructor"),
+    Row("waypoint-nan", lambda t: (t / "wp.txt").write_text("0 0 0.3 0\n1 0 nan 0\n") and [
+        "simulate", "--robot", "omr4", "--waypoints", str(t / "wp.txt"), "--duration", "1",
+        "--seed", "1", "-o", str(t / "w.mcap")], 2,
+        r"wp\.txt: line 2: v = nan; expected a finite number of at most 100 in magnitude"),
+    Row("waypoint-1e308", lambda t: (t / "wp.txt").write_text("0 0 0.3 0\n1 -1e308 0.3 0\n") and [
+        "simulate", "--robot", "omr4", "--waypoints", str(t / "wp.txt"), "--duration", "1",
+        "--seed", "1", "-o", str(t / "w.mcap")], 2, r"line 2: y = -1e\+308; expected"),
+    Row("waypoints-a-folder", lambda t: (t / "wp").mkdir() or [
+        "simulate", "--robot", "omr4", "--waypoints", str(t / "wp"), "--duration", "1",
+        "--seed", "1", "-o", str(t / "w.mcap")], 2, r"wp: cannot read waypoint file"),
+    Row("robot-a-folder", lambda t: (t / "r").mkdir() or [
+        "info", str(mcap(t)), "--robot", str(t / "r")], 2,
+        r"r: is a folder; expected a robot file"),
+    Row("empty-log-folder", lambda t: (t / "e").mkdir() or [
+        "calibrate", str(t / "e"), "--robot", "omr4", "-o", str(t / "c.yaml")], 2,
+        r"e: not a log folder"),
+    Row("simulate-step-hz-1e308",
+        lambda t: ["simulate", "--robot", "omr4", "--duration", "1", "--seed", "1", "--step-hz",
+                   "1e308", "-o", str(t / "x.mcap")], 2,
+        r"--step-hz must be at least 1, at most 100000, got '1e308'"),
+    Row("export-rate-1e-320",
+        lambda t: ["export", str(robot_yaml(t)), "--to", "omni-wheel-drive-controller", "-o",
+                   str(t / "p.yaml"), "--rate-hz", "1e-320"], 2,
+        r"--rate-hz must be at least 0\.1, at most 100000, got '1e-320'"),
+    Row("power-direction-step-1e-320",
+        lambda t: ["power", "--robot", "omr4", "-o", str(t / "pw"), "--direction-step",
+                   "1e-320"], 2, r"--direction-step must be in \[0\.18, 90\] deg"),
+    Row("power-speed-step-1e-320",
+        lambda t: ["power", "--robot", "omr4", "-o", str(t / "pw"), "--speed-step", "1e-320"], 2,
+        r"--speed-max/--speed-step: at most 2001 grid values, got 3e\+320|got inf"),
+    Row("power-target-speed-1e308",
+        lambda t: ["power", "--robot", "omr4", "-o", str(t / "pw"), "--target-speed", "1e308"],
+        2, r"--target-speed must be a finite number, at most 100 in magnitude, got '1e308'"),
     # ---- item 3: byte-order marks in text logs
     Row("bom-csv-and-tum", lambda t: ["info", str(encoders(t, ENC, TUM, bom=True))], 0, r"^$"),
     Row("bom-optiodom", lambda t: ["info", str(session(t, bom=True))], 0, r"^$"),

@@ -25,7 +25,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from calib.errors import InputError, RobotMismatchError, WheelMismatchError
+from calib.errors import InputError, OmnicalError, RobotMismatchError, WheelMismatchError
 from calib.io import read_log, read_logs, read_tum, write_log, write_odometry
 from calib.io.api import check_distinct, run_fingerprint
 from calib.io.mcap_io import infer_ticks_per_rev, write_mcap
@@ -458,3 +458,30 @@ def test_a_run_given_twice_is_refused(tmp_path: Path, rng: np.random.Generator) 
     assert run_fingerprint(read_log(path)) == run_fingerprint(read_log(tmp_path / "b.mcap"))
     with pytest.raises(InputError, match="give each log once"):
         check_distinct([run, replace(run, name="renamed", source="elsewhere")])
+
+
+def test_damaged_mcap_files_only_ever_raise_our_errors(tmp_path: Path,
+                                                        rng: np.random.Generator) -> None:
+    """Cut, bit-flipped and zeroed copies of a log (what fuzzing the CLI found: overflowing
+    record lengths, undecodable names): each reads or raises an OmnicalError, never another."""
+    good = write_log(tmp_path / "good.mcap", sample_run(rng), Robot.nominal_omr4())[0].read_bytes()
+    outcomes = {"read": 0, "refused": 0}
+    for k in range(120):
+        data = bytearray(good)
+        op = k % 3
+        if op == 0:
+            data = data[: int(rng.integers(1, len(data)))]
+        elif op == 1:
+            for i in rng.integers(0, len(data), int(rng.integers(1, 20))):
+                data[int(i)] ^= 1 << int(rng.integers(0, 8))
+        else:
+            i = int(rng.integers(0, len(data)))
+            data[i : i + 64] = bytes(len(data[i : i + 64]))
+        path = tmp_path / f"d{k}.mcap"
+        path.write_bytes(bytes(data))
+        try:
+            read_log(path)
+            outcomes["read"] += 1
+        except OmnicalError:
+            outcomes["refused"] += 1
+    assert outcomes["refused"] > 60, outcomes

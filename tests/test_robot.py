@@ -140,7 +140,7 @@ def test_fit_record_with_numpy_values_nan_and_paths_round_trips(tmp_path):
 # ---------------------------------------------------------------- the stricter reader
 def test_degeneracy_does_not_depend_on_scale(tmp_path):
     base = Robot.nominal_omr4()
-    for r, arm in ((400.0, 2000.0), (1e-300, 5e-300), (0.04, 0.2)):
+    for r, arm in ((400.0, 999.0), (2e-6, 5e-6), (0.04, 0.2)):
         scaled = base.with_params("shared", [0.0, 0.0, 0.0, r, arm])
         path = tmp_path / "r.yaml"
         scaled.write(path)
@@ -208,6 +208,14 @@ def test_noise_record_round_trip(tmp_path):
     (lambda d: d["wheels"][1].update(std={"radius_m": -1.0}), "must not be negative"),
     (lambda d: d.update(topics={"pose": 5}), r"topics\.pose must be a topic name"),
     (lambda d: d.update(noise={"slip": -0.1}), r"'noise\.slip' must be a non-negative number"),
+    (lambda d: d["wheels"][0].update(radius_m=1e-300), r"'radius_m' must be between 1e-06 and "
+                                                       r"1000 m, got 1e-300"),
+    (lambda d: d["wheels"][2].update(arm_m=1e308), r"'arm_m' must be between"),
+    (lambda d: d.update(ticks_per_rev=0.5), r"'ticks_per_rev' must be between 1 and 1e\+12"),
+    (lambda d: d["wheels"][0].update(beta_deg=1e9), r"'beta_deg' must be within \+-360"),
+    (lambda d: d.update(mocap_extrinsic={"x_m": 1e300}), r"'x_m' must be within \+-1000"),
+    (lambda d: d.update(noise={"slip": 1e300}), r"'noise\.slip' must be at most 10"),
+    (lambda d: d.update(covariance={"order": [], "matrix": []}), None),
 ])
 def test_every_level_of_the_schema_is_checked(tmp_path, edit, message):
     d = Robot.nominal_omr4().to_dict()

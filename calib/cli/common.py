@@ -45,20 +45,24 @@ LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run f
 
 
 # ---------------------------------------------------------------------- option types
-def _option_type(flag: str, kind: type, ok: Callable[[Any], bool], rule: str
-                 ) -> Callable[[str], Any]:
-    """An argparse ``type`` for ``flag``: ``kind(text)`` that passes ``ok``, else InputError.
+def _option_type(flag: str, kind: type, ok: Callable[[Any], bool], rule: str,
+                 at_most: float | None = None) -> Callable[[str], Any]:
+    """An argparse ``type`` for ``flag``: ``kind(text)`` that passes ``ok`` (and is at most
+    ``at_most`` in magnitude), else InputError.
 
     The error is ours, not argparse's: it leaves ``parse_args`` and :func:`calib.cli.main.main`
     prints it as one line with exit code 2, like every other bad input.
     """
+    if at_most is not None:
+        rule += f", at most {at_most:g}" + (" in magnitude" if rule.startswith("a finite") else "")
 
     def convert(text: str) -> Any:
         try:
-            value = kind(text)
+            value = kind(text) + kind(0)  # + 0: -0.0 is 0.0
         except (TypeError, ValueError):
             value = None
-        if value is None or (kind is float and not math.isfinite(value)) or not ok(value):
+        if value is None or (kind is float and not math.isfinite(value)) or not ok(value) or (
+                at_most is not None and abs(value) > at_most):
             raise InputError(f"{flag} must be {rule}, got {text!r}")
         return value
 
@@ -66,29 +70,31 @@ def _option_type(flag: str, kind: type, ok: Callable[[Any], bool], rule: str
     return convert
 
 
-def positive_int(flag: str) -> Callable[[str], int]:
+def positive_int(flag: str, at_most: float | None = None) -> Callable[[str], int]:
     """An argparse ``type`` for ``flag``: an integer >= 1 (else InputError naming the flag)."""
-    return _option_type(flag, int, lambda v: v >= 1, "a positive integer")
+    return _option_type(flag, int, lambda v: v >= 1, "a positive integer", at_most)
 
 
-def nonnegative_int(flag: str) -> Callable[[str], int]:
+def nonnegative_int(flag: str, at_most: float | None = None) -> Callable[[str], int]:
     """An argparse ``type`` for ``flag``: an integer >= 0."""
-    return _option_type(flag, int, lambda v: v >= 0, "an integer >= 0")
+    return _option_type(flag, int, lambda v: v >= 0, "an integer >= 0", at_most)
 
 
-def finite_float(flag: str) -> Callable[[str], float]:
+def finite_float(flag: str, at_most: float | None = None) -> Callable[[str], float]:
     """An argparse ``type`` for ``flag``: a finite number (no NaN, no infinity)."""
-    return _option_type(flag, float, lambda v: True, "a finite number")
+    return _option_type(flag, float, lambda v: True, "a finite number", at_most)
 
 
-def positive_float(flag: str) -> Callable[[str], float]:
-    """An argparse ``type`` for ``flag``: a finite number > 0."""
-    return _option_type(flag, float, lambda v: v > 0, "positive (a finite number > 0)")
+def positive_float(flag: str, at_most: float | None = None,
+                   at_least: float = 0.0) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``: a finite number > 0 (and >= ``at_least``)."""
+    rule = "positive (a finite number > 0)" if not at_least else f"at least {at_least:g}"
+    return _option_type(flag, float, lambda v: v > 0 and v >= at_least, rule, at_most)
 
 
-def nonnegative_float(flag: str) -> Callable[[str], float]:
+def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str], float]:
     """An argparse ``type`` for ``flag``: a finite number >= 0."""
-    return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0")
+    return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0", at_most)
 
 
 # ---------------------------------------------------------------------- logs and robots
@@ -160,24 +166,24 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                    help="graph (GTSAM factor graph, default), lsq (scipy least squares, same "
                         "objective) or windowed (mocap windows of --window-s, robust on real "
                         "robots)")
-    p.add_argument("--window-s", type=positive_float("--window-s"), default=opts.window_s,
+    p.add_argument("--window-s", type=positive_float("--window-s", 1e6), default=opts.window_s,
                    help="window length of the windowed estimator (s), default %(default)g")
     p.add_argument("--marker-offset", action="store_true",
                    help="also estimate the mocap marker position in the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
-    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm"),
+    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
                    default=noise.sigma_pos_m * 1e3,
                    help="mocap position noise std (mm), default %(default)g")
-    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg"),
+    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg", 1e3),
                    default=noise.sigma_yaw_deg,
                    help="mocap yaw noise std (deg), default %(default)g")
-    p.add_argument("--slip", type=positive_float("--slip"), default=noise.slip_sigma,
+    p.add_argument("--slip", type=positive_float("--slip", 1e3), default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
     p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,
                    help="robust loss: cauchy (Huber first, then Cauchy; default) or huber")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations"),
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations", 10**6),
                    default=opts.solver.max_iterations,
                    help="iteration limit of the optimiser (default %(default)d)")
 

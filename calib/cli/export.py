@@ -55,15 +55,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "motion)")
     p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
                    help=f"the controller's node name (default {DEFAULT_CONTROLLER_NAME})")
-    p.add_argument("--rate-hz", type=positive_float("--rate-hz"), default=100.0,
+    p.add_argument("--rate-hz", type=positive_float("--rate-hz", 1e5, at_least=0.1), default=100.0,
                    help="the controller manager's update rate (Hz), default 100")
-    p.add_argument("--horizon-s", type=positive_float("--horizon-s"), default=10.0,
+    p.add_argument("--horizon-s", type=positive_float("--horizon-s", 1e5), default=10.0,
                    help="horizon of the pose covariance (s), default 10")
-    p.add_argument("--reference-speed", type=finite_float("--reference-speed"), default=0.5,
+    p.add_argument("--reference-speed", type=finite_float("--reference-speed", 100), default=0.5,
                    metavar="M_S",
                    help="speed of the reference motion without --logs (m/s), default 0.5")
-    p.add_argument("--reference-yaw-rate", type=finite_float("--reference-yaw-rate"), default=1.0,
-                   metavar="RAD_S",
+    p.add_argument("--reference-yaw-rate", type=finite_float("--reference-yaw-rate", 1e3),
+                   default=1.0, metavar="RAD_S",
                    help="yaw rate of the reference motion without --logs (rad/s), default 1")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.set_defaults(func=run)

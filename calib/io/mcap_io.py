@@ -96,8 +96,12 @@ except ImportError:  # Python < 3.14
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a damaged file makes rosbags raise while opening it or decompressing its chunks
 # (RuntimeError: lz4 frame errors).
+# A damaged record length or string also surfaces as OverflowError or MemoryError (a size
+# beyond the index range or the memory), UnicodeDecodeError (a topic or schema name), KeyError
+# or IndexError.
 _READ_ERRORS = (AnyReaderError, Rosbag2ReaderError, SerdeError, TypesysError, McapError,
-                ZstdError, RuntimeError, struct.error, EOFError)
+                ZstdError, RuntimeError, struct.error, EOFError, OverflowError, MemoryError,
+                ValueError, KeyError, IndexError)
 _DECODE_ERRORS = (AnyReaderError, SerdeError, struct.error, IndexError, ValueError,
                   UnicodeDecodeError, KeyError)
 
@@ -197,7 +201,8 @@ def _read_record(p: Path) -> dict[str, Any] | None:
             for rec in make_reader(fh).iter_metadata():
                 if rec.name == "omnical":
                     return parse_run_record(rec.metadata, str(p))
-    except (McapError, struct.error, ValueError, EOFError):
+    except (McapError, struct.error, ValueError, EOFError, OverflowError, MemoryError, KeyError,
+            IndexError):
         return None  # the main read reports what is wrong with the file
     return None
 

@@ -27,7 +27,7 @@ from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.records import StreamBuffer, ns_to_s
 from calib.io.text import parse_float, parse_int, parse_time_ns, split_rows, text_lines
-from calib.robot import Robot
+from calib.robot import LENGTH_RANGE_M, TICKS_PER_REV_RANGE, Robot
 from calib.runlog import RunLog
 
 __all__ = [
@@ -157,6 +157,13 @@ def read_metadata(path: PathLike) -> OptiOdomMetadata:
                      for v in rows.get("imarkers", []))
     if ngear <= 0 or enc_res <= 0 or min(arm) <= 0 or min(diam) <= 0:
         raise LogFormatError(f"{src}: ngear, encRes, Li and Di must be positive")
+    lo, hi = TICKS_PER_REV_RANGE
+    if not lo <= ngear * enc_res <= hi:
+        raise LogFormatError(f"{src}: ngear x encRes = {ngear * enc_res:g} ticks per revolution;"
+                             f" expected {lo:g} to {hi:g}")
+    lo, hi = LENGTH_RANGE_M
+    if not all(lo <= v <= hi for v in (*arm, *(d / 2 for d in diam))):
+        raise LogFormatError(f"{src}: Li and Di / 2 must be between {lo:g} and {hi:g} m")
     return OptiOdomMetadata(m["id"], robot_type, ngear, enc_res, arm, diam, int(n_runs),
                             per_run, imarkers, src)
 

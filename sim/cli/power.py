@@ -46,29 +46,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="folder for power.png and power_grid.csv (created if missing)")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p.add_argument("--speed-max", type=finite_float("--speed-max"), default=3.0, metavar="MPS",
+    p.add_argument("--speed-max", type=finite_float("--speed-max", 100), default=3.0, metavar="MPS",
                    help="largest speed of the grid, m/s (default 3)")
-    p.add_argument("--accel-max", type=finite_float("--accel-max"), default=3.0, metavar="MPS2",
-                   help="largest acceleration of the grid, m/s^2 (default 3)")
+    p.add_argument("--accel-max", type=finite_float("--accel-max", 1e3), default=3.0,
+                   metavar="MPS2", help="largest acceleration of the grid, m/s^2 (default 3)")
     p.add_argument("--speed-step", type=finite_float("--speed-step"), default=0.1, metavar="MPS",
                    help="speed step, m/s (default 0.1)")
     p.add_argument("--accel-step", type=finite_float("--accel-step"), default=0.1, metavar="MPS2",
                    help="acceleration step, m/s^2 (default 0.1)")
     p.add_argument("--direction-step", type=finite_float("--direction-step"), default=5.0,
                    metavar="DEG", help="direction step, deg (default 5)")
-    p.add_argument("--target-speed", type=finite_float("--target-speed"), default=TARGET_SPEED_MPS,
-                   metavar="MPS", help="design speed, m/s (default 10 km/h = 2.78 m/s)")
-    p.add_argument("--target-accel", type=finite_float("--target-accel"), default=TARGET_ACCEL_MPS2,
-                   metavar="MPS2", help="design acceleration, m/s^2 (default 2)")
+    p.add_argument("--target-speed", type=finite_float("--target-speed", 100),
+                   default=TARGET_SPEED_MPS, metavar="MPS",
+                   help="design speed, m/s (default 10 km/h = 2.78 m/s)")
+    p.add_argument("--target-accel", type=finite_float("--target-accel", 1e3),
+                   default=TARGET_ACCEL_MPS2, metavar="MPS2",
+                   help="design acceleration, m/s^2 (default 2)")
     p.set_defaults(func=run)
 
 
 def _axis(top: float, step: float, what: str) -> Array:
     if not (math.isfinite(top) and math.isfinite(step) and top > 0 and 0 < step <= top):
         raise InputError(f"{what}: need a positive maximum and 0 < step <= maximum")
-    count = math.floor(top / step + 1e-9) + 1
-    if count > 2001:
-        raise InputError(f"{what}: at most 2001 grid values, got {count}")
+    ratio = top / step
+    if not ratio < 2000:
+        raise InputError(f"{what}: at most 2001 grid values, got {ratio + 1:.3g}")
+    count = math.floor(ratio + 1e-9) + 1
     return np.round(np.arange(count) * step, 10)
 
 
@@ -78,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     params = DynamicParams.omr4()
     speeds = _axis(args.speed_max, args.speed_step, "--speed-max/--speed-step")
     accels = _axis(args.accel_max, args.accel_step, "--accel-max/--accel-step")
-    if not (math.isfinite(args.direction_step) and 0 < args.direction_step <= 90):
-        raise InputError("--direction-step must be in (0, 90] deg")
+    if not (math.isfinite(args.direction_step) and 360 / 2001 <= args.direction_step <= 90):
+        raise InputError("--direction-step must be in [0.18, 90] deg (at most 2001 directions)")
     directions = np.arange(0.0, 360.0 - 1e-9, args.direction_step)
     for name, v in (("--target-speed", args.target_speed), ("--target-accel", args.target_accel)):
         if not (math.isfinite(v) and v >= 0):

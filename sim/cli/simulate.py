@@ -9,6 +9,7 @@ truth, the trajectory and the simulation, so giving ``--truth`` does not change 
 from __future__ import annotations
 
 import argparse
+import math
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -80,59 +81,63 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     g = p.add_argument_group("truth drawing (without --truth)")
-    g.add_argument("--skew-max-deg", type=nonnegative_float("--skew-max-deg"), default=3.0,
+    g.add_argument("--skew-max-deg", type=nonnegative_float("--skew-max-deg", 40), default=3.0,
                    help="skew scatter +- deg (3)")
-    g.add_argument("--radius-frac", type=nonnegative_float("--radius-frac"), default=0.02,
+    g.add_argument("--radius-frac", type=nonnegative_float("--radius-frac", 0.9), default=0.02,
                    help="radius scatter +- (0.02)")
-    g.add_argument("--arm-frac", type=nonnegative_float("--arm-frac"), default=0.02,
+    g.add_argument("--arm-frac", type=nonnegative_float("--arm-frac", 0.9), default=0.02,
                    help="arm scatter +- (0.02)")
-    g.add_argument("--mocap-offset-mm", type=nonnegative_float("--mocap-offset-mm"), default=0.0,
-                   help="mocap marker offset scatter +- mm in x and y (0)")
-    g.add_argument("--mocap-offset-deg", type=nonnegative_float("--mocap-offset-deg"), default=0.0,
-                   help="mocap marker yaw scatter +- deg (0)")
+    g.add_argument("--mocap-offset-mm", type=nonnegative_float("--mocap-offset-mm", 1e6),
+                   default=0.0, help="mocap marker offset scatter +- mm in x and y (0)")
+    g.add_argument("--mocap-offset-deg", type=nonnegative_float("--mocap-offset-deg", 360),
+                   default=0.0, help="mocap marker yaw scatter +- deg (0)")
 
     s = p.add_argument_group("sensors")
-    s.add_argument("--encoder-rate", type=positive_float("--encoder-rate"), default=100.0,
-                   metavar="HZ", help="encoder rate (100)")
+    s.add_argument("--encoder-rate", type=positive_float("--encoder-rate", 1e5, at_least=1e-3),
+                   default=100.0, metavar="HZ", help="encoder rate (100)")
     s.add_argument("--counter-bits", type=int, choices=(16, 32),
                    help="counter register width, applied when writing CSV counters")
-    s.add_argument("--mocap-rate", type=positive_float("--mocap-rate"), default=100.0, metavar="HZ",
-                   help="mocap rate (100)")
+    s.add_argument("--mocap-rate", type=positive_float("--mocap-rate", 1e5, at_least=1e-3),
+                   default=100.0, metavar="HZ", help="mocap rate (100)")
     s.add_argument("--no-mocap", action="store_true", help="no ground truth in the log")
-    s.add_argument("--mocap-noise-mm", type=nonnegative_float("--mocap-noise-mm"), default=0.5,
+    s.add_argument("--mocap-noise-mm", type=nonnegative_float("--mocap-noise-mm", 1e6), default=0.5,
                    help="mocap position noise std per axis, mm (0.5)")
-    s.add_argument("--mocap-noise-deg", type=nonnegative_float("--mocap-noise-deg"), default=0.1,
-                   help="mocap yaw noise std, deg (0.1)")
-    s.add_argument("--mocap-latency-ms", type=finite_float("--mocap-latency-ms"), default=0.0,
+    s.add_argument("--mocap-noise-deg", type=nonnegative_float("--mocap-noise-deg", 360),
+                   default=0.1, help="mocap yaw noise std, deg (0.1)")
+    s.add_argument("--mocap-latency-ms", type=finite_float("--mocap-latency-ms", 1e6), default=0.0,
                    help="mocap latency: a sample stamped t measures t - latency (0)")
     s.add_argument("--mocap-dropout", type=float, default=0.0, metavar="P",
                    help="probability of a missing mocap sample (0)")
     s.add_argument("--mocap-outliers", type=float, default=0.0, metavar="P",
                    help="probability of a mocap outlier (0)")
     s.add_argument("--gyro", action="store_true", help="add a yaw-rate gyro")
-    s.add_argument("--gyro-rate", type=positive_float("--gyro-rate"), default=200.0, metavar="HZ",
-                   help="gyro rate (200)")
-    s.add_argument("--gyro-noise", type=nonnegative_float("--gyro-noise"), default=0.002,
+    s.add_argument("--gyro-rate", type=positive_float("--gyro-rate", 1e5, at_least=1e-3),
+                   default=200.0, metavar="HZ", help="gyro rate (200)")
+    s.add_argument("--gyro-noise", type=nonnegative_float("--gyro-noise", 1e3), default=0.002,
                    metavar="RADPS", help="gyro white noise std, rad/s (0.002)")
-    s.add_argument("--gyro-bias", type=finite_float("--gyro-bias"), default=0.0, metavar="RADPS",
-                   help="gyro bias, rad/s (0)")
+    s.add_argument("--gyro-bias", type=finite_float("--gyro-bias", 1e3), default=0.0,
+                   metavar="RADPS", help="gyro bias, rad/s (0)")
 
     w = p.add_argument_group("wheel-ground contact")
-    w.add_argument("--slip", type=nonnegative_float("--slip"), default=0.0, metavar="SIGMA",
+    w.add_argument("--slip", type=nonnegative_float("--slip", 10), default=0.0, metavar="SIGMA",
                    help="white slip std per integration step, relative (0)")
-    w.add_argument("--slip-bursts", type=nonnegative_float("--slip-bursts"), default=0.0,
+    w.add_argument("--slip-bursts", type=nonnegative_float("--slip-bursts", 1e3), default=0.0,
                    metavar="RATE_HZ", help="mean rate of slip bursts, 1/s (0)")
-    w.add_argument("--burst-slip", type=nonnegative_float("--burst-slip"), default=0.3,
+    w.add_argument("--burst-slip", type=nonnegative_float("--burst-slip", 10), default=0.3,
                    metavar="SIGMA", help="slip std of a burst, relative (0.3)")
-    w.add_argument("--burst-duration", type=positive_float("--burst-duration"), default=0.3,
+    w.add_argument("--burst-duration", type=positive_float("--burst-duration", 1e6), default=0.3,
                    metavar="S", help="length of a burst, s (0.3)")
-    w.add_argument("--ripple", type=nonnegative_float("--ripple"), default=0.0, metavar="FRAC",
+    w.add_argument("--ripple", type=nonnegative_float("--ripple", 0.9), default=0.0, metavar="FRAC",
                    help="rolling radius ripple amplitude, relative (0)")
-    w.add_argument("--ripple-periods", type=positive_int("--ripple-periods"), default=12,
+    w.add_argument("--ripple-periods", type=positive_int("--ripple-periods", 10**4), default=12,
                    help="ripple periods per wheel revolution (12)")
-    w.add_argument("--step-hz", type=positive_float("--step-hz"), default=1000.0,
+    w.add_argument("--step-hz", type=positive_float("--step-hz", 1e5, at_least=1.0), default=1000.0,
                    help="integration rate, Hz (1000)")
     p.set_defaults(func=run)
+
+
+#: Largest magnitude of each waypoint column: x, y (m), v (m/s), omega (rad/s).
+WAYPOINT_LIMITS = (1e4, 1e4, 100.0, 1e3)
 
 
 def read_waypoints(path: PathLike) -> Array:
@@ -143,7 +148,8 @@ def read_waypoints(path: PathLike) -> Array:
     Raises
     ------
     InputError
-        If the file cannot be read or a row is not four numbers.
+        If the file cannot be read, a row is not four numbers, or a value is not finite or
+        beyond :data:`WAYPOINT_LIMITS`.
     """
     p = Path(path)
     try:
@@ -166,6 +172,11 @@ def read_waypoints(path: PathLike) -> Array:
         if len(vals) != 4:
             raise InputError(f"{p}: line {i}: expected four numbers x y v omega, got "
                              f"{len(vals)}")
+        for value, limit, what in zip(vals, WAYPOINT_LIMITS, ("x", "y", "v", "omega"),
+                                      strict=True):
+            if not (math.isfinite(value) and abs(value) <= limit):
+                raise InputError(f"{p}: line {i}: {what} = {value:g}; expected a finite number "
+                                 f"of at most {limit:g} in magnitude")
         rows.append(vals)
     if len(rows) < 2:
         raise InputError(f"{p}: a waypoint file needs at least two rows x y v omega")
