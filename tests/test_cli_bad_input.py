@@ -404,8 +404,8 @@ ROWS = [
     # huge numbers, empty folders, folders where files are expected)
     Row("tum-position-1e308",
         lambda t: ["info", str(encoders(t, ENC, "0 1e308 0 0 0 0 0 1\n"))], 2,
-        r"ground-truth position \(m\) 1e\+308 at sample 1 is out of range; expected at most "
-        r"1e\+09"),
+        r"groundtruth\.tum: line 1: position x = 1e\+308 m is out of range; expected at most "
+        r"1e\+09 m"),
     Row("optiodom-ngear-1e308",
         lambda t: (session(t), (t / "S1" / "S1_metadata.csv").write_text(
             "type,omni3\nngear,1e308\nencRes,1024\nLi,0.195\nDi,0.102,0.102,0.102\nN,2\n"),

@@ -46,6 +46,7 @@ from calib.io.records import (
     time_origin_ns,
 )
 from calib.io.text import (
+    check_position,
     first_line,
     parse_float,
     parse_int,
@@ -160,6 +161,7 @@ def read_tum_ns(path: PathLike) -> tuple[IntArray, Array]:
     for k, parts, where in split_rows(p, text_lines(p), 8, rule, sep=None, comment="#"):
         t = parse_time_ns(parts[0], where)
         x, y, _z, qx, qy, qz, qw = (parse_float(v, "value", where) for v in parts[1:])
+        check_position(x, y, where)
         try:
             yaw = yaw_from_quaternion(qx, qy, qz, qw)
         except ValueError:

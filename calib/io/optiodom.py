@@ -26,7 +26,14 @@ import numpy as np
 from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.records import StreamBuffer, ns_to_s
-from calib.io.text import parse_float, parse_int, parse_time_ns, split_rows, text_lines
+from calib.io.text import (
+    check_position,
+    parse_float,
+    parse_int,
+    parse_time_ns,
+    split_rows,
+    text_lines,
+)
 from calib.robot import LENGTH_RANGE_M, TICKS_PER_REV_RANGE, Robot
 from calib.runlog import RunLog
 
@@ -274,6 +281,7 @@ def read_run_file(path: PathLike, wheel_names: tuple[str, ...], ticks_per_rev: f
     rule = f"OptiOdom run rows must have 7 entries ({_COLUMNS})"
     for k, parts, where in split_rows(p, text_lines(p), 7, rule):
         pose = [parse_float(v, "pose value", where) for v in parts[1:4]]
+        check_position(pose[0], pose[1], where)
         ticks = [float(parse_int(v, "tick count", where)) for v in parts[4:]]
         buf.append(parse_time_ns(parts[0], where), pose + ticks, k)
     t_ns, v = buf.arrays()

@@ -16,9 +16,10 @@ from pathlib import Path
 
 from calib.errors import LogError, LogFormatError
 from calib.io.records import NS_PER_S
+from calib.runlog import MAX_POSITION_M
 
-__all__ = ["MAX_TICKS", "MAX_TIME_S", "first_line", "parse_float", "parse_int", "parse_time_ns",
-           "split_rows", "text_lines"]
+__all__ = ["MAX_TICKS", "MAX_TIME_S", "check_position", "first_line", "parse_float", "parse_int",
+           "parse_time_ns", "split_rows", "text_lines"]
 
 #: Largest stamp magnitude in s: int64 nanoseconds reach 9.22e9 s (the year 2262 as an epoch).
 MAX_TIME_S = 9_000_000_000
@@ -154,6 +155,21 @@ def parse_int(text: str, what: str, where: str) -> int:
         raise LogFormatError(f"{where}: {what} {_clip(s)} is out of range; expected at most "
                              f"2^53 ({MAX_TICKS:.3g}) in magnitude")
     return n
+
+
+def check_position(x: float, y: float, where: str) -> None:
+    """A ground-truth position within :data:`calib.runlog.MAX_POSITION_M` (m) on each axis.
+
+    Raises
+    ------
+    LogFormatError
+        Naming the value and where it is.
+    """
+    for axis, v in (("x", x), ("y", y)):
+        if abs(v) > MAX_POSITION_M:
+            raise LogFormatError(f"{where}: position {axis} = {v:g} m is out of range; expected "
+                                 f"at most {MAX_POSITION_M:g} m (a corrupt sample, or another "
+                                 "unit?)")
 
 
 def _clip(text: str, width: int = 40) -> str:

@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from calib._files import Outputs
-from calib.cli.common import Progress, emit_json
+from calib.cli.common import Progress, command_inputs, emit_json, guarded_outputs
 from calib.errors import InputError
 from calib.robot import load_robot
 from sim.plan import (
@@ -175,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``omnical plan`` from parsed arguments; returns the exit code."""
     progress = Progress(args.quiet)
     out = Path(args.output)
-    with Outputs() as outputs:
+    with guarded_outputs(command_inputs((), (args.robot,))) as outputs:
         folder = outputs.folder(out)  # checks the output path before the planning starts
         plan, target, needed = make_plan(args, progress.log)
         summary = write_plan(plan, folder, target, needed)
