@@ -78,8 +78,6 @@ def odom_out(sim_log: Path, tmp_path_factory: pytest.TempPathFactory
     return out, tum, json.loads(so.getvalue())
 
 
-@pytest.mark.xfail(strict=True, reason="calib.io.write_odometry writes /odom only; /tf "
-                   "(tf2_msgs/msg/TFMessage, odom -> base_link) belongs to calib.io (H8)")
 def test_odom_mcap_has_tf(odom_out):
     out, _, _ = odom_out
     with AnyReader([out]) as reader:

@@ -272,10 +272,22 @@ def test_write_odometry_decodes_with_anyreader(tmp_path: Path, rng: np.random.Ge
     path = write_odometry(tmp_path / "odom.mcap", track.t, track.pose, track.twist,
                           track.pose_cov, track.twist_cov)
     with AnyReader([path]) as reader:
-        (conn,) = reader.connections
+        conn, tf_conn = sorted(reader.connections, key=lambda c: c.topic)
         assert (conn.topic, conn.msgtype, conn.msgcount) == ("/odom", "nav_msgs/msg/Odometry", 50)
-        msgs = [reader.deserialize(raw, conn.msgtype) for _, _, raw in reader.messages()]
+        assert (tf_conn.topic, tf_conn.msgtype, tf_conn.msgcount) == (
+            "/tf", "tf2_msgs/msg/TFMessage", 50)
+        msgs = [reader.deserialize(raw, conn.msgtype)
+                for _, _, raw in reader.messages(connections=[conn])]
+        tfs = [reader.deserialize(raw, tf_conn.msgtype).transforms[0]
+               for _, _, raw in reader.messages(connections=[tf_conn])]
     assert all(m.header.frame_id == "odom" and m.child_frame_id == "base_link" for m in msgs)
+    # /tf carries the same odom -> base_link pose at the same stamps (CONVENTIONS section 3).
+    assert all((tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link") for tf in tfs)
+    assert [tf.header.stamp.nanosec for tf in tfs] == [m.header.stamp.nanosec for m in msgs]
+    np.testing.assert_array_equal([[tf.transform.translation.x, tf.transform.translation.y]
+                                   for tf in tfs], track.pose[:, :2])
+    np.testing.assert_allclose([2 * np.arctan2(tf.transform.rotation.z, tf.transform.rotation.w)
+                                for tf in tfs], track.pose[:, 2], atol=1e-12)
     np.testing.assert_array_equal([m.header.stamp.nanosec for m in msgs],
                                   np.rint(track.t * 1e9).astype(int) % 10**9)
     pc = np.array([m.pose.covariance for m in msgs]).reshape(-1, 6, 6)

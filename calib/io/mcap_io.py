@@ -10,7 +10,8 @@ Streams (CONVENTIONS section 3): ``sensor_msgs/msg/JointState`` on the joints to
 ticks x 2pi / ticks_per_rev in the counter's sign, ``header.stamp`` the sample time),
 ``geometry_msgs/msg/PoseStamped`` on the pose topic (yaw from the quaternion; z, roll, pitch
 dropped), optional ``sensor_msgs/msg/Imu`` (``angular_velocity.z``), and on output
-``nav_msgs/msg/Odometry`` on ``/odom``. A writer also stores an ``omnical`` metadata record
+``nav_msgs/msg/Odometry`` on ``/odom`` with ``tf2_msgs/msg/TFMessage`` (odom -> base_link) on
+``/tf`` at the same stamps. A writer also stores an ``omnical`` metadata record
 (run name, wheel names, ticks_per_rev, the run's meta) that the reader uses when present.
 
 Stamps, the time origin and that record come from :mod:`calib.io.records`, quaternion/yaw from
@@ -77,6 +78,10 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 IMU = "sensor_msgs/msg/Imu"
 ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+
+#: Topic of the odom -> base_link transforms written beside an odometry track.
+TF_TOPIC = "/tf"
 
 #: Frame ids of the written messages.
 WORLD_FRAME = "world"
@@ -558,6 +563,27 @@ def _odometry_stream(track: OdometryTrack, origin_ns: int) -> _Stream:
     return _Stream(track.topic, ODOMETRY, ns, odom)
 
 
+def _tf_stream(track: OdometryTrack, origin_ns: int) -> _Stream:
+    """``/tf``: the track's ``frame_id -> child_frame_id`` transform at each of its stamps."""
+    T = _types()
+    ns = s_to_ns(track.t, origin_ns)
+    quat = quaternion_from_yaw(track.pose[:, 2])
+    vec = T["geometry_msgs/msg/Vector3"]
+
+    def tf(i: int) -> Any:
+        transform = T["geometry_msgs/msg/Transform"](
+            translation=vec(x=float(track.pose[i, 0]), y=float(track.pose[i, 1]), z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](
+                x=float(quat[i, 0]), y=float(quat[i, 1]), z=float(quat[i, 2]),
+                w=float(quat[i, 3])))
+        stamped = T["geometry_msgs/msg/TransformStamped"](
+            header=_header(ns[i], track.frame_id), child_frame_id=track.child_frame_id,
+            transform=transform)
+        return T[TF_MESSAGE](transforms=[stamped])
+
+    return _Stream(TF_TOPIC, TF_MESSAGE, ns, tf)
+
+
 def _write(path: PathLike, streams: Sequence[_Stream], record: Mapping[str, Any] | None,
            chunk_size: int = CHUNK_SIZE) -> Path:
     """Write streams merged in stamp order (log time = header stamp), atomically."""
@@ -642,12 +668,13 @@ def write_mcap(
         odo = _odometry_stream(odometry, origin)
         if "odom" in names:
             odo = _Stream(names["odom"], odo.typename, odo.stamps_ns, odo.build)
-        streams.append(odo)
+        streams += [odo, _tf_stream(odometry, origin)]
     return _write(path, streams, run_record(run, float(tpr)), chunk_size)
 
 
 def write_odometry_mcap(path: PathLike, track: OdometryTrack, *, time_origin_ns: int = 0) -> Path:
-    """Write an odometry track alone as a bare MCAP file (``nav_msgs/msg/Odometry``).
+    """Write an odometry track alone as a bare MCAP file: ``nav_msgs/msg/Odometry`` on the
+    track's topic and ``tf2_msgs/msg/TFMessage`` on ``/tf`` (odom -> base_link), same stamps.
 
     Parameters
     ----------
@@ -656,4 +683,5 @@ def write_odometry_mcap(path: PathLike, track: OdometryTrack, *, time_origin_ns:
     time_origin_ns : int
         Added to the track's stamps.
     """
-    return _write(path, [_odometry_stream(track, time_origin_ns)], None)
+    return _write(path, [_odometry_stream(track, time_origin_ns),
+                         _tf_stream(track, time_origin_ns)], None)
