@@ -113,7 +113,7 @@ def plan_notes(plan: Plan) -> list[str]:
                      "(sim.plan.fixes_bound)")
     if any(r.accel_mps2 != 0.5 for r in plan.runs):
         notes.append("drive the waypoints with the speed-ramp acceleration in their header "
-                     "(omnical simulate --waypoints ramps at 0.5 m/s^2)")
+                     "(omnical simulate --waypoints FILE --waypoint-accel MPS2)")
     return notes
 
 

@@ -102,6 +102,22 @@ def test_waypoint_file_drives_the_seed_form(tmp_path):
         read_waypoints(bad)
 
 
+@pytest.mark.parametrize("accel,x_at_1s", [("0.5", 0.25), ("2", 0.36)])
+def test_waypoint_accel_sets_the_speed_ramp(tmp_path, accel, x_at_1s):
+    # v = 0.4 m/s after a ramp of a m/s^2: at 1 s the robot has covered 0.25 m (a = 0.5,
+    # still ramping) or 0.4 - 0.4^2 / (2 a) = 0.36 m (a = 2).
+    wp = tmp_path / "path.csv"
+    wp.write_text("0 0 0 0\n2.0 0 0.4 0.0\n")
+    out = tmp_path / "wp.mcap"
+    assert simulate("--robot", "omr4", "--waypoints", str(wp), "--waypoint-accel", accel,
+                    "--duration", "3", "--seed", "1", "--mocap-noise-mm", "0",
+                    "--mocap-noise-deg", "0", "-o", str(out)) == 0
+    log = read_log(out, Robot.nominal_omr4())
+    k = int(np.argmin(np.abs(log.gt_t - log.gt_t[0] - 1.0)))
+    assert np.hypot(*(log.gt_pose[k, :2] - log.gt_pose[0, :2])) == pytest.approx(x_at_1s,
+                                                                                abs=0.01)
+
+
 def test_dynamic_mode_runs(tmp_path, capsys):
     out = tmp_path / "dyn.mcap"
     assert main(["simulate", "--robot", "omr4", "--mode", "dynamic", "--trajectory", "circle",
@@ -115,6 +131,7 @@ def test_dynamic_mode_runs(tmp_path, capsys):
     (["--mocap-dropout", "1.5"], "dropout_prob"),
     (["--format", "csv"], "not a .mcap file"),
     (["--waypoints", "missing.csv"], "cannot read waypoint file"),
+    (["--waypoint-accel", "0"], "--waypoint-accel must be positive"),
     (["-o", "no/such/dir/run.mcap"], "does not exist"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch, extra, match):

@@ -65,6 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--waypoints", metavar="FILE",
                    help="drive a waypoint list instead: rows 'x y v omega' (m, m, m/s, rad/s), "
                         "comma or space separated, '#' comments")
+    p.add_argument("--waypoint-accel", type=positive_float("--waypoint-accel", at_most=100.0),
+                   default=0.5, metavar="MPS2",
+                   help="speed-ramp acceleration between waypoints, m/s^2 (default 0.5; "
+                        "'omnical plan' writes the one its plan needs in the waypoint header)")
     p.add_argument("--duration", type=positive_float("--duration"), required=True, metavar="S",
                    help="run length in s")
     p.add_argument("--seed", type=nonnegative_int("--seed"), required=True, metavar="N",
@@ -268,7 +272,7 @@ def run(args: argparse.Namespace) -> int:
                                args.arm_frac, args.mocap_offset_mm / 1000.0,
                                args.mocap_offset_deg)
         if args.waypoints:
-            traj: Trajectory = waypoints(read_waypoints(args.waypoints))
+            traj: Trajectory = waypoints(read_waypoints(args.waypoints), args.waypoint_accel)
         else:
             traj = make_trajectory(args.trajectory, args.duration, traj_rng)
         progress.log(f"simulate: {traj.name}, {args.duration:g} s, {args.mode} mode, "
