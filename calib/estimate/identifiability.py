@@ -97,14 +97,20 @@ def _describe(vec: Array, names: Sequence[str], motion: dict[str, float]) -> str
 
 
 def motion_summary(runs: Sequence[RunData]) -> dict[str, float]:
-    """Total rotation (rad) and travel (m) of the ground truth over all runs.
+    """Total rotation (rad) and travel (m) over all runs, and their duration (s).
 
-    Measured on the poses about every 0.5 s, so that mocap noise does not add up.
+    Measured on poses about every 0.5 s, so that mocap noise does not add up: the mocap poses,
+    or for runs whose ground truth is pose fixes (:attr:`RunData.fixes`: two poses say only the
+    net turn and distance, nothing of the path between) the nominal dead reckoning of the
+    encoders (:meth:`RunData.nominal_path`).
     """
     rot = trans = 0.0
     for r in runs:
-        step = max(1, round(0.5 / float(np.median(np.diff(r.gt_t)))))
-        g = r.gt_pose[::step]
+        if r.fixes and r.nominal_forward is not None:
+            g = r.nominal_path(0.5)
+        else:
+            step = max(1, round(0.5 / float(np.median(np.diff(r.gt_t)))))
+            g = r.gt_pose[::step]
         rot += float(np.sum(np.abs(np.diff(g[:, 2]))))
         trans += float(np.sum(np.hypot(*np.diff(g[:, :2], axis=0).T)))
     dur = sum(float(r.gt_t[-1] - r.gt_t[0]) for r in runs)

@@ -4,6 +4,12 @@ No guess is needed. Over windows of about ``window_s`` the heading change is lin
 row of ``F`` (twist = F w); with the mocap heading along the window, the world displacement is
 linear in its first two rows (Lin et al. 2019 use the same idea). The fitted ``F`` is inverted
 to the wheel matrix, whose rows give each wheel's drive direction (so its skew), radius and arm.
+
+Pose fixes (:attr:`calib.estimate.problem.RunData.fixes`: a few poses per run, measured by hand)
+have no heading along the run to rotate the displacements with, and one window per run; on
+turning runs the linear fit is then far off. With fixes the start is the nominal robot
+(:attr:`~calib.estimate.problem.RunData.nominal_forward`), which the fixes runs' own (nonlinear)
+fit then moves from.
 """
 
 from __future__ import annotations
@@ -18,7 +24,19 @@ from calib.estimate.problem import RunData, window_group
 
 
 def linear_forward_matrix(runs: Sequence[RunData], window_s: float = 0.5) -> Array:
-    """Fit the forward matrix ``F`` (shape (3, n)) from all runs by linear least squares."""
+    """Fit the forward matrix ``F`` (shape (3, n)) from all runs by linear least squares.
+
+    When any run's ground truth is pose fixes and the nominal robot is known, returns the
+    nominal forward matrix instead (see the module docstring).
+
+    Raises
+    ------
+    EstimationError
+        If the windows do not excite every wheel (singular system).
+    """
+    nominal = [r.nominal_forward for r in runs if r.fixes and r.nominal_forward is not None]
+    if nominal:
+        return np.array(nominal[0], dtype=float)
     rows_th, rhs_th, rows_xy, rhs_xy = [], [], [], []
     for run in runs:
         g = run.grid(0.0)
