@@ -17,12 +17,14 @@ from numpy.typing import NDArray
 __all__ = [
     "ESTIMATOR_NAMES",
     "LOSS_NAMES",
+    "MODEL_CHOICES",
     "MODEL_NAMES",
     "Array",
     "BoolArray",
     "EstimatorName",
     "IntArray",
     "LossName",
+    "ModelChoice",
     "ModelName",
     "PathLike",
 ]
@@ -42,7 +44,11 @@ EstimatorName = Literal["graph", "lsq", "windowed"]
 LossName = Literal["huber", "cauchy"]
 #: Parameter models (CONVENTIONS section 1).
 ModelName = Literal["shared", "per-wheel"]
+#: What ``--model`` / :attr:`calib.estimate.EstimationOptions.model` may say: a model, or
+#: ``auto`` (chosen from the data, :mod:`calib.estimate.model_select`).
+ModelChoice = Literal["auto", "shared", "per-wheel"]
 
 ESTIMATOR_NAMES: tuple[str, ...] = get_args(EstimatorName)
 LOSS_NAMES: tuple[str, ...] = get_args(LossName)
 MODEL_NAMES: tuple[str, ...] = get_args(ModelName)
+MODEL_CHOICES: tuple[str, ...] = get_args(ModelChoice)

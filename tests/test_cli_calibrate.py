@@ -81,7 +81,12 @@ def test_calibrate_synthetic_log_with_report(sim_log, tmp_path, capsys):
     truth = yaml.safe_load(sim_log.with_suffix(".truth.yaml").read_text())
     for w, t in zip(data["wheels"], truth["wheels"], strict=True):
         assert abs(w["skew_deg"] - t["skew_deg"]) < 5 * w["std"]["skew_deg"] + 1e-9
-    assert len(data["covariance"]["order"]) == 5
+    # No model flag on mocap of a robot with one radius and one arm: the shared model with the
+    # marker offset, chosen by the test on the per-wheel fit.
+    assert data["model"] == "shared" and data["fit"]["model_selection"]["chosen"] == "shared"
+    assert data["covariance"]["order"] == ["skew_1", "skew_2", "skew_3", "radius", "arm",
+                                           "marker_x", "marker_y"]
+    assert data["mocap_extrinsic"]["estimated"] is True
 
     # summary.json: the calibration file plus per-run errors, the same ones evaluate reports.
     summary = json.loads((rep / "summary.json").read_text())

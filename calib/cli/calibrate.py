@@ -6,6 +6,13 @@ are read and written together at the end: both or neither, never over an input.
 Without ``--slip`` / ``--mocap-sigma-*`` the noise levels are estimated from the data (variance
 components, :mod:`calib.estimate.variance`) into the file's ``noise`` section (``estimated:
 true``); any of those flags fixes the levels as given (``estimated: false``).
+
+Without ``--model`` the model is chosen from the data: the per-wheel fit first, a Wald test on
+its radius differences (with the marker offset; without it also on the arm differences), and the
+shared fit from there unless the test says the wheels differ. The marker offset is estimated by
+default when the ground truth is mocap, with the shared model (the per-wheel model's arms absorb
+it). The choice, the statistic and a misfit warning are in the file's ``fit`` section and on
+stderr.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from calib.cli.common import (
     estimation_options,
     guarded_outputs,
     load_logs,
+    marker_default,
 )
 from calib.errors import EstimateUnreliable
 from calib.estimate import calibrate
@@ -62,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
         report = out.folder(args.report) if args.report else None
         robot, runs = load_logs(args)
         progress.log(f"calibrate: read {len(runs)} runs")
+        options = replace(options, marker_offset=marker_default(args, runs))
         result = calibrate(runs, robot, options, args.estimator, progress.log)
         if not result.reliable:
             raise EstimateUnreliable("the logs cannot determine the calibration: "

@@ -31,9 +31,10 @@ from typing import Any
 
 from calib._files import Outputs
 from calib._json import to_json_types
-from calib._typing import ESTIMATOR_NAMES, LOSS_NAMES, MODEL_NAMES, PathLike
+from calib._typing import ESTIMATOR_NAMES, LOSS_NAMES, MODEL_CHOICES, PathLike
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
+from calib.estimate.api import dense_ground_truth
 from calib.io import detect_format, read_logs, read_optiodom_robot
 from calib.io.detect import log_footprint
 from calib.robot import Robot, load_robot
@@ -160,16 +161,23 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     :class:`calib.estimate.SolverParams` and :class:`calib.estimate.NoiseModel`.
     """
     opts, noise = EstimationOptions(), NoiseModel()
-    p.add_argument("--model", choices=MODEL_NAMES, default=opts.model,
-                   help="shared: 3 skews, one r, one L; per-wheel: skew, r, L per wheel")
+    p.add_argument("--model", choices=MODEL_CHOICES, default="auto",
+                   help="auto (default): per-wheel when a Wald test on the per-wheel fit says "
+                        "the wheels differ, else shared; shared: 3 skews, one r, one L; "
+                        "per-wheel: skew, r, L per wheel")
     p.add_argument("--estimator", choices=ESTIMATOR_NAMES, default="graph",
                    help="graph (GTSAM factor graph, default), lsq (scipy least squares, same "
                         "objective) or windowed (mocap windows of --window-s, robust on real "
                         "robots)")
     p.add_argument("--window-s", type=positive_float("--window-s", 1e6), default=opts.window_s,
                    help="window length of the windowed estimator (s), default %(default)g")
-    p.add_argument("--marker-offset", action="store_true",
-                   help="also estimate the mocap marker position in the base frame")
+    marker = p.add_mutually_exclusive_group()
+    marker.add_argument("--marker-offset", action="store_true", default=None,
+                        help="estimate the mocap marker position in the base frame (default "
+                             "with the shared model when the ground truth is mocap; the "
+                             "per-wheel model's arms absorb it)")
+    marker.add_argument("--no-marker-offset", dest="marker_offset", action="store_false",
+                        help="take the mocap body as the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
     p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
@@ -191,6 +199,11 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
 def estimation_options(args: argparse.Namespace) -> EstimationOptions:
     """The options of :func:`add_estimation_arguments`, checked.
 
+    ``--model shared`` also compares with the per-wheel fit (``compare_models``). The marker
+    offset is as given; without ``--marker-offset`` / ``--no-marker-offset``
+    (``args.marker_offset is None``) it is off here, and a command that reads the logs decides
+    with :func:`marker_default`.
+
     Raises
     ------
     InputError
@@ -202,11 +215,25 @@ def estimation_options(args: argparse.Namespace) -> EstimationOptions:
         if not (v > 0 and v < 1e3):
             raise InputError(f"--{name.replace('_', '-')} must be positive, got {v}")
     return EstimationOptions(
-        model=args.model, marker_offset=args.marker_offset, clock_offset=args.clock_offset,
+        model=args.model, marker_offset=bool(args.marker_offset), clock_offset=args.clock_offset,
+        compare_models=args.model == "shared",
         noise=NoiseModel(args.mocap_sigma_mm * 1e-3, args.mocap_sigma_deg, args.slip),
         window_s=args.window_s, loss=args.loss,
         solver=SolverParams(max_iterations=args.max_iterations),
     )
+
+
+def marker_default(args: argparse.Namespace, runs: Sequence[RunLog]) -> bool:
+    """Whether to estimate the marker offset: the flag if given, else on for mocap.
+
+    Without ``--marker-offset`` / ``--no-marker-offset``: on when every run's ground truth is
+    dense mocap (:func:`calib.estimate.api.dense_ground_truth`) and the model is not forced
+    per-wheel (its arms take a marker shift; ``auto`` fits the marker with the shared model
+    only). Off for pose fixes.
+    """
+    if args.marker_offset is not None:
+        return bool(args.marker_offset)
+    return args.model != "per-wheel" and dense_ground_truth(runs)
 
 
 # ---------------------------------------------------------------------- output

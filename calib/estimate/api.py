@@ -2,8 +2,12 @@
 
 Pipeline: prepare the runs (:mod:`calib.estimate.problem`), the linear initialiser
 (:mod:`calib.estimate.initial`), one back end of :data:`calib.estimate.backends.BACKENDS` from
-that start, then the identifiability analysis at the estimate. :func:`cramer_rao_bound`
-evaluates the graph's information at the true values of a scenario.
+that start; with ``model="auto"`` (or ``compare_models``) the per-wheel fit first, a Wald test of
+equal wheels, and the shared fit from the per-wheel solution when the test allows it
+(:mod:`calib.estimate.model_select`). Then the misfit check (a set-aside share or variance factor
+beyond the noise model's inflates the std and is named), the identifiability analysis, and the
+plausibility of the result against the nominal robot (a unit mistake is named, exit code 1).
+:func:`cramer_rao_bound` evaluates the graph's information at the true values of a scenario.
 """
 
 from __future__ import annotations
@@ -14,20 +18,31 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array, EstimatorName
+from calib import kinematics
+from calib._typing import MODEL_NAMES, Array, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
 from calib.estimate.backends import BACKENDS, ESTIMATORS
+from calib.estimate.consistency import MIN_CLUSTER_RUNS
 from calib.estimate.graph import marginal_covariance
 from calib.estimate.identifiability import Identifiability, analyse, motion_summary
 from calib.estimate.initial import geometry_from_forward, linear_forward_matrix
+from calib.estimate.model_select import (
+    Misfit,
+    ModelTest,
+    block_inflation,
+    misfit_check,
+    shared_start,
+    wald_test,
+)
 from calib.estimate.options import EstimationOptions
-from calib.estimate.problem import Layout, RunData, prepare_runs
+from calib.estimate.problem import MIN_SAMPLES, Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
 from calib.estimate.variance import estimate_noise
 from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
 
-__all__ = ["ESTIMATORS", "CalibrationResult", "calibrate", "cramer_rao_bound", "initial_guess"]
+__all__ = ["ESTIMATORS", "PLAUSIBLE_FACTOR", "CalibrationResult", "calibrate", "cramer_rao_bound",
+           "dense_ground_truth", "initial_guess"]
 
 
 @dataclass(frozen=True)
@@ -109,7 +124,9 @@ def initial_guess(runs: Sequence[RunData], layout: Layout, robot: Robot,
 
 
 def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: EstimatorName,
-                    runs: Sequence[RunData], ident: Identifiability) -> Calibration:
+                    runs: Sequence[RunData], ident: Identifiability,
+                    selection: dict[str, Any] | None = None,
+                    misfit: Misfit | None = None) -> Calibration:
     model = layout.model
     p = sol.p
     fitted = robot.with_params(model, p[: layout.n_model])
@@ -150,7 +167,90 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: Esti
         fit["outliers"] = sol.extra["outliers"]
     if layout.clock_runs:
         fit["clock_offsets_s"] = {r.name: layout.clock(p, k) for k, r in enumerate(runs)}
+    if selection is not None:
+        fit["model_selection"] = selection
+        fit["notes"].append(f"model {model.name}: {selection['why']}")
+    if model.name == "per-wheel" and not layout.marker:
+        fit["notes"].append(PER_WHEEL_NOTE)
+    if misfit is not None:
+        fit["misfit"] = misfit.record(layout.names)
+        if misfit.flagged:
+            fit["notes"].append(misfit.sentence())
     return Calibration(fitted, model.name, std, layout.names, cov, ext, fit)
+
+
+#: The note of a per-wheel calibration without a marker offset.
+PER_WHEEL_NOTE = ("per-wheel model without a marker offset: a marker shift is the arms' first "
+                  "harmonic over the wheels, so the arms are those of the ground truth's origin "
+                  "(the mocap body), and the two cannot be estimated together")
+
+#: A fitted radius or arm beyond this factor of the nominal robot's is not calibrated
+#: (:func:`check_plausible`).
+PLAUSIBLE_FACTOR = 1.5
+
+#: Ratios of fitted to nominal lengths that name a unit mistake: (ratio, radius and arm both
+#: scaled, what it says). Within a factor 1.3 of the ratio.
+_UNIT_MISTAKES: tuple[tuple[float, bool, str], ...] = (
+    (1000.0, True, "the ground-truth positions look like millimetres read as metres"),
+    (100.0, True, "the ground-truth positions look like centimetres read as metres"),
+    (1e-3, True, "the ground-truth positions look like metres where millimetres were meant"),
+    (1.0 / np.degrees(1.0), False, "the wheel angles look like degrees read as radians"),
+    (np.degrees(1.0), False, "the wheel angles look like radians read as degrees"),
+    (1.0 / (2 * np.pi), False, "the wheel angles look like revolutions read as radians"),
+)
+
+
+def check_plausible(nominal: Robot, fitted: Robot) -> None:
+    """Refuse a fit whose radii or arms are far from the nominal robot's.
+
+    Raises
+    ------
+    EstimateUnreliable
+        When a fitted radius or arm differs from the nominal one by more than
+        :data:`PLAUSIBLE_FACTOR`, with one line naming the likely unit mistake (millimetres as
+        metres, degrees as radians, a ``ticks_per_rev`` that does not match the log).
+    """
+    rr = np.array([f.radius_m / n.radius_m for f, n in zip(fitted.wheels, nominal.wheels,
+                                                            strict=True)])
+    ra = np.array([f.arm_m / n.arm_m for f, n in zip(fitted.wheels, nominal.wheels,
+                                                     strict=True)])
+    if not (np.all(np.isfinite(rr)) and np.all(np.isfinite(ra))):
+        raise EstimateUnreliable("the fit gave a radius or arm that is not a finite number")
+    lo, hi = 1.0 / PLAUSIBLE_FACTOR, PLAUSIBLE_FACTOR
+    if np.all((rr > lo) & (rr < hi) & (ra > lo) & (ra < hi)):
+        return
+    r_med, a_med = float(np.median(rr)), float(np.median(ra))
+    arms_ok = lo < a_med < hi
+    likely = None
+    for ratio, both, what in _UNIT_MISTAKES:
+        if abs(np.log(r_med / ratio)) < np.log(1.3) and (
+                abs(np.log(a_med / ratio)) < np.log(1.3) if both else arms_ok):
+            likely = what
+            break
+    if likely is None and arms_ok:
+        likely = (f"the robot's ticks_per_rev ({nominal.ticks_per_rev:g}) may not match the "
+                  f"log's (about {nominal.ticks_per_rev * r_med:.4g} would fit)")
+    if likely is None:
+        likely = "check the units of the log and the robot file"
+    raise EstimateUnreliable(
+        f"the fitted radius {r_med * nominal.wheels[0].radius_m * 1e3:.4g} mm and arm "
+        f"{a_med * nominal.wheels[0].arm_m * 1e3:.4g} mm are {r_med:.3g}x and {a_med:.3g}x the "
+        f"nominal robot's (at most {PLAUSIBLE_FACTOR:g}x is plausible): {likely}")
+
+
+def dense_ground_truth(logs: Sequence[RunLog]) -> bool:
+    """Whether every run's ground truth is dense mocap (not a few pose fixes measured by hand).
+
+    Dense: at least :data:`calib.estimate.problem.MIN_SAMPLES` poses at intervals under 1 s,
+    and not declared as pose fixes (``meta["ground_truth"] == "fixes"``).
+    """
+    for r in logs:
+        if not r.has_ground_truth or r.meta.get("ground_truth") == "fixes":
+            return False
+        t = np.asarray(r.gt_t, dtype=float)
+        if t.size < MIN_SAMPLES or float(np.median(np.diff(t))) >= 1.0:
+            return False
+    return True
 
 
 def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot: Robot,
@@ -215,17 +315,101 @@ def calibrate(
             raise EstimationError(
                 f"{r.source}: run {r.name!r} has {r.n_wheels} wheels, the robot {robot.n_wheels}"
             )
-    runs, layout = prepare_runs(logs, robot, options)
+    select = options.model == "auto" or (options.model == "shared" and options.compare_models)
+    # With a choice to make, the per-wheel fit (never with a marker offset) comes first.
+    first = replace(options, model="per-wheel" if select else options.model,
+                    marker_offset=options.marker_offset and not select)
+    runs, layout = prepare_runs(logs, robot, first)
     log(f"calibrate: {len(runs)} runs, {sum(r.gt_t.size for r in runs)} ground-truth samples, "
-        f"model {layout.model.name}, estimator {estimator}")
+        f"model {options.model}, estimator {estimator}")
     _check_excitation(runs)
     p0 = initial_guess(runs, layout, robot, options.window_s)
     initial = robot.with_params(layout.model, p0[: layout.n_model])
-    sol = BACKENDS[estimator](runs, layout, p0, robot.beta, options, log)
+    sol = BACKENDS[estimator](runs, layout, p0, robot.beta, first, log)
+    used = replace(first, noise=sol.extra.get("noise", first.noise))
+    selection = None
+    if select:
+        sol, layout, used, selection = _choose_model(runs, layout, sol, robot, options, used,
+                                                     estimator, log)
+    sol, misfit = _check_misfit(sol, runs, layout, robot, used, estimator, log)
     ident = analyse(sol.information, layout, sol.p, runs)
-    cal = _to_calibration(robot, layout, sol, estimator, runs, ident)
-    cal = replace(cal, noise=_noise_record(runs, layout, sol, robot, options, log))
+    cal = _to_calibration(robot, layout, sol, estimator, runs, ident, selection, misfit)
+    check_plausible(robot, cal.robot)
+    cal = replace(cal, noise=_noise_record(runs, layout, sol, robot,
+                                           replace(used, estimate_noise=options.estimate_noise),
+                                           log))
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
+
+
+def _honest_covariance(sol: Solution, runs: Sequence[RunData], layout: Layout, robot: Robot,
+                       options: EstimationOptions) -> Array:
+    """The solution's covariance, inflated by time blocks when there are too few runs."""
+    if len(runs) >= MIN_CLUSTER_RUNS:
+        return sol.covariance  # the back end's run-to-run inflation is in it
+    infl = block_inflation(sol, runs, layout, robot.beta, options)
+    return sol.covariance * np.outer(infl, infl)
+
+
+def _choose_model(
+    runs: Sequence[RunData], layout_pw: Layout, sol_pw: Solution, robot: Robot,
+    options: EstimationOptions, used: EstimationOptions, estimator: EstimatorName,
+    log: Callable[[str], None],
+) -> tuple[Solution, Layout, EstimationOptions, dict[str, Any]]:
+    """Test the per-wheel fit for equal wheels and fit shared from it when allowed.
+
+    Returns the chosen solution, its layout, the options it was fitted with and the
+    ``fit.model_selection`` record. The shared fit keeps the per-wheel fit's noise levels (a
+    wrong model must not pass as noise).
+    """
+    test: ModelTest = wald_test(sol_pw, layout_pw, robot.beta, options.marker_offset,
+                                _honest_covariance(sol_pw, runs, layout_pw, robot, used))
+    verdict = (f"Wald statistic {test.statistic:.3g} of the per-wheel fit's {test.tested} "
+               f"{'>' if test.rejects_shared else '<='} {test.threshold:.3g} (chi^2, {test.dof} "
+               f"dof, level {test.record()['level']:g})")
+    record: dict[str, Any] = {"requested": options.model, **test.record()}
+    if options.model == "auto" and test.rejects_shared:
+        why = f"the wheels differ: {verdict}"
+        log(f"model: per-wheel ({why})")
+        record.update(chosen="per-wheel", why=why)
+        return sol_pw, layout_pw, used, record
+    layout_sh = Layout(kinematics.ParamModel.shared(robot.n_wheels), options.marker_offset,
+                       layout_pw.clock_runs)
+    start = shared_start(sol_pw, layout_pw, layout_sh, robot.beta)
+    opts_sh = replace(used, model="shared", marker_offset=options.marker_offset,
+                      estimate_noise=False)
+    sol_sh = BACKENDS[estimator](runs, layout_sh, start, robot.beta, opts_sh, log)
+    if options.model == "auto":
+        why = f"the data do not tell the wheels apart: {verdict}"
+    elif test.rejects_shared:
+        why = f"forced by --model shared, although the wheels differ: {verdict}"
+        log(f"warning: the shared model was asked for, but the wheels differ ({verdict}): "
+            "the per-wheel model fits these data better")
+    else:
+        why = f"forced; the test agrees: {verdict}"
+    log(f"model: shared ({why})")
+    record.update(chosen="shared", why=why)
+    return sol_sh, layout_sh, opts_sh, record
+
+
+def _check_misfit(sol: Solution, runs: Sequence[RunData], layout: Layout, robot: Robot,
+                  options: EstimationOptions, estimator: EstimatorName,
+                  log: Callable[[str], None]) -> tuple[Solution, Misfit]:
+    """The misfit check, and the std inflated to match when it flags the fit."""
+    dof = 3 * sum(r.gt_t.size - 1 for r in runs) - layout.size
+    mis = misfit_check(sol, runs, estimator, options.robust_k, dof)
+    if not mis.flagged:
+        return sol, mis
+    base = np.asarray(sol.extra.get("std_inflation", np.ones(layout.size)), dtype=float)
+    if len(runs) >= MIN_CLUSTER_RUNS:
+        infl, clusters = np.ones(layout.size), f"{len(runs)} runs"
+    else:
+        infl = block_inflation(sol, runs, layout, robot.beta, options)
+        clusters = "time blocks of the runs"
+    sol = replace(sol, covariance=sol.covariance * np.outer(infl, infl),
+                  extra={**sol.extra, "std_inflation": base * infl})
+    mis = replace(mis, inflation=base * infl, clusters=clusters)
+    log(f"warning: {mis.sentence()}")
+    return sol, mis
 
 
 def cramer_rao_bound(
@@ -254,6 +438,9 @@ def cramer_rao_bound(
     names : tuple of str
     """
     options = options or EstimationOptions()
+    if options.model not in MODEL_NAMES:
+        raise InputError(f"the Cramer-Rao bound needs a model ({MODEL_NAMES}), got "
+                         f"{options.model!r}")
     runs, layout = prepare_runs(logs, truth, options)
     if true_poses is not None:
         runs = [replace(r, gt_pose=np.asarray(tp, float)) for r, tp in

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib._typing import LOSS_NAMES, MODEL_NAMES, LossName, ModelName
+from calib._typing import LOSS_NAMES, MODEL_CHOICES, LossName, ModelChoice
 from calib.errors import InputError
 from calib.estimate.noise import NoiseModel
 
@@ -96,11 +96,18 @@ class EstimationOptions:
 
     Attributes
     ----------
-    model : {"shared", "per-wheel"}
-        ``shared`` (5 parameters) or ``per-wheel`` (9).
+    model : {"shared", "per-wheel", "auto"}
+        ``shared`` (5 parameters), ``per-wheel`` (9), or ``auto``: fit per-wheel, keep it when
+        a Wald test says the wheels differ, else fit shared from there
+        (:mod:`calib.estimate.model_select`). The CLI's default is ``auto``.
+    compare_models : bool
+        With ``model="shared"``: also fit per-wheel first (the shared fit starts from it) and
+        warn, in the log and the fit record, when the test says the wheels differ.
     marker_offset : bool
         Also estimate the mocap marker position ``(x_m, y_m)`` in the base frame (its yaw is one
-        gauge with the mean skew and stays 0).
+        gauge with the mean skew and stays 0). With ``auto`` or ``compare_models`` it goes with
+        the shared model only: the per-wheel model's arms take a marker shift as their first
+        harmonic over the wheels, so the per-wheel fit carries none.
     clock_offset : bool
         Also estimate one clock offset per run (s, encoder time = mocap time + offset).
     noise : NoiseModel
@@ -130,7 +137,7 @@ class EstimationOptions:
         For an unknown model or loss, or a threshold, window or ratio that is not positive.
     """
 
-    model: ModelName = "shared"
+    model: ModelChoice = "shared"
     marker_offset: bool = False
     clock_offset: bool = False
     noise: NoiseModel = field(default_factory=NoiseModel)
@@ -140,10 +147,11 @@ class EstimationOptions:
     run_outlier_ratio: float = 4.0
     solver: SolverParams = field(default_factory=SolverParams)
     estimate_noise: bool = True
+    compare_models: bool = False
 
     def __post_init__(self) -> None:
-        if self.model not in MODEL_NAMES:
-            raise InputError(f"unknown model {self.model!r}: expected one of {MODEL_NAMES}")
+        if self.model not in MODEL_CHOICES:
+            raise InputError(f"unknown model {self.model!r}: expected one of {MODEL_CHOICES}")
         if self.loss not in LOSS_NAMES:
             raise InputError(f"unknown loss {self.loss!r}: expected one of {LOSS_NAMES}")
         if not self.robust_k > 0:
