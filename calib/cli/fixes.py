@@ -1,0 +1,169 @@
+"""Pose fixes on the command line: ``omnical calibrate --fixes FIXES.csv`` or ``--reference fixes``.
+
+A calibration without motion capture: a few poses per run measured by hand (at least the start
+and the end, on floor marks), either
+
+- one fixes file naming runs and stamps (``--fixes FIXES.csv``, format in
+  :mod:`calib.io.fixes`), which replaces any ground truth of the logs, or
+- the logs' own ground truth declared as fixes (``--reference fixes``): a TUM file beside each
+  CSV run (or ``--ground-truth``) with just those lines, or sparse poses in an MCAP log.
+
+The fixes have their own noise (``--fix-sigma-mm``, ``--fix-sigma-deg``; defaults
+:data:`DEFAULT_FIX_SIGMA_MM` and :data:`DEFAULT_FIX_SIGMA_DEG`), which replaces the mocap noise
+of the estimation options; the noise levels are kept as given (variance components cannot
+estimate them from two poses a run). A clock offset cannot be estimated from fixes (the robot
+stands still on its marks). The runs' gyro, if any, is not used: the estimators fit encoders to
+ground-truth poses only.
+
+Without ``--estimator`` the back end for fixes is ``lsq``: the ``graph`` back end (GTSAM) can
+find two-pose runs singular in metres (see :func:`sim.plan.fixes_bound`'s unit retries).
+Given explicitly, ``--estimator graph`` is used as asked.
+
+The ``calibrate`` command calls :func:`add_fix_arguments` when it builds its parser (after the
+estimation arguments) and :func:`fix_ground_truth` once the logs are read.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+from calib.cli.common import check_outputs, command_inputs, positive_float
+from calib.errors import InputError
+from calib.estimate import EstimationOptions
+from calib.estimate.problem import as_fixes
+from calib.io.fixes import apply_fixes, read_fixes
+from calib.runlog import RunLog
+
+__all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "FIXES_ESTIMATOR", "REFERENCES",
+           "add_fix_arguments", "fix_ground_truth"]
+
+#: Kinds of ground truth ``--reference`` accepts (as ``omnical plan --reference``).
+REFERENCES = ("mocap", "fixes")
+#: Default noise of a hand-measured fix: position std per axis (mm) and heading std (deg).
+DEFAULT_FIX_SIGMA_MM = 2.0
+DEFAULT_FIX_SIGMA_DEG = 0.5
+#: The back end for fixes when ``--estimator`` is not given.
+FIXES_ESTIMATOR = "lsq"
+
+
+class _DefaultName(str):
+    """The ``--estimator`` default, told apart from the same name given on the command line."""
+
+    __slots__ = ()
+
+
+def add_fix_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``pose fixes`` argument group (call after the estimation arguments).
+
+    Adds ``--reference``, ``--fixes``, ``--fix-sigma-mm`` and ``--fix-sigma-deg``, and marks the
+    ``--estimator`` default so that :func:`fix_ground_truth` can tell it from an explicit
+    choice.
+    """
+    g = p.add_argument_group(
+        "pose fixes", "ground truth measured by hand: a few poses per run (at least its start "
+        "and its end), instead of motion capture")
+    g.add_argument("--reference", choices=REFERENCES,
+                   help="kind of the logs' ground truth: mocap (dense, the default) or fixes "
+                        "(a few poses per run, e.g. a two-line TUM file beside each run); "
+                        "--fixes implies fixes")
+    g.add_argument("--fixes", metavar="FIXES.csv",
+                   help="pose fixes of every run, rows run,t_s,x_m,y_m,yaw_deg (t_s in the "
+                        "log's clock, or start / end); replaces the logs' ground truth")
+    g.add_argument("--fix-sigma-mm", type=positive_float("--fix-sigma-mm", 1e3),
+                   help=f"position noise std of a fix per axis (mm), default "
+                        f"{DEFAULT_FIX_SIGMA_MM:g}")
+    g.add_argument("--fix-sigma-deg", type=positive_float("--fix-sigma-deg", 1e3),
+                   help=f"heading noise std of a fix (deg), default {DEFAULT_FIX_SIGMA_DEG:g}")
+    default = p.get_default("estimator")
+    if isinstance(default, str):
+        p.set_defaults(estimator=_DefaultName(default))
+
+
+def _reference(args: argparse.Namespace) -> str:
+    ref = getattr(args, "reference", None)
+    if getattr(args, "fixes", None):
+        if ref == "mocap":
+            raise InputError("--fixes gives pose fixes: it cannot go with --reference mocap")
+        return "fixes"
+    return ref or "mocap"
+
+
+def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
+                     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
+                     ) -> tuple[list[RunLog], EstimationOptions]:
+    """The runs and options of ``calibrate`` with the pose fixes of :func:`add_fix_arguments`.
+
+    With mocap (no ``--fixes``, no ``--reference fixes``) the runs and options are returned
+    unchanged. With fixes, every run's ground truth is declared as fixes
+    (:func:`calib.estimate.problem.as_fixes`; from the ``--fixes`` file if given), the mocap
+    noise of ``options`` becomes the fix noise and ``estimate_noise`` is turned off. Sets
+    ``args.estimator`` to a plain name: :data:`FIXES_ESTIMATOR` for fixes if it was not given.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed ``calibrate`` arguments (``--output`` and ``--report`` are checked against
+        the fixes file).
+    runs : sequence of RunLog
+        The runs read from the logs.
+    options : EstimationOptions
+    log : callable
+        Receives progress lines.
+
+    Returns
+    -------
+    runs : list of RunLog
+    options : EstimationOptions
+
+    Raises
+    ------
+    InputError
+        For ``--fix-sigma-*`` without fixes, ``--fixes`` with ``--reference mocap``, fixes with
+        ``--clock-offset``, an output on the fixes file, or fixes that do not match the runs.
+    LogFormatError
+        For a fixes file that is not in the format of :mod:`calib.io.fixes`.
+    """
+    estimator = getattr(args, "estimator", None)
+    ref = _reference(args)
+    sigma_mm, sigma_deg = getattr(args, "fix_sigma_mm", None), getattr(args, "fix_sigma_deg", None)
+    if ref == "mocap":
+        if isinstance(estimator, str):
+            args.estimator = str(estimator)
+        given = [f for f, v in (("--fix-sigma-mm", sigma_mm), ("--fix-sigma-deg", sigma_deg))
+                 if v is not None]
+        if given:
+            raise InputError(f"{given[0]} is the noise of pose fixes: give it with --fixes "
+                             "FIXES.csv or --reference fixes")
+        return list(runs), options
+    if isinstance(estimator, _DefaultName):
+        args.estimator = FIXES_ESTIMATOR
+    elif isinstance(estimator, str):
+        args.estimator = str(estimator)
+    if options.clock_offset:
+        raise InputError("--clock-offset cannot be estimated from pose fixes (the robot stands "
+                         "still on its marks): drop it")
+    out = list(runs)
+    if args.fixes:
+        outputs = [(getattr(args, "output", None), "file"), (getattr(args, "report", None),
+                                                             "folder")]
+        check_outputs(command_inputs((), [args.fixes]), [(o, k) for o, k in outputs if o])
+        table = read_fixes(args.fixes)
+        replaced = sum(r.has_ground_truth for r in out)
+        out = apply_fixes(out, table)
+        log(f"calibrate: {len(table.fixes)} pose fixes of {len(out)} runs from {args.fixes}"
+            + (f" (they replace the logs' own ground truth of {replaced} runs)" if replaced
+               else ""))
+    out = [as_fixes(r) for r in out]
+    mm = DEFAULT_FIX_SIGMA_MM if sigma_mm is None else float(sigma_mm)
+    deg = DEFAULT_FIX_SIGMA_DEG if sigma_deg is None else float(sigma_deg)
+    noise = replace(options.noise, sigma_pos_m=mm * 1e-3, sigma_yaw_deg=deg)
+    options = replace(options, noise=noise, estimate_noise=False)
+    log(f"calibrate: ground truth as pose fixes at {mm:g} mm / {deg:g} deg; noise levels "
+        f"kept as given (slip {noise.slip_sigma:g} per {noise.slip_tau_s * 1e3:g} ms), "
+        f"estimator {args.estimator}")
+    if any(r.gyro_t.size for r in out):
+        log("calibrate: the runs carry a gyro; the estimators do not use it (encoders and "
+            "pose fixes only)")
+    return out, options
