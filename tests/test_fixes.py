@@ -41,6 +41,7 @@ from sim.plan import (
     robot_limits,
 )
 from sim.sensors import simulate_run
+from sim.trajectories import circle, square
 from sim.validation import shared_truth
 
 NOMINAL = Robot.nominal_omr4()
@@ -153,6 +154,31 @@ def test_sparse_ground_truth_needs_the_fixes_declaration(fix_scenario):
         RunData.from_log(bad, NOMINAL)
     with pytest.raises(EstimationError, match="clock offset"):
         prepare_runs(logs, NOMINAL, replace(FIX_OPTIONS, clock_offset=True))
+
+
+def test_closed_paths_name_what_their_fixes_cannot_determine():
+    """Circles and rotating squares back to their start: exit 1 naming the weak directions."""
+    rng = np.random.default_rng(3)
+    truth = shared_truth(NOMINAL, rng)
+    lap = 2 * np.pi * 1.0 / 0.3
+    logs = []
+    for k, traj in enumerate((circle(lap, heading="tangent"),
+                              circle(lap, clockwise=True, heading="tangent"),
+                              square(direction="cw", yaw_rate_radps=0.3),
+                              square(direction="ccw", yaw_rate_radps=-0.3))):
+        res = simulate_run(NOMINAL, truth, traj, traj.duration_s, rng,
+                           NOISE.sensors("fixes", True), SlipSettings(slip_sigma=0.01),
+                           name=f"closed_{k}")
+        logs.append(as_fixes(ends_only(res.log)))
+    result = calibrate(logs, NOMINAL, FIX_OPTIONS, "graph")
+    assert not result.reliable
+    text = "; ".join(result.messages)
+    assert "the mean skew (a rotation of all drive directions) is weakly determined" in text
+    assert "common scale of the radius and the arm" in text
+    assert "the runs end close to where they started" in text
+    # What it cannot determine is indeed off: the mean skew by more than a degree.
+    mean_err = np.degrees(np.mean(result.solution.p[:3] - truth.params("shared")[:3]))
+    assert abs(mean_err) > 1.0
 
 
 def test_optiodom_start_and_end_poses_alone(optiodom_dir):

@@ -90,6 +90,12 @@ def _describe(vec: Array, names: Sequence[str], motion: dict[str, float]) -> str
         if np.all(signs == signs[0]):
             return "the mean skew (a rotation of all drive directions) is weakly determined"
         return "the differences between the skews are weakly determined"
+    if involved == {"radius", "arm"}:
+        r = sum(float(v) for v, n in zip(vec, names, strict=True) if n.startswith("radius"))
+        a = sum(float(v) for v, n in zip(vec, names, strict=True) if n.startswith("arm"))
+        if r * a > 0:
+            return ("the common scale of the radius and the arm (the distance driven; the turn "
+                    "fixes only r / L) is weakly determined")
     if "clock" in involved:
         return "the clock offset is weakly determined (too little acceleration in the log)"
     parts = ", ".join(sorted(involved))
@@ -115,6 +121,37 @@ def motion_summary(runs: Sequence[RunData]) -> dict[str, float]:
         trans += float(np.sum(np.hypot(*np.diff(g[:, :2], axis=0).T)))
     dur = sum(float(r.gt_t[-1] - r.gt_t[0]) for r in runs)
     return {"rotation_rad": rot, "translation_m": trans, "duration_s": dur}
+
+
+#: Pose-fix runs whose end is closer to their start than this share of their travel (median
+#: over the runs) are *closed paths*: their start and end poses barely see where they went.
+CLOSED_PATH_RATIO = 0.2
+
+
+def closed_path_note(runs: Sequence[RunData]) -> str | None:
+    """A sentence when the runs are pose-fix runs on closed paths, else None.
+
+    A closed path (a square or circle back to its start) moves the end pose by little for a
+    change of the mean skew or of the radius and arm together, so start and end fixes alone
+    hardly see them. Judged on the median over the fix runs of the start-to-end distance over
+    the travel of the nominal dead reckoning (:meth:`RunData.nominal_path`).
+    """
+    ratios, travel = [], []
+    for r in runs:
+        if not r.fixes or r.nominal_forward is None:
+            continue
+        path = r.nominal_path(0.5)
+        length = float(np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T)))
+        chord = float(np.hypot(*(r.gt_pose[-1, :2] - r.gt_pose[0, :2])))
+        if length > 0:
+            ratios.append(chord / length)
+            travel.append(length)
+    if not ratios or float(np.median(ratios)) >= CLOSED_PATH_RATIO:
+        return None
+    return (f"the runs end close to where they started (median {np.median(ratios):.0%} of their "
+            f"travel of {np.median(travel):.1f} m): on closed paths the start and end fixes "
+            "hardly see these directions; drive open runs that end away from their start "
+            "(straight lines and arcs, omnical plan --reference fixes)")
 
 
 def analyse(
@@ -146,6 +183,10 @@ def analyse(
         reasons.append(f"parameters {', '.join(bad)} are not determined to one natural unit")
     if cond > MAX_CONDITION:
         reasons.append(f"the information matrix is ill-conditioned ({cond:.1e})")
+    if weak or reasons:
+        closed = closed_path_note(runs)
+        if closed is not None:
+            weak.append(closed)
     notes = []
     if layout.marker:
         notes.append("marker yaw and mean skew form one gauge: the marker yaw is fixed at 0 and "
