@@ -115,6 +115,19 @@ def test_fixes_start_at_the_nominal_robot(fix_scenario, fix_result):
                                atol=1e-12)
 
 
+def test_fixes_the_nominal_robot_misses_by_far_are_named(fix_scenario):
+    _, _, logs, _ = fix_scenario
+    wheels = list(NOMINAL.wheels)
+    wheels[1] = replace(wheels[1], encoder_sign=-wheels[1].encoder_sign)
+    flipped = replace(NOMINAL, wheels=tuple(wheels))
+    with pytest.raises(EstimationError, match=r"misses the pose fixes by .* check encoder_sign"):
+        calibrate(logs, flipped, FIX_OPTIONS, "graph")
+    # Fixes written in millimetres where metres are expected.
+    mm = [replace(lg, gt_pose=lg.gt_pose * [1e3, 1e3, 1.0]) for lg in logs]
+    with pytest.raises(EstimationError, match="fixes \\(units, runs, stamps\\)"):
+        calibrate(mm, NOMINAL, FIX_OPTIONS, "graph")
+
+
 def test_motion_summary_of_fixes_follows_the_encoders(fix_scenario):
     _, dense, logs, _ = fix_scenario
     fixes, _ = prepare_runs(logs, NOMINAL, FIX_OPTIONS)

@@ -36,6 +36,7 @@ def linear_forward_matrix(runs: Sequence[RunData], window_s: float = 0.5) -> Arr
     """
     nominal = [r.nominal_forward for r in runs if r.fixes and r.nominal_forward is not None]
     if nominal:
+        check_fixes_against_nominal(runs)
         return np.array(nominal[0], dtype=float)
     rows_th, rhs_th, rows_xy, rhs_xy = [], [], [], []
     for run in runs:
@@ -71,6 +72,45 @@ def linear_forward_matrix(runs: Sequence[RunData], window_s: float = 0.5) -> Arr
     ab = np.linalg.lstsq(a_xy, b_xy, rcond=None)[0]
     n = a_th.shape[1]
     return np.vstack([ab[:n], ab[n:], f3])
+
+
+#: Largest median miss of the nominal dead reckoning at the last fix of a run, as a share of the
+#: run's travel, that a pose-fix calibration starts from (a few degrees of skew miss by 5-25 %).
+MAX_NOMINAL_MISS = 0.5
+
+
+def check_fixes_against_nominal(runs: Sequence[RunData]) -> None:
+    """Refuse pose fixes that the nominal robot misses by far: a wrong robot file or fixes.
+
+    For every fix run, the nominal dead reckoning (:meth:`RunData.nominal_path`) from its first
+    fix to its last, and the distance to the last fix over the travel. Without the linear
+    initialiser's check of the drive directions (:func:`geometry_from_forward`), this is what
+    catches a flipped encoder sign, a wrong tick resolution, or fixes in other units or of
+    other runs.
+
+    Raises
+    ------
+    EstimationError
+        If the median share exceeds :data:`MAX_NOMINAL_MISS`.
+    """
+    miss = []
+    for r in runs:
+        if not r.fixes or r.nominal_forward is None:
+            continue
+        path = r.nominal_path(0.5)
+        travel = float(np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T)))
+        off = float(np.hypot(*(path[-1, :2] - r.gt_pose[-1, :2])))
+        miss.append((off / max(travel, 0.1), off, travel, r.name))
+    if not miss:
+        return
+    share = float(np.median([m[0] for m in miss]))
+    if share > MAX_NOMINAL_MISS:
+        worst = max(miss)
+        raise EstimationError(
+            f"the nominal robot's dead reckoning misses the pose fixes by {share:.0%} of the "
+            f"travel (median over {len(miss)} runs; run {worst[3]!r}: {worst[1]:.2f} m after "
+            f"{worst[2]:.2f} m): check encoder_sign, ticks_per_rev and beta_deg in the robot "
+            "file, and that the fixes (units, runs, stamps) belong to these logs")
 
 
 def geometry_from_forward(fmat: Array, beta: Array) -> tuple[Array, Array, Array]:
