@@ -203,6 +203,26 @@ class RunLog:
         idx = [self.wheel_names.index(n) for n in names]
         return replace(self, wheel_names=names, ticks=self.ticks[:, idx])
 
+    def between(self, start_s: float, end_s: float) -> RunLog:
+        """The same run with only the samples of every stream at ``start_s <= t <= end_s``.
+
+        Parameters
+        ----------
+        start_s, end_s : float
+            Span in s (the run's time base).
+
+        Returns
+        -------
+        RunLog
+            Same name, wheels, resolution, source and meta; stamps are not shifted.
+        """
+        enc = (self.enc_t >= start_s) & (self.enc_t <= end_s)
+        gt = (self.gt_t >= start_s) & (self.gt_t <= end_s)
+        gyro = (self.gyro_t >= start_s) & (self.gyro_t <= end_s)
+        return replace(self, enc_t=self.enc_t[enc], ticks=self.ticks[enc], gt_t=self.gt_t[gt],
+                       gt_pose=self.gt_pose[gt], gyro_t=self.gyro_t[gyro],
+                       gyro_z=self.gyro_z[gyro], meta=dict(self.meta))
+
     def with_ticks_per_rev(self, ticks_per_rev: float) -> RunLog:
         """A copy with a known tick resolution."""
         return replace(self, ticks_per_rev=float(ticks_per_rev))

@@ -110,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     robot = robot_for_log(args, args.input)
     if robot is not None and not args.robot:
         progress.log(f"robot from the OptiOdom metadata: {robot.ticks_per_rev:g} ticks/rev")
-    runs = read_logs([args.input], robot, **log_read_options(args))
+    # A conversion keeps every run whole: gaps are split where runs are fitted or evaluated.
+    runs = read_logs([args.input], robot, split_gaps=False, **log_read_options(args))
     targets = output_paths(args.output, [r.name for r in runs], fmt)
     if fmt == "mcap" and robot is None:
         unknown = [r.name for r in runs if r.ticks_per_rev is None]

@@ -5,6 +5,10 @@ names, duration, each stream's sample count, median rate, largest gap and number
 than twice the median period, the span where encoders and ground truth overlap, and the tick
 resolution with where it came from (robot, file metadata, or inferred). A table on stdout, or
 with ``--json`` the same as a JSON document ``{"logs": [{"path", "format", "topics", "runs"}]}``.
+
+``info`` shows a log as it is: the unit checks that make the other commands refuse a log
+(:mod:`calib.plausibility`: positions in millimetres, times in milliseconds, ...) and the gaps
+at which they split a run are listed as warnings instead.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from numpy.typing import ArrayLike
 
 from calib.cli.common import add_log_arguments, emit_json, log_read_options, robot_argument
 from calib.io import DERIVED_META, read_logs
+from calib.plausibility import find_gaps, findings
+from calib.robot import Robot
 from calib.runlog import RunLog
 
 
@@ -68,9 +74,16 @@ def stream_stats(t: ArrayLike) -> dict[str, Any]:
     return out
 
 
-def summarise_run(run: RunLog) -> dict[str, Any]:
-    """The ``info`` summary of one run (the items of ``runs`` in the JSON output)."""
+def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
+    """The ``info`` summary of one run (the items of ``runs`` in the JSON output).
+
+    Its ``warnings`` are the reader's, then every :func:`calib.plausibility.findings` (with a
+    robot: the motion units too), then the gaps at which the other commands split the run.
+    """
     lo, hi = run.overlap()
+    notes = list(run.meta.get("warnings", []))
+    notes += [str(problem) for problem in findings(run, robot)]
+    notes += [f"{gap}: calibrate and evaluate split the run there" for gap in find_gaps(run)]
     tpr = run.ticks_per_rev
     return {
         "name": run.name,
@@ -88,19 +101,20 @@ def summarise_run(run: RunLog) -> dict[str, Any]:
         "rad_per_tick": (2.0 * math.pi / tpr) if tpr else None,
         "ticks_per_rev_source": run.meta.get("ticks_per_rev_source", "unknown"),
         "time_origin_ns": int(run.meta.get("time_origin_ns", 0)),
-        "warnings": list(run.meta.get("warnings", [])),
+        "warnings": notes,
         "meta": {k: v for k, v in run.meta.items() if k not in DERIVED_META},
     }
 
 
-def summarise_log(path: str, runs: Sequence[RunLog]) -> dict[str, Any]:
-    """The ``info`` summary of one log with its runs."""
+def summarise_log(path: str, runs: Sequence[RunLog], robot: Robot | None = None
+                  ) -> dict[str, Any]:
+    """The ``info`` summary of one log with its runs (:func:`summarise_run`)."""
     first = runs[0].meta if runs else {}
     return {
         "path": path,
         "format": first.get("format", "unknown"),
         "topics": first.get("topics", []),
-        "runs": [summarise_run(r) for r in runs],
+        "runs": [summarise_run(r, robot) for r in runs],
     }
 
 
@@ -169,7 +183,8 @@ def run(args: argparse.Namespace) -> int:
     """Run ``omnical info``."""
     robot = robot_argument(args)
     options = log_read_options(args)
-    logs = [summarise_log(str(path), read_logs([path], robot, **options)) for path in args.logs]
+    logs = [summarise_log(str(path), read_logs([path], robot, check=False, split_gaps=False,
+                                               **options), robot) for path in args.logs]
     if args.json:
         emit_json({"logs": logs})
     else:

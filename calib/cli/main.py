@@ -29,9 +29,10 @@ import importlib
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from types import FrameType
-from typing import Any
+from typing import Any, TextIO
 
 from calib import __version__
 from calib.errors import OmnicalError
@@ -131,11 +132,34 @@ def _main(argv: Sequence[str] | None, watch: _InterruptWatch) -> int:
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return 2
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            _show_data_warnings(quiet=bool(getattr(args, "quiet", False)))
+            return int(args.func(args) or 0)
     except Exception as exc:
         if watch.fired:  # an interrupt that a library turned into another error
             return _interrupted()
         return _report(exc)
+
+
+def _show_data_warnings(*, quiet: bool) -> None:
+    """Print each :class:`calib.plausibility.DataWarning` (a gap that split a run, ...) as one
+    line ``omnical: warning: ...`` on stderr, unless ``quiet``; other warnings as before.
+
+    Call inside :func:`warnings.catch_warnings`, which restores the previous behaviour.
+    """
+    # Imported here, after the subcommands (which import it anyway), as build_parser does.
+    data_warning = importlib.import_module("calib.plausibility").DataWarning
+    previous = warnings.showwarning
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: TextIO | None = None, line: str | None = None) -> None:
+        if not issubclass(category, data_warning):
+            previous(message, category, filename, lineno, file, line)
+        elif not quiet:
+            sys.stderr.write(_one_line(f"omnical: warning: {message}") + "\n")
+
+    warnings.simplefilter("always", data_warning)
+    warnings.showwarning = show
 
 
 def _report(exc: Exception) -> int:

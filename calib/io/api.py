@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 from numpy.typing import ArrayLike
 
+from calib import plausibility
 from calib._files import same_file
 from calib._typing import PathLike
 from calib.errors import InputError
@@ -38,8 +40,16 @@ def read_logs(
     topics: Mapping[str, str] | None = None,
     counter_bits: int | None = None,
     ground_truth: PathLike | None = None,
+    check: bool = True,
+    split_gaps: bool = True,
 ) -> list[RunLog]:
     """Read every run of one or more logs, detecting each format.
+
+    Every run is checked for unit mistakes (:func:`calib.plausibility.check_run`: times in
+    milliseconds, and with a robot ground-truth positions in millimetres, headings in degrees,
+    wheel angles in degrees) and split where its ground truth (or its encoder stream) drops out
+    (:func:`calib.plausibility.split_at_gaps`), each split announced as a
+    :class:`calib.plausibility.DataWarning`.
 
     Parameters
     ----------
@@ -56,13 +66,20 @@ def read_logs(
         Unwrap CSV tick counters of this width.
     ground_truth : path-like, optional
         TUM trajectory for a CSV log (default: the ``.tum`` file beside ``encoders.csv``).
+    check : bool
+        Check the units (default); ``False`` reads the data as it is (``omnical info`` lists
+        :func:`calib.plausibility.findings` as warnings instead).
+    split_gaps : bool
+        Split runs at gaps into parts ``NAME#1``, ``NAME#2``... (default); ``False`` keeps every
+        run whole (converting a log, or odometry over the whole encoder stream).
 
     Returns
     -------
     list of RunLog
         Each run once: a run given twice (the same path, another path to the same file, a run
         file and its session folder, or a byte copy) is refused, since counting it twice would
-        shrink the reported standard deviations by sqrt(2).
+        shrink the reported standard deviations by sqrt(2). Parts of a split run follow each
+        other; the parts of a run too short to use are left out (said in the warning).
 
     Raises
     ------
@@ -71,10 +88,13 @@ def read_logs(
         is not CSV), or a run given twice (naming both).
     RobotMismatchError
         If the robot contradicts what the log records of its robot (ticks_per_rev, OptiOdom
-        geometry) or a wheel turns faster than any robot.
+        geometry), a wheel turns faster than any robot, or the wheels imply far more or less
+        motion than the ground truth shows (wheel angles in degrees, ticks that are angles).
     LogError
         Or a subclass (:class:`LogFormatError`, :class:`MissingTopicError`,
-        :class:`TimestampError`, :class:`WheelMismatchError`) for bad input.
+        :class:`TimestampError`, :class:`WheelMismatchError`) for bad input, including
+        ground-truth positions in millimetres or centimetres, headings in degrees and times in
+        milliseconds.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -102,7 +122,18 @@ def read_logs(
             positional = all(csv_io.POSITIONAL_COLUMN.match(n) for n in run.wheel_names)
             runs.append(fit_to_robot(run, robot, positional=positional))
     check_distinct(runs)
-    return runs
+    if check:
+        for run in runs:
+            plausibility.check_run(run, robot)
+    if not split_gaps:
+        return runs
+    out: list[RunLog] = []
+    for run in runs:
+        parts, notes = plausibility.split_at_gaps(run)
+        for note in notes:
+            warnings.warn(note, plausibility.DataWarning, stacklevel=2)
+        out.extend(parts)
+    return out
 
 
 def run_fingerprint(run: RunLog) -> str:
@@ -148,8 +179,12 @@ def read_log(
     topics: Mapping[str, str] | None = None,
     counter_bits: int | None = None,
     ground_truth: PathLike | None = None,
+    check: bool = True,
+    split_gaps: bool = False,
 ) -> RunLog:
     """Read a log that holds exactly one run; see :func:`read_logs` for the arguments.
+
+    Unlike :func:`read_logs`, a run with gaps is kept whole by default (``split_gaps=False``).
 
     Returns
     -------
@@ -161,7 +196,7 @@ def read_log(
         If the log holds several runs (an OptiOdom session): use :func:`read_logs`.
     """
     runs = read_logs([path], robot, topics=topics, counter_bits=counter_bits,
-                     ground_truth=ground_truth)
+                     ground_truth=ground_truth, check=check, split_gaps=split_gaps)
     if len(runs) != 1:
         raise InputError(f"{path}: holds {len(runs)} runs, expected one; use read_logs")
     return runs[0]
