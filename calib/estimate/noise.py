@@ -1,12 +1,29 @@
 """The noise model the estimators assume: mocap noise, tick quantisation and wheel slip.
 
-Each wheel angle increment has variance ``q^2/6 + slip^2 Phi^2 (tau/dt)``: the difference of two
-floor-quantised counts (``q = 2 pi / ticks_per_rev``) and white multiplicative slip of standard
-deviation ``slip`` per correlation time ``tau`` (1 ms), averaged over the interval ``dt``. It
-propagates through the forward matrix ``F`` and the arc Jacobian to a full 3x3 covariance of
-each predicted window pose (:func:`window_covariance`); :func:`whiten` turns covariances into
-the factors that make residuals unit-variance. The residuals themselves are in
-:mod:`calib.estimate.terms`, the robust loss applied to them in :mod:`calib.estimate.robust`.
+Each wheel angle increment has variance ``s q^2/6 + slip^2 Phi^2 (tau/dt)``: white
+multiplicative slip of standard deviation ``slip`` per correlation time ``tau`` (1 ms) averaged
+over the interval ``dt`` (the simulator's slip: one normal factor per 1 kHz step and wheel), and
+a small share ``s`` (:data:`QUANTISATION_SHARE`) of the variance ``q^2/6`` of the difference of
+two floor-quantised counts (``q = 2 pi / ticks_per_rev``).
+
+Why only a share of ``q^2/6``. An increment's quantisation error is ``e_b - e_a``, the
+difference of the count errors at its two ends, so consecutive increments share one count error
+with opposite signs and their sum over any stretch of windows is again one difference: the errors
+telescope instead of adding up. White noise of ``q^2/6`` per increment is right for one window
+but wrong at the long time scales that fix the calibration (over 50 windows of the standard
+scenario the odometry residuals at the truth vary 0.3-0.75 times what it predicts). In the chain
+of odometry factors between pose variables the count error at a stamp acts as an offset of that
+stamp's pose: the poses absorb it, and it joins the mocap prior's noise as ``F (q^2/12) F^T``,
+2 um and 7.5 urad on OMR IV (28 000 ticks/rev), 0.4 % of the 0.5 mm / 0.1 deg mocap std,
+neglected. Taken as white it made the reported std and the Cramer-Rao bound 10-16 % too large
+(95 % intervals covering 98-99 %). The share kept only makes the covariance of a window in
+which a wheel stands still invertible (it moves the bound by under 0.3 %).
+
+The increment variances propagate through the forward matrix ``F`` and the arc Jacobian to a
+full 3x3 covariance of each predicted window pose (:func:`window_covariance`); :func:`whiten`
+turns covariances into the factors that make residuals unit-variance. The residuals themselves
+are in :mod:`calib.estimate.terms`, the robust loss applied to them in
+:mod:`calib.estimate.robust`.
 """
 
 from __future__ import annotations
@@ -17,7 +34,13 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 
-__all__ = ["NoiseModel", "increment_variances", "whiten", "window_covariance"]
+__all__ = ["QUANTISATION_SHARE", "NoiseModel", "increment_variances", "whiten",
+           "window_covariance"]
+
+#: Share of the quantisation variance ``q^2/6`` of one increment kept as white noise (module
+#: docstring): the count errors telescope along a chain of windows, this share only keeps a
+#: standing wheel's window covariance regular.
+QUANTISATION_SHARE = 0.01
 
 
 @dataclass(frozen=True)
@@ -47,9 +70,12 @@ class NoiseModel:
 
 
 def increment_variances(
-    phi: Array, dt: Array, ticks_per_rev: float, noise: NoiseModel
+    phi: Array, dt: Array, ticks_per_rev: float, noise: NoiseModel,
+    quantisation_share: float = QUANTISATION_SHARE,
 ) -> Array:
     """Variance of each wheel angle increment, rad^2, shape as ``phi`` (N, n).
+
+    ``quantisation_share * q^2/6 + slip^2 phi^2 min(tau/dt, 1)`` (module docstring).
 
     Parameters
     ----------
@@ -59,10 +85,13 @@ def increment_variances(
         Duration of each increment, s.
     ticks_per_rev : float
     noise : NoiseModel
+    quantisation_share : float
+        Share of ``q^2/6`` taken as white (default :data:`QUANTISATION_SHARE`; 1 is the
+        white-count model that ignores the telescoping).
     """
     q = 2.0 * np.pi / ticks_per_rev
     frac = np.clip(noise.slip_tau_s / np.maximum(dt, 1e-9), 0.0, 1.0)
-    return q**2 / 6.0 + noise.slip_sigma**2 * phi**2 * frac[:, None]
+    return quantisation_share * q**2 / 6.0 + noise.slip_sigma**2 * phi**2 * frac[:, None]
 
 
 def window_covariance(
