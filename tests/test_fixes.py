@@ -26,7 +26,6 @@ from calib.estimate.problem import (
     is_fixes,
     prepare_runs,
 )
-from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import read_logs, read_optiodom_robot
 from calib.io.fixes import FixTable, PoseFix, apply_fixes, read_fixes, write_fixes
 from calib.robot import Robot
@@ -49,7 +48,6 @@ NOISE = PlanNoise()  # fixes at 2 mm / 0.5 deg, 1 % slip
 FIX_OPTIONS = EstimationOptions(noise=NoiseModel(NOISE.fix_sigma_pos_m, NOISE.fix_sigma_yaw_deg,
                                                  NOISE.slip_sigma), estimate_noise=False)
 TRAIN = ("square/221220201934", "circular/221220201701")
-TEST = ("joystick/221220202228", "circular/221220201643", "circular/221220201716")
 
 
 def open_runs(n: int = 8) -> list[PlannedRun]:
@@ -188,32 +186,26 @@ def test_closed_paths_name_what_their_fixes_cannot_determine():
     text = "; ".join(result.messages)
     assert "the mean skew (a rotation of all drive directions) is weakly determined" in text
     assert "common scale of the radius and the arm" in text
-    assert "the runs end close to where they started" in text
+    assert "the pose fixes are on closed paths" in text
     # What it cannot determine is indeed off: the mean skew by more than a degree.
     mean_err = np.degrees(np.mean(result.solution.p[:3] - truth.params("shared")[:3]))
     assert abs(mean_err) > 1.0
 
 
 def test_optiodom_start_and_end_poses_alone(optiodom_dir):
-    """Closed squares and circles with their start and end poses only (issue 10, item 2)."""
+    """Closed squares and circles with their start and end poses only (issue 10, item 2): the
+    fixes are refused, naming the directions closed paths hide (the fit moves the mean skew by
+    about 3.7 deg from the mocap calibration, against a reported std of about 0.5 deg)."""
     robot = read_optiodom_robot(optiodom_dir / TRAIN[0])
     train = read_logs([optiodom_dir / s for s in TRAIN], robot)
-    test = read_logs([optiodom_dir / s for s in TEST], robot)
     fixes = [as_fixes(r) for r in apply_fixes(train, FixTable.from_runs(train))]
     assert all(r.gt_t.size == 2 for r in fixes)
-    try:
-        result = calibrate(fixes, robot, FIX_OPTIONS, "graph")
-    except EstimateUnreliable as exc:
-        assert "weakly determined" in str(exc) or "too little" in str(exc), exc
-        return
-    if not result.reliable:
-        assert result.identifiability.weak_directions, result.messages
-        return
-    nominal = summarise([track_errors(r.name, *dead_reckon_run(r, robot)) for r in test])
-    fitted = summarise([track_errors(r.name, *dead_reckon_run(r, result.calibration.robot))
-                        for r in test])
-    assert fitted["mean_final_position_m"] <= nominal["mean_final_position_m"]
-    assert fitted["mean_ape_rmse_m"] <= nominal["mean_ape_rmse_m"]
+    result = calibrate(fixes, robot, FIX_OPTIONS, "graph")
+    assert not result.reliable
+    text = "; ".join(result.messages)
+    assert "the pose fixes are on closed paths" in text
+    assert "the mean skew (a rotation of all drive directions) is weakly determined" in text
+    assert "common scale of the radius and the arm" in text
 
 
 # --------------------------------------------------------------------- the fixes file

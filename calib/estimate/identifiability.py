@@ -123,35 +123,64 @@ def motion_summary(runs: Sequence[RunData]) -> dict[str, float]:
     return {"rotation_rad": rot, "translation_m": trans, "duration_s": dur}
 
 
-#: Pose-fix runs whose end is closer to their start than this share of their travel (median
-#: over the runs) are *closed paths*: their start and end poses barely see where they went.
+#: Pose fixes closer to the fix before them than this share of the travel between them
+#: (median over the spans between consecutive fixes of all fix runs) are on *closed paths*.
 CLOSED_PATH_RATIO = 0.2
 
+#: With closed paths, the weak directions named are the weakest eigenvectors of the information
+#: (natural units) up to this many.
+CLOSED_PATH_DIRECTIONS = 2
 
-def closed_path_note(runs: Sequence[RunData]) -> str | None:
-    """A sentence when the runs are pose-fix runs on closed paths, else None.
 
-    A closed path (a square or circle back to its start) moves the end pose by little for a
-    change of the mean skew or of the radius and arm together, so start and end fixes alone
-    hardly see them. Judged on the median over the fix runs of the start-to-end distance over
-    the travel of the nominal dead reckoning (:meth:`RunData.nominal_path`).
+def closed_path_share(runs: Sequence[RunData]) -> tuple[float, float] | None:
+    """How closed the paths between pose fixes are.
+
+    For every span between consecutive fixes of a fix run: the distance between the two fixes
+    over the travel of the nominal dead reckoning between them (:meth:`RunData.nominal_path`).
+
+    Returns
+    -------
+    (share, travel_m) or None
+        Median share and median travel (m) over the spans; None without fix runs.
     """
-    ratios, travel = [], []
+    shares, travels = [], []
     for r in runs:
         if not r.fixes or r.nominal_forward is None:
             continue
         path = r.nominal_path(0.5)
-        length = float(np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T)))
-        chord = float(np.hypot(*(r.gt_pose[-1, :2] - r.gt_pose[0, :2])))
-        if length > 0:
-            ratios.append(chord / length)
-            travel.append(length)
-    if not ratios or float(np.median(ratios)) >= CLOSED_PATH_RATIO:
+        t = np.linspace(r.gt_t[0], r.gt_t[-1], path.shape[0])
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path[:, :2], axis=0).T))])
+        along = np.interp(r.gt_t, t, s)
+        for k in range(r.gt_t.size - 1):
+            travel = float(along[k + 1] - along[k])
+            if travel > 0:
+                chord = float(np.hypot(*(r.gt_pose[k + 1, :2] - r.gt_pose[k, :2])))
+                shares.append(chord / travel)
+                travels.append(travel)
+    if not shares:
         return None
-    return (f"the runs end close to where they started (median {np.median(ratios):.0%} of their "
-            f"travel of {np.median(travel):.1f} m): on closed paths the start and end fixes "
-            "hardly see these directions; drive open runs that end away from their start "
-            "(straight lines and arcs, omnical plan --reference fixes)")
+    return float(np.median(shares)), float(np.median(travels))
+
+
+def closed_path_reason(runs: Sequence[RunData]) -> str | None:
+    """Why pose fixes on closed paths cannot determine the calibration, or None.
+
+    A closed path (a square or a circle back to its start) moves its end fix by little for a
+    change of the mean skew or of the radius and arm together: the fixes see those only through
+    the path's small failure to close, which slip and every unmodelled error of a real robot
+    blur far more than the noise model says (on the OptiOdom sample's squares and circles, start
+    and end fixes move the mean skew by about 3.7 deg from the mocap calibration, against a
+    reported std of 0.3 to 0.5 deg per skew). So such fixes are refused whatever the
+    information says.
+    """
+    closed = closed_path_share(runs)
+    if closed is None or closed[0] >= CLOSED_PATH_RATIO:
+        return None
+    return (f"the pose fixes are on closed paths (median over the spans between fixes: the "
+            f"end is {closed[0]:.0%} of the {closed[1]:.1f} m travelled away from the start): "
+            "they see the weak directions only through the small failure to close; drive open "
+            "runs that end away from their start (straight lines and arcs, omnical plan "
+            "--reference fixes)")
 
 
 def analyse(
@@ -183,10 +212,11 @@ def analyse(
         reasons.append(f"parameters {', '.join(bad)} are not determined to one natural unit")
     if cond > MAX_CONDITION:
         reasons.append(f"the information matrix is ill-conditioned ({cond:.1e})")
-    if weak or reasons:
-        closed = closed_path_note(runs)
-        if closed is not None:
-            weak.append(closed)
+    closed = closed_path_reason(runs)
+    if closed is not None:
+        reasons.append(closed)
+        weak += [_describe(eigvec[:, k], names, motion)
+                 for k in range(min(CLOSED_PATH_DIRECTIONS, eigval.size))]
     notes = []
     if layout.marker:
         notes.append("marker yaw and mean skew form one gauge: the marker yaw is fixed at 0 and "
