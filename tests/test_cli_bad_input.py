@@ -6,11 +6,13 @@ that matches the row's pattern. For every row that exits 2 the folder must be by
 it was: nothing written, nothing replaced, no temporary file left. A few rows also run as a
 real subprocess, and Ctrl-C is sent to a real ``omnical`` at several delays.
 
-The rows cover the three classes of issue 11's items 1 and 3 and the robot/log and duplicate
-log cases of item 2: outputs that would land on inputs or in input log folders, output paths
-that cannot be written, run names used as paths; wrongly typed calibration fields, values out
-of range, alias bombs, YAML 1.2 numbers, byte-order marks, option values, misspelt keys and
-boolean encoder signs; robots that contradict the log and logs given twice.
+The rows cover the three classes of issue 11's items 1 and 3 and the robot/log, unit and
+duplicate log cases of item 2: outputs that would land on inputs or in input log folders, output
+paths that cannot be written, run names used as paths; wrongly typed calibration fields, values
+out of range, alias bombs, YAML 1.2 numbers, byte-order marks, option values, misspelt keys and
+boolean encoder signs; robots that contradict the log, unit mistakes (positions in mm or cm,
+headings or joint angles in degrees, tick columns holding angles, times in ms or us) and logs
+given twice.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from test_plausibility import moving_run, scaled
 
 from calib.cli.main import main
 from calib.io import write_log
@@ -126,6 +129,30 @@ def _sub(*pairs: str) -> Callable[[str], str]:
     return edit
 
 
+def unit_mistake(tmp: Path, fmt: str = "mcap", **scale: float) -> Path:
+    """A 30 s run whose wheels and ground truth agree, then scaled (:func:`scaled`): xy, yaw,
+    time or ticks in another unit; an MCAP file or a CSV folder."""
+    run = scaled(moving_run(), fmt=fmt, **scale)
+    if fmt == "mcap":
+        return write_log(tmp / "u.mcap", run, OMR4)[0]
+    write_log(tmp / "U", run, OMR4, "csv")
+    return tmp / "U"
+
+
+def optiodom_degrees(tmp: Path) -> Path:
+    """An OptiOdom session (one 30 s run at 25 Hz) with its headings in degrees."""
+    run = moving_run(Robot.optiodom_omni3(), rate_hz=25.0)
+    folder = tmp / "S2"
+    folder.mkdir()
+    (folder / "S2_metadata.csv").write_text(
+        "type,omni3\nngear,12\nencRes,1024\nLi,0.195\nDi,0.102,0.102,0.102\nN,1\n")
+    inc = np.vstack([np.zeros((1, 3)), np.diff(run.ticks, axis=0)]).astype(int)
+    rows = [f"{t:.2f},{x:.9f},{y:.9f},{np.degrees(th):.9f},{a},{b},{c}"
+            for t, (x, y, th), (a, b, c) in zip(run.enc_t, run.gt_pose, inc, strict=True)]
+    (folder / "S2_run-01.csv").write_text("\n".join(rows) + "\n")
+    return folder
+
+
 def alias_bomb(tmp: Path) -> Path:
     lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
     for prev, cur in zip("abcdef", "bcdefg", strict=True):
@@ -195,6 +222,20 @@ def _info_robot(edit: Callable[[dict], None] | None = None, **kw: object
 
 def _calibrate(tmp: Path, *extra: str) -> list[str]:
     return ["calibrate", str(mcap(tmp)), "--robot", "omr4", "--quiet", *extra]
+
+
+def _calibrate_log(tmp: Path, log: Path) -> list[str]:
+    return ["calibrate", str(log), "--robot", "omr4", "-o", str(tmp / "c.yaml"), "--quiet"]
+
+
+def _tum_in_ms(folder: Path) -> Path:
+    """The CSV folder with the times of its TUM file (only) in milliseconds."""
+    tum = folder / "groundtruth.tum"
+    lines = [line if line.startswith("#") else " ".join(
+        [f"{float(line.split()[0]) * 1000:.6f}", *line.split()[1:]])
+        for line in tum.read_text().splitlines()]
+    tum.write_text("\n".join(lines) + "\n")
+    return folder
 
 
 def _hard_link(tmp: Path) -> list[str]:
@@ -479,6 +520,47 @@ ROWS = [
         lambda t: ["calibrate", str(csv_run(t)), "--robot", "optiodom-omni3", "-o",
                    str(t / "c.yaml")], 2, r"the log records 28000 ticks per revolution "
         r"\(omnical\.json\), the robot 'optiodom-omni3' 12288"),
+    # ---- item 2: unit mistakes are named before any fit (calib.plausibility)
+    Row("calibrate-poses-in-millimetres",
+        lambda t: _calibrate_log(t, unit_mistake(t, xy=1000.0)), 2,
+        r"u\.mcap: ground-truth positions look like millimetres: they move 99\d\.\dx as far as "
+        r"the wheels of robot 'omr4' imply \(median over \d+ windows\); give them in metres",
+        subprocess=True),
+    Row("evaluate-poses-in-centimetres",
+        lambda t: ["evaluate", str(unit_mistake(t, "csv", xy=100.0)), "--robot", "omr4"], 2,
+        r"U/encoders\.csv: ground-truth positions look like centimetres: they move 99\.\d+x "),
+    Row("optiodom-headings-in-degrees",
+        lambda t: ["calibrate", str(optiodom_degrees(t)), "-o", str(t / "c.yaml"), "--quiet"], 2,
+        r"S2_run-01\.csv: ground-truth headings look like degrees: they turn 5[67]\.\d+x as far "
+        r"as the wheels of robot 'optiodom-omni3' imply .*; give them in radians"),
+    Row("calibrate-joint-angles-in-degrees",
+        lambda t: _calibrate_log(t, unit_mistake(t, ticks=180 / np.pi)), 2,
+        r"u\.mcap: the ground truth moves 0\.01\d+x and turns 0\.01\d+x as far as the wheels "
+        r"of robot 'omr4' imply .*: the joint positions look like degrees, not radians \(and "
+        r"they are not whole ticks\)"),
+    Row("evaluate-tick-columns-in-degrees",
+        lambda t: ["evaluate", str(unit_mistake(t, "csv", ticks=360 / 28000)), "--robot",
+                   "omr4"], 2,
+        r"the tick columns look like wheel angles in degrees \(360 per revolution, the robot "
+        r"counts 28000\); give raw encoder ticks"),
+    Row("robot-radius-ten-times-the-logs",
+        lambda t: ["evaluate", str(unit_mistake(t)), "--robot",
+                   str(robot_yaml(t, lambda d: [w.update(radius_m=0.4) for w in d["wheels"]]))],
+        2, r"the ground truth moves 0\.(1|0999)\d*x and turns 0\.(1|0999)\d*x as far as the "
+        r"wheels of robot "
+        r"'omr4' imply .*: the wheels imply 10\.?\d*x the motion: is ticks_per_rev \(28000\) "
+        r"or radius_m of the robot file this robot's"),
+    Row("calibrate-csv-times-in-milliseconds",
+        lambda t: _calibrate_log(t, unit_mistake(t, "csv", time=1000.0)), 2,
+        r"U/encoders\.csv: encoder samples are 10 s apart \(0\.1 Hz\) over 3e\+04 s; times "
+        r"look like milliseconds \(100 Hz over 30 s if they are\); give times in seconds"),
+    Row("evaluate-csv-times-in-microseconds",
+        lambda t: ["evaluate", str(unit_mistake(t, "csv", time=1e6)), "--robot", "omr4"], 2,
+        r"times look like microseconds \(100 Hz over 30 s if they are\)"),
+    Row("tum-times-in-milliseconds",
+        lambda t: ["evaluate", str(_tum_in_ms(unit_mistake(t, "csv"))), "--robot", "omr4"], 2,
+        r"ground-truth poses are 10 s apart over 3e\+04 s, "
+        r"the encoders span 30 s; ground-truth times look like milliseconds"),
     # ---- item 2: the same log given twice (refused, naming both)
     Row("same-log-twice-by-path",
         lambda t: ["evaluate", str(mcap(t)), str(t / "run.mcap"), "--robot", "omr4"], 2,
