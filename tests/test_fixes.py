@@ -26,6 +26,7 @@ from calib.estimate.problem import (
     is_fixes,
     prepare_runs,
 )
+from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import read_logs, read_optiodom_robot
 from calib.io.fixes import FixTable, PoseFix, apply_fixes, read_fixes, write_fixes
 from calib.robot import Robot
@@ -48,6 +49,7 @@ NOISE = PlanNoise()  # fixes at 2 mm / 0.5 deg, 1 % slip
 FIX_OPTIONS = EstimationOptions(noise=NoiseModel(NOISE.fix_sigma_pos_m, NOISE.fix_sigma_yaw_deg,
                                                  NOISE.slip_sigma), estimate_noise=False)
 TRAIN = ("square/221220201934", "circular/221220201701")
+TEST = ("joystick/221220202228", "circular/221220201643", "circular/221220201716")
 
 
 def open_runs(n: int = 8) -> list[PlannedRun]:
@@ -206,6 +208,26 @@ def test_optiodom_start_and_end_poses_alone(optiodom_dir):
     assert "the pose fixes are on closed paths" in text
     assert "the mean skew (a rotation of all drive directions) is weakly determined" in text
     assert "common scale of the radius and the arm" in text
+
+
+def test_optiodom_fixes_every_10_s_beat_the_linear_calibration(optiodom_dir):
+    """Fixes every 10 s (seven a run) are open spans: a calibration that dead-reckons the
+    held-out runs better than Lin et al.'s mocap calibration (0.077 m; measured 0.063 m)."""
+    robot = read_optiodom_robot(optiodom_dir / TRAIN[0])
+    train = read_logs([optiodom_dir / s for s in TRAIN], robot)
+    test = read_logs([optiodom_dir / s for s in TEST], robot)
+    fixes = []
+    for r in train:
+        idx = sorted({*range(0, r.gt_t.size, 250), r.gt_t.size - 1})  # 25 Hz
+        fixes += [as_fixes(x) for x in apply_fixes([r], FixTable.from_runs([r], idx))]
+    result = calibrate(fixes, robot, FIX_OPTIONS, "graph")
+    assert result.reliable, result.messages
+    fitted = summarise([track_errors(r.name, *dead_reckon_run(r, result.calibration.robot))
+                        for r in test])
+    nominal = summarise([track_errors(r.name, *dead_reckon_run(r, robot)) for r in test])
+    assert nominal["mean_final_position_m"] == pytest.approx(0.159, abs=0.001)
+    assert fitted["mean_final_position_m"] <= 0.077
+    assert fitted["mean_final_heading_deg"] <= 5.5
 
 
 # --------------------------------------------------------------------- the fixes file
