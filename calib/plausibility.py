@@ -46,6 +46,7 @@ __all__ = [
     "find_gaps",
     "findings",
     "motion_ratios",
+    "notes",
     "split_at_gaps",
 ]
 
@@ -307,8 +308,7 @@ def _wheel_cause(run: RunLog, robot: Robot, ratio: float) -> str:
     tpr = float(robot.ticks_per_rev)
     angles = run.meta.get("format") in ("mcap", "rosbag2")
     if angles and _near(ratio, math.pi / 180.0):
-        hint = [w for w in run.meta.get("warnings", []) if "whole multiples" in w]
-        extra = " (and they are not whole ticks)" if hint else ""
+        extra = " (and they are not whole ticks)" if run.meta.get("tick_residual") else ""
         return (f"the joint positions look like degrees, not radians{extra}; "
                 "JointState positions are wheel angles in rad")
     if not angles and _near(ratio, tpr / 360.0):
@@ -420,6 +420,24 @@ def check_run(run: RunLog, robot: Robot | None) -> None:
     problems = findings(run, robot)
     if problems:
         raise problems[0]
+
+
+def notes(run: RunLog) -> list[str]:
+    """What a command that fits or evaluates ``run`` should say about its data, not an error:
+    joint positions that are not whole ticks of the robot (``meta["tick_residual"]``, set by
+    the MCAP reader), a hint that ticks_per_rev is not the log's.
+
+    Returns
+    -------
+    list of str
+        One line each, naming the run's source.
+    """
+    residual = run.meta.get("tick_residual")
+    if not residual:
+        return []
+    return [f"{run.source}: joint positions are not whole ticks of the robot's resolution "
+            f"({run.ticks_per_rev:g} ticks/rev; largest residual {float(residual):.2f} ticks): "
+            "is ticks_per_rev right, and are the positions in rad?"]
 
 
 # ---------------------------------------------------------------------- gaps

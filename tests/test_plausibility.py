@@ -299,3 +299,18 @@ def test_a_dropout_no_longer_blames_the_robot_file(sim_log: Path, tmp_path: Path
     assert main(["evaluate", str(log), "--robot", str(tmp_path / "c.yaml"), "--json"]) == 0
     out = capsys.readouterr().out
     assert '"sim#1"' in out and '"sim#2"' in out
+
+
+def test_joint_positions_off_whole_ticks_are_said_by_evaluate(
+        run: RunLog, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A third of a tick off everywhere (a ticks_per_rev that is not quite the log's) fits the
+    motion, so it is not an error, but evaluate and calibrate say it, as info does."""
+    log = write_log(tmp_path / "frac.mcap", replace(run, ticks=run.ticks + 0.3), OMR4)[0]
+    capsys.readouterr()
+    assert main(["evaluate", str(log), "--robot", "omr4"]) == 0
+    first = capsys.readouterr().err.splitlines()[0]
+    assert first == (f"omnical: warning: {log}: joint positions are not whole ticks of the "
+                     "robot's resolution (28000 ticks/rev; largest residual 0.30 ticks): is "
+                     "ticks_per_rev right, and are the positions in rad?")
+    with pytest.warns(DataWarning, match="not whole ticks"):
+        read_logs([log], OMR4)

@@ -49,7 +49,8 @@ def read_logs(
     milliseconds, and with a robot ground-truth positions in millimetres, headings in degrees,
     wheel angles in degrees) and split where its ground truth (or its encoder stream) drops out
     (:func:`calib.plausibility.split_at_gaps`), each split announced as a
-    :class:`calib.plausibility.DataWarning`.
+    :class:`calib.plausibility.DataWarning`, as are joint positions that are not whole ticks
+    (:func:`calib.plausibility.notes`).
 
     Parameters
     ----------
@@ -125,6 +126,9 @@ def read_logs(
     if check:
         for run in runs:
             plausibility.check_run(run, robot)
+        for run in runs:
+            for note in plausibility.notes(run):
+                warnings.warn(note, plausibility.DataWarning, stacklevel=2)
     if not split_gaps:
         return runs
     out: list[RunLog] = []

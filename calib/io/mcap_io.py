@@ -309,6 +309,7 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
                       f"(2pi/{tpr:g} rad)")
     pos *= tpr / (2.0 * np.pi)  # in place: no copies of the largest array beyond the result
     ticks = np.rint(pos)
+    worst = 0.0
     if ticks.size:
         np.subtract(pos, ticks, out=pos)
         worst = float(np.abs(pos, out=pos).max())
@@ -330,6 +331,8 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         "warnings": warnings,
         "missing_topics": missing,
     }
+    if worst > TICK_RESIDUAL_WARN:
+        meta["tick_residual"] = worst
     if origin:
         meta["time_origin_ns"] = origin
     name = (record or {}).get("name") or (p.name if p.is_dir() else p.stem)

@@ -63,7 +63,7 @@ EPOCH_THRESHOLD_NS = 10**15
 #: ``meta`` keys a reader derives itself; writers do not persist them.
 DERIVED_META = frozenset(
     {"format", "topics", "ticks_per_rev_source", "warnings", "time_origin_ns", "missing_topics",
-     "ground_truth_file", "counter_bits", "split"}
+     "ground_truth_file", "counter_bits", "split", "tick_residual"}
 )
 
 #: ``format`` of the ``omnical`` run record.
