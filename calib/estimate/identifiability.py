@@ -98,8 +98,15 @@ def _describe(vec: Array, names: Sequence[str], motion: dict[str, float]) -> str
                     "fixes only r / L) is weakly determined")
     if "clock" in involved:
         return "the clock offset is weakly determined (too little acceleration in the log)"
-    parts = ", ".join(sorted(involved))
-    return f"the combination of {parts} is weakly determined"
+    order = np.argsort(-np.abs(vec))
+    big = [k for k in order[:4] if abs(vec[k]) > 0.3] or [int(order[0])]
+    if len(big) == 1:
+        return f"{names[big[0]]} is weakly determined"
+    sign = 1.0 if vec[big[0]] > 0 else -1.0
+    combo = " ".join(f"{'+' if sign * vec[k] > 0 else '-'} {abs(vec[k]):.2f} {names[k]}"
+                     for k in big).lstrip("+ ")
+    return (f"the combination {combo} (in natural units) is weakly "
+            "determined")
 
 
 def motion_summary(runs: Sequence[RunData]) -> dict[str, float]:
