@@ -13,6 +13,7 @@ nominal robot implies, and raise an :class:`~calib.errors.OmnicalError` naming t
 - :func:`check_time_units`: encoder (or ground-truth) stamps at a rate no robot logs at.
 - :func:`check_motion_units`: the ratios far outside :data:`PLAUSIBLE_RATIO`.
 - :func:`check_run`, :func:`findings`: both, raising the first problem or listing them all.
+- :func:`data_notes`: what is worth saying but not refusing (joint positions off whole ticks).
 - :func:`find_gaps`, :func:`split_at_gaps`: a dropout of the ground truth (or of the encoders)
   much longer than the sampling interval splits a run into parts ``NAME#1``, ``NAME#2``...
 
@@ -43,10 +44,10 @@ __all__ = [
     "check_motion_units",
     "check_run",
     "check_time_units",
+    "data_notes",
     "find_gaps",
     "findings",
     "motion_ratios",
-    "notes",
     "split_at_gaps",
 ]
 
@@ -422,7 +423,7 @@ def check_run(run: RunLog, robot: Robot | None) -> None:
         raise problems[0]
 
 
-def notes(run: RunLog) -> list[str]:
+def data_notes(run: RunLog) -> list[str]:
     """What a command that fits or evaluates ``run`` should say about its data, not an error:
     joint positions that are not whole ticks of the robot (``meta["tick_residual"]``, set by
     the MCAP reader), a hint that ticks_per_rev is not the log's.
@@ -505,6 +506,8 @@ def split_at_gaps(run: RunLog) -> tuple[list[RunLog], list[str]]:
     kept: list[RunLog] = []
     notes: list[str] = []
     for t0, t1 in zip(starts, ends, strict=True):
+        if t1 <= t0:  # a gap at either end of the overlap leaves nothing before or after it
+            continue
         part = run.between(t0, t1)
         n_gt = int(part.gt_t.size)
         span = float(part.gt_t[-1] - part.gt_t[0]) if n_gt > 1 else 0.0

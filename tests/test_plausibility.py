@@ -244,6 +244,12 @@ def test_an_encoder_gap_splits_too_and_short_intervals_do_not(run: RunLog) -> No
     keep = (run.enc_t <= 12.0) | (run.enc_t >= 13.0)
     parts, _ = split_at_gaps(replace(run, enc_t=run.enc_t[keep], ticks=run.ticks[keep]))
     assert [p.name for p in parts] == ["m#1", "m#2"]
+    # An encoder gap that starts before the ground truth does leaves one part after it.
+    late = replace(run, gt_t=run.gt_t[300:], gt_pose=run.gt_pose[300:])
+    keep = (run.enc_t <= 2.0) | (run.enc_t >= 5.0)
+    parts, notes = split_at_gaps(replace(late, enc_t=run.enc_t[keep], ticks=run.ticks[keep]))
+    assert [p.name for p in parts] == ["m#1"] and parts[0].enc_t[0] == pytest.approx(5.0)
+    assert notes == ["m.log: a 3 s gap in the encoders at 2.000 s; run 'm' split into m#1"]
     # 0.3 s without mocap is 30 intervals, below the 0.5 s floor: no gap.
     assert find_gaps(dropout(run, 5.0, 0.3)) == []
     # Sparse poses (measured by hand, irregular) are never gaps.

@@ -50,7 +50,7 @@ def read_logs(
     wheel angles in degrees) and split where its ground truth (or its encoder stream) drops out
     (:func:`calib.plausibility.split_at_gaps`), each split announced as a
     :class:`calib.plausibility.DataWarning`, as are joint positions that are not whole ticks
-    (:func:`calib.plausibility.notes`).
+    (:func:`calib.plausibility.data_notes`).
 
     Parameters
     ----------
@@ -127,7 +127,7 @@ def read_logs(
         for run in runs:
             plausibility.check_run(run, robot)
         for run in runs:
-            for note in plausibility.notes(run):
+            for note in plausibility.data_notes(run):
                 warnings.warn(note, plausibility.DataWarning, stacklevel=2)
     if not split_gaps:
         return runs
