@@ -42,6 +42,13 @@ Wheel names and a robot
     With a robot, MCAP joint states are looked up by the robot's wheel names; named CSV columns
     are reordered with :meth:`RunLog.select_wheels`; positional columns (OptiOdom ``ticks1..3``,
     CSV headers like ``ticks1``) are mapped by position after checking the count.
+Plausibility and gaps
+    :func:`read_logs` refuses unit mistakes (:mod:`calib.plausibility`: times in milliseconds,
+    and with a robot ground-truth positions in millimetres or centimetres, headings in degrees,
+    joint angles in degrees, tick columns holding angles), then splits a run where its ground
+    truth or its encoders drop out into parts ``NAME#1``, ``NAME#2``..., announcing each split
+    as a :class:`calib.plausibility.DataWarning`. ``check=False`` and ``split_gaps=False`` read
+    the data as it is (``omnical info``; ``omnical convert`` keeps runs whole).
 """
 
 from calib.io.api import read_log, read_logs, write_log, write_odometry
