@@ -575,8 +575,10 @@ def run_robot(scenario: Scenario, seed: int, index: int,
         true_vec = np.r_[truth.robot.params(model),
                          [truth.mocap_extrinsic.x_m, truth.mocap_extrinsic.y_m]
                          if scenario.estimate_marker else []]
+        # the scenario's own noise levels, given (as a noise flag gives them): not re-estimated
+        # from the residuals, which would not change the estimate or its covariance
         opts = EstimationOptions(model=model, marker_offset=scenario.estimate_marker,
-                                 noise=scenario.noise_model())
+                                 noise=scenario.noise_model(), estimate_noise=False)
         status, reason = "ok", ""
         err = std = crb = np.full(len(names), np.nan)
         calibrated[key] = None
