@@ -276,6 +276,10 @@ def test_fix_stamps_on_the_logs_own_clock(tmp_path):
     np.testing.assert_allclose(run.gt_t, [1.25, 5.0])
     table = FixTable.from_runs([run])
     assert table.fixes[0].stamp == origin + 1_250_000_000
+    # A stamp that rounds just past the end of the encoder span is its end.
+    path.write_text("run,t_s,x_m,y_m,yaw_deg\nr,start,0,0,0\nr,1700000005.000000001,1,0,0\n")
+    run = apply_fixes([_run("r", 0.0, 5.0, origin)], read_fixes(path))[0]
+    assert run.gt_t[-1] == run.enc_t[-1]
 
 
 @pytest.mark.parametrize(("text", "message"), [

@@ -59,6 +59,8 @@ HEADER = ("run", "t_s", "x_m", "y_m", "yaw_deg")
 ANCHORS = ("start", "end")
 #: Fewest fixes a run needs.
 MIN_FIXES_PER_RUN = 2
+#: A stamp this close to the encoder span (s) counts as inside it (and is moved onto its end).
+STAMP_TOLERANCE_S = 1e-6
 #: Largest heading magnitude in a fixes file, deg (a heading beyond it is a unit error).
 MAX_YAW_DEG = 1e6
 
@@ -209,6 +211,8 @@ def _resolve(fix: PoseFix, run: RunLog, where: str) -> float:
     assert isinstance(fix.stamp, int)
     t = (fix.stamp - int(run.meta.get("time_origin_ns", 0))) / 1e9
     lo, hi = float(run.enc_t[0]), float(run.enc_t[-1])
+    if lo - STAMP_TOLERANCE_S <= t <= hi + STAMP_TOLERANCE_S:
+        return min(max(t, lo), hi)  # a stamp written to the ns may round past the span's end
     if not lo <= t <= hi:
         origin = int(run.meta.get("time_origin_ns", 0))
         raise InputError(
