@@ -238,15 +238,22 @@ def _outside(ratio: float, n: int, band: float) -> bool:
     return n >= MIN_WINDOWS and math.isfinite(ratio) and not (1.0 / band <= ratio <= band)
 
 
+def _log_distance(a: float, b: float) -> float:
+    """``|log(a / b)|``, infinite unless both are positive and finite."""
+    if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
+        return math.inf
+    return abs(math.log(a / b))
+
+
 def _unit(ratio: float, units: tuple[tuple[float, str], ...]) -> str | None:
     for factor, name in units:
-        if abs(math.log(ratio / factor)) < math.log(UNIT_TOLERANCE):
+        if _near(ratio, factor):
             return name
     return None
 
 
 def _near(ratio: float, factor: float) -> bool:
-    return abs(math.log(ratio / factor)) < math.log(UNIT_TOLERANCE)
+    return _log_distance(ratio, factor) < math.log(UNIT_TOLERANCE)
 
 
 def check_motion_units(run: RunLog, robot: Robot, ratios: MotionRatios | None = None) -> None:
@@ -267,8 +274,9 @@ def check_motion_units(run: RunLog, robot: Robot, ratios: MotionRatios | None = 
         angles in degrees, tick columns holding wheel angles, or a ticks_per_rev or radius
         that is not the log's.
     LogFormatError
-        If only the positions are off (millimetres, centimetres, ...) or only the headings
-        (degrees).
+        If only the positions are off (millimetres, centimetres, ...) or only the headings,
+        by the factor of degrees. Headings off by another factor are left to the estimators,
+        which name the wheel whose encoder_sign or beta_deg is wrong.
     """
     m = motion_ratios(run, robot) if ratios is None else ratios
     band = PLAUSIBLE_RATIO if m.dense else SPARSE_RATIO
@@ -277,12 +285,16 @@ def check_motion_units(run: RunLog, robot: Robot, ratios: MotionRatios | None = 
     if not (pos_bad or head_bad):
         return
     src = run.source
+    if pos_bad and m.position == 0.0:
+        raise LogFormatError(f"{src}: the ground truth stands still where the wheels of robot "
+                             f"{robot.name!r} move ({m.n_position} windows); is it this "
+                             "robot's pose stream?")
     moves = (f"move {m.position:.4g}x as far as the wheels of robot {robot.name!r} imply "
              f"(median over {m.n_position} windows)")
     turns = (f"turn {m.heading:.4g}x as far as the wheels of robot {robot.name!r} imply "
              f"(median over {m.n_heading} windows)")
     pos_unit = _unit(m.position, POSITION_UNITS) if pos_bad else None
-    wheels = (pos_bad and head_bad and abs(math.log(m.position / m.heading)) < math.log(2.0)) \
+    wheels = (pos_bad and head_bad and _log_distance(m.position, m.heading) < math.log(2.0)) \
         or (pos_bad and not math.isfinite(m.heading) and pos_unit is None)
     if wheels:
         what = f"the ground-truth positions {moves}"
@@ -300,8 +312,8 @@ def check_motion_units(run: RunLog, robot: Robot, ratios: MotionRatios | None = 
     if _near(m.heading, 180.0 / math.pi):
         raise LogFormatError(f"{src}: ground-truth headings look like degrees: they {turns}; "
                              "give them in radians")
-    raise RobotMismatchError(f"{src}: the ground-truth headings {turns}; are they in radians, "
-                             "and is arm_m of the robot file this robot's?")
+    # Headings alone off by another factor: a flipped encoder_sign, a wrong beta_deg or arm_m
+    # of the robot file, which the estimators' own checks name wheel by wheel.
 
 
 def _wheel_cause(run: RunLog, robot: Robot, ratio: float) -> str:

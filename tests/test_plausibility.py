@@ -320,3 +320,20 @@ def test_joint_positions_off_whole_ticks_are_said_by_evaluate(
                      "ticks_per_rev right, and are the positions in rad?")
     with pytest.warns(DataWarning, match="not whole ticks"):
         read_logs([log], OMR4)
+
+
+def test_a_flipped_encoder_sign_is_left_to_the_estimators(run: RunLog) -> None:
+    """Translation only, one wheel's sign flipped: the wheels imply turns the ground truth
+    does not make. Not a unit: the linear initialiser names the wheel (check encoder_sign)."""
+    still = replace(run, gt_pose=run.gt_pose * [1, 1, 0])
+    flipped = replace(OMR4, wheels=(replace(OMR4.wheels[0], encoder_sign=-1), *OMR4.wheels[1:]))
+    m = motion_ratios(still, flipped)
+    assert m.heading < 0.3 and m.n_heading >= 3
+    check_motion_units(still, flipped)
+
+
+def test_a_frozen_ground_truth_is_named(run: RunLog) -> None:
+    frozen = replace(run, gt_pose=np.zeros_like(run.gt_pose))
+    with pytest.raises(LogFormatError, match=r"m\.log: the ground truth stands still where the "
+                       r"wheels of robot 'omr4' move \(\d+ windows\); is it this robot's pose"):
+        check_run(frozen, OMR4)
