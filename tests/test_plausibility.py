@@ -10,6 +10,7 @@ splits a run into ``NAME#1``, ``NAME#2`` (said on stderr) and calibrates.
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from dataclasses import replace
@@ -17,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from calib import kinematics, se2
 from calib.cli.main import main
-from calib.errors import LogFormatError, RobotMismatchError, TimestampError
+from calib.errors import LogFormatError, OmnicalError, RobotMismatchError, TimestampError
 from calib.io import read_log, read_logs, read_optiodom_robot, write_log
 from calib.plausibility import (
     DataWarning,
@@ -337,3 +340,34 @@ def test_a_frozen_ground_truth_is_named(run: RunLog) -> None:
     with pytest.raises(LogFormatError, match=r"m\.log: the ground truth stands still where the "
                        r"wheels of robot 'omr4' move \(\d+ windows\); is it this robot's pose"):
         check_run(frozen, OMR4)
+
+
+@settings(max_examples=150, deadline=None)
+@given(n_enc=st.integers(1, 300), n_gt=st.integers(0, 300),
+       enc_dt=st.floats(1e-6, 1e4), gt_dt=st.floats(1e-6, 1e4), gt_shift=st.floats(-1e3, 1e3),
+       xy=st.floats(1e-6, 1e6), step=st.integers(-50, 50), seed=st.integers(0, 2**32 - 1))
+def test_the_checks_never_crash(n_enc: int, n_gt: int, enc_dt: float, gt_dt: float,
+                                gt_shift: float, xy: float, step: int, seed: int) -> None:
+    """Any valid run: the checks pass or raise an OmnicalError; the parts of a split lie in
+    the run, in order, and keep their streams' samples."""
+    rng = np.random.default_rng(seed)
+    enc_t = np.cumsum(rng.uniform(0.5, 1.5, n_enc) * enc_dt)
+    gt_t = gt_shift + np.cumsum(rng.uniform(0.5, 1.5, n_gt) * gt_dt)
+    ticks = np.cumsum(rng.integers(-abs(step) - 1, abs(step) + 2, (n_enc, 3)), axis=0)
+    pose = np.cumsum(rng.normal(0, 1, (n_gt, 3)), axis=0) * [xy, xy, 1]
+    drop = rng.uniform(size=n_gt) < 0.02
+    pose[drop] = 0.0
+    run = RunLog("f", OMR4.wheel_names, enc_t, ticks.astype(float), 28000, gt_t, pose)
+    for robot in (OMR4, None):
+        try:
+            check_run(run, robot)
+        except OmnicalError:
+            pass
+    try:
+        parts, _ = split_at_gaps(run)
+    except LogFormatError:
+        return
+    for a, b in itertools.pairwise(parts):
+        assert a.gt_t[-1] < b.gt_t[0] and a.enc_t[-1] < b.enc_t[0]
+    for part in parts:
+        assert part.gt_t.size == 0 or run.gt_t[0] <= part.gt_t[0] <= part.gt_t[-1] <= run.gt_t[-1]
