@@ -15,12 +15,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "ESTIMATOR_CHOICES",
     "ESTIMATOR_NAMES",
     "LOSS_NAMES",
     "MODEL_CHOICES",
     "MODEL_NAMES",
     "Array",
     "BoolArray",
+    "EstimatorChoice",
     "EstimatorName",
     "IntArray",
     "LossName",
@@ -40,6 +42,9 @@ PathLike = str | os.PathLike[str]
 
 #: Calibration back ends (:data:`calib.estimate.BACKENDS`).
 EstimatorName = Literal["graph", "lsq", "windowed"]
+#: What ``--estimator`` / :func:`calib.estimate.calibrate` may say: a back end, or ``auto``
+#: (``graph``, or ``windowed`` when the errors are correlated in time).
+EstimatorChoice = Literal["auto", "graph", "lsq", "windowed"]
 #: Robust losses of the estimators.
 LossName = Literal["huber", "cauchy"]
 #: Parameter models (CONVENTIONS section 1).
@@ -49,6 +54,7 @@ ModelName = Literal["shared", "per-wheel"]
 ModelChoice = Literal["auto", "shared", "per-wheel"]
 
 ESTIMATOR_NAMES: tuple[str, ...] = get_args(EstimatorName)
+ESTIMATOR_CHOICES: tuple[str, ...] = get_args(EstimatorChoice)
 LOSS_NAMES: tuple[str, ...] = get_args(LossName)
 MODEL_NAMES: tuple[str, ...] = get_args(ModelName)
 MODEL_CHOICES: tuple[str, ...] = get_args(ModelChoice)

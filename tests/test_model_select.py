@@ -1,8 +1,9 @@
 """Choosing the model from the data, flagging a misfit, and refusing implausible results.
 
 Synthetic 45 s runs: a robot whose wheels differ (the simulator's default draw), a robot with one
-radius and one arm, and one log with its poses in millimetres. Every calibration here uses the
-``graph`` back end with the marker offset, as ``omnical calibrate`` does on mocap.
+radius and one arm, and one log with its poses in millimetres. The no-flag calibrations use the
+``auto`` estimator (which keeps ``graph`` on these white-noise logs) with the marker offset, as
+``omnical calibrate`` does on mocap.
 """
 
 from __future__ import annotations
@@ -62,13 +63,13 @@ def shared_robot():
 @pytest.fixture(scope="module")
 def auto_on_per_wheel(per_wheel_robot):
     _, res = per_wheel_robot
-    return calibrate([res.log], NOMINAL, AUTO, "graph")
+    return calibrate([res.log], NOMINAL, AUTO, "auto")
 
 
 @pytest.fixture(scope="module")
 def auto_on_shared(shared_robot):
     _, res = shared_robot
-    return calibrate([res.log], NOMINAL, AUTO, "graph")
+    return calibrate([res.log], NOMINAL, AUTO, "auto")
 
 
 def test_chi2_thresholds_are_the_documented_ones():
@@ -101,6 +102,9 @@ def test_auto_picks_per_wheel_when_the_wheels_differ(per_wheel_robot, auto_on_pe
     assert sel["statistic"] > sel["threshold"] == pytest.approx(13.8, abs=0.05)
     assert sel["dof"] == 2 and "differ" in sel["why"]
     assert not result.calibration.fit["misfit"]["flagged"]
+    est = result.calibration.fit["estimator_selection"]
+    assert est["chosen"] == result.calibration.fit["estimator"] == "graph"
+    assert 1.0 <= est["graph_std_inflation"] <= est["threshold"]
     # The per-wheel model carries no marker offset, and says so.
     assert not result.layout.marker
     assert any("marker" in n and "per-wheel" in n for n in result.calibration.fit["notes"])
@@ -148,13 +152,17 @@ def test_forced_shared_on_differing_wheels_is_flagged_and_inflated(per_wheel_rob
     assert np.all(sd >= 0.99 * info_sd * infl)
 
 
-def test_poses_in_millimetres_are_named_not_calibrated(shared_robot):
+def test_unit_mistakes_in_the_log_are_named_not_calibrated(shared_robot):
     _, res = shared_robot
     log = res.log
     gt = log.gt_pose.copy()
     gt[:, :2] *= 1000.0
     with pytest.raises(EstimateUnreliable, match="millimetres read as metres"):
-        calibrate([replace(log, gt_pose=gt)], NOMINAL, EstimationOptions(), "graph")
+        calibrate([replace(log, gt_pose=gt)], NOMINAL, AUTO, "graph")
+    # Wheel angles in degrees where radians are expected (ticks 57.3 times too many).
+    ticks = np.round(log.ticks * np.degrees(1.0)).astype(log.ticks.dtype)
+    with pytest.raises(EstimateUnreliable, match="degrees read as radians"):
+        calibrate([replace(log, ticks=ticks)], NOMINAL, AUTO, "graph")
 
 
 @pytest.mark.parametrize(("radius", "arm", "words"), [

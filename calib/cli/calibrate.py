@@ -11,8 +11,8 @@ Without ``--model`` the model is chosen from the data: the per-wheel fit first, 
 its radius differences (with the marker offset; without it also on the arm differences), and the
 shared fit from there unless the test says the wheels differ. The marker offset is estimated by
 default when the ground truth is mocap, with the shared model (the per-wheel model's arms absorb
-it). The choice, the statistic and a misfit warning are in the file's ``fit`` section and on
-stderr.
+it), never with pose fixes (``--fixes``, ``--reference fixes``: :mod:`calib.cli.fixes`). The
+choice, the statistic and a misfit warning are in the file's ``fit`` section and on stderr.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from calib.cli.common import (
     load_logs,
     marker_default,
 )
+from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.errors import EstimateUnreliable
 from calib.estimate import calibrate
 from calib.report import write_report
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__)
     add_log_arguments(p)
     add_estimation_arguments(p)
+    add_fix_arguments(p)
     p.add_argument("-o", "--output", required=True, metavar="CALIB.yaml",
                    help="calibration file to write")
     p.add_argument("--report", metavar="DIR", help="write plots and tables into DIR")
@@ -64,12 +66,13 @@ def run(args: argparse.Namespace) -> int:
     given = any(not isinstance(getattr(args, n), _Default) for n in NOISE_FLAGS)
     options = replace(options, estimate_noise=not given)
     progress = Progress(quiet=args.quiet)
-    inputs = command_inputs(args.logs, (args.robot, args.ground_truth))
+    inputs = command_inputs(args.logs, (args.robot, args.ground_truth, args.fixes))
     with guarded_outputs(inputs) as out:
         cal_path = out.file(args.output)
         report = out.folder(args.report) if args.report else None
         robot, runs = load_logs(args)
         progress.log(f"calibrate: read {len(runs)} runs")
+        runs, options = fix_ground_truth(args, runs, options, progress.log)
         options = replace(options, marker_offset=marker_default(args, runs))
         result = calibrate(runs, robot, options, args.estimator, progress.log)
         if not result.reliable:

@@ -31,7 +31,7 @@ from typing import Any
 
 from calib._files import Outputs
 from calib._json import to_json_types
-from calib._typing import ESTIMATOR_NAMES, LOSS_NAMES, MODEL_CHOICES, PathLike
+from calib._typing import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.estimate.api import dense_ground_truth
@@ -165,10 +165,11 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                    help="auto (default): per-wheel when a Wald test on the per-wheel fit says "
                         "the wheels differ, else shared; shared: 3 skews, one r, one L; "
                         "per-wheel: skew, r, L per wheel")
-    p.add_argument("--estimator", choices=ESTIMATOR_NAMES, default="graph",
-                   help="graph (GTSAM factor graph, default), lsq (scipy least squares, same "
-                        "objective) or windowed (mocap windows of --window-s, robust on real "
-                        "robots)")
+    p.add_argument("--estimator", choices=ESTIMATOR_CHOICES, default="auto",
+                   help="auto (default): graph, or windowed when the graph fit's errors are "
+                        "correlated in time beyond its noise model; graph (GTSAM factor "
+                        "graph), lsq (scipy least squares, same objective) or windowed (mocap "
+                        "windows of --window-s, robust on real robots)")
     p.add_argument("--window-s", type=positive_float("--window-s", 1e6), default=opts.window_s,
                    help="window length of the windowed estimator (s), default %(default)g")
     marker = p.add_mutually_exclusive_group()

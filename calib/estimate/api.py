@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from calib import kinematics
-from calib._typing import MODEL_NAMES, Array, EstimatorName
+from calib._typing import MODEL_NAMES, Array, EstimatorChoice, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
 from calib.estimate.backends import BACKENDS, ESTIMATORS
 from calib.estimate.consistency import MIN_CLUSTER_RUNS
@@ -41,8 +41,9 @@ from calib.estimate.variance import estimate_noise
 from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
 
-__all__ = ["ESTIMATORS", "PLAUSIBLE_FACTOR", "CalibrationResult", "calibrate", "cramer_rao_bound",
-           "dense_ground_truth", "initial_guess"]
+__all__ = ["CORRELATED_INFLATION", "ESTIMATORS", "PLAUSIBLE_FACTOR", "CalibrationResult",
+           "calibrate", "check_plausible", "cramer_rao_bound", "dense_ground_truth",
+           "initial_guess"]
 
 
 @dataclass(frozen=True)
@@ -273,7 +274,7 @@ def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot:
 
 def calibrate(
     logs: Sequence[RunLog], robot: Robot, options: EstimationOptions | None = None,
-    estimator: EstimatorName = "graph", log: Callable[[str], None] = lambda m: None,
+    estimator: EstimatorChoice = "graph", log: Callable[[str], None] = lambda m: None,
 ) -> CalibrationResult:
     """Estimate the robot's skews, radii and arms from logged runs with ground truth.
 
@@ -284,11 +285,18 @@ def calibrate(
     robot : Robot
         Nominal robot (drive directions, encoder signs, ticks per revolution).
     options : EstimationOptions, optional
-    estimator : {"graph", "lsq", "windowed"}
+        With ``model="auto"`` the model is chosen from the data (the per-wheel fit, a Wald
+        test of equal wheels, the shared fit from there when the test allows it); the choice,
+        the statistic and why are in ``calibration.fit["model_selection"]``, the misfit check
+        in ``calibration.fit["misfit"]``.
+    estimator : {"graph", "lsq", "windowed", "auto"}
         The back end (:data:`calib.estimate.backends.BACKENDS`). ``windowed`` fixes the poses
         to the mocap and fits relative poses over windows of ``options.window_s``: less
         efficient on clean data, more robust to unmodelled, time-correlated errors of real
-        robots.
+        robots. ``auto`` (the CLI's default): ``graph``, refitted with ``windowed`` when the
+        graph fit's scores scatter over runs or time blocks beyond
+        :data:`CORRELATED_INFLATION` times what its noise model says (the record is in
+        ``calibration.fit["estimator_selection"]``).
     log : callable
         Receives progress lines.
 
@@ -305,11 +313,15 @@ def calibrate(
         For runs this robot or the estimators cannot work on (wheel count, no ground truth, no
         overlap, a flipped encoder sign).
     EstimateUnreliable
-        For runs too short or too poorly excited to determine the model.
+        For runs too short or too poorly excited to determine the model, and for a linear
+        start or a fit whose radii or arms are far from the nominal robot's
+        (:func:`check_plausible`: a unit mistake, named).
     """
     options = options or EstimationOptions()
-    if estimator not in BACKENDS:
-        raise InputError(f"unknown estimator {estimator!r}: expected one of {ESTIMATORS}")
+    if estimator != "auto" and estimator not in BACKENDS:
+        raise InputError(f"unknown estimator {estimator!r}: expected one of "
+                         f"{('auto', *ESTIMATORS)}")
+    est: EstimatorName = "graph" if estimator == "auto" else estimator
     for r in logs:
         if r.n_wheels != robot.n_wheels:
             raise EstimationError(
@@ -325,15 +337,40 @@ def calibrate(
     _check_excitation(runs)
     p0 = initial_guess(runs, layout, robot, options.window_s)
     initial = robot.with_params(layout.model, p0[: layout.n_model])
-    sol = BACKENDS[estimator](runs, layout, p0, robot.beta, first, log)
+    check_plausible(robot, initial)  # a unit mistake shows in the linear fit already
+    sol = BACKENDS[est](runs, layout, p0, robot.beta, first, log)
     used = replace(first, noise=sol.extra.get("noise", first.noise))
+    est_record = None
+    if estimator == "auto":
+        _, inflation = _honest_covariance(sol, runs, layout, robot, used, est)
+        clusters = "runs" if len(runs) >= MIN_CLUSTER_RUNS else "time blocks"
+        est_record = {"requested": "auto", "graph_std_inflation": inflation,
+                      "threshold": CORRELATED_INFLATION, "clusters": clusters}
+        if inflation > CORRELATED_INFLATION:
+            why = (f"the errors are correlated in time: the graph fit's scores scatter over "
+                   f"{clusters} {inflation:.2g}x beyond its white-noise model (more than "
+                   f"{CORRELATED_INFLATION:g}x), and the windowed back end is robust to that")
+            log(f"estimator: windowed ({why})")
+            est = "windowed"
+            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, used, log)
+            used = replace(used, noise=sol.extra.get("noise", used.noise))
+        else:
+            why = (f"the graph fit's scores scatter over {clusters} at most {inflation:.2g}x "
+                   f"its noise model's (at most {CORRELATED_INFLATION:g}x)")
+            log(f"estimator: graph ({why})")
+        est_record.update(chosen=est, why=why)
     selection = None
     if select:
         sol, layout, used, selection = _choose_model(runs, layout, sol, robot, options, used,
-                                                     estimator, log)
-    sol, misfit = _check_misfit(sol, runs, layout, robot, used, estimator, log)
+                                                     est, log)
+    ref_vf = 1.0
+    if selection is not None and selection["chosen"] == "shared":
+        ref_vf = min(1.0, float(selection["per_wheel_variance_factor"]))
+    sol, misfit = _check_misfit(sol, runs, layout, robot, used, est, log, ref_vf)
     ident = analyse(sol.information, layout, sol.p, runs)
-    cal = _to_calibration(robot, layout, sol, estimator, runs, ident, selection, misfit)
+    cal = _to_calibration(robot, layout, sol, est, runs, ident, selection, misfit)
+    if est_record is not None:
+        cal = replace(cal, fit={**cal.fit, "estimator_selection": est_record})
     check_plausible(robot, cal.robot)
     cal = replace(cal, noise=_noise_record(runs, layout, sol, robot,
                                            replace(used, estimate_noise=options.estimate_noise),
@@ -341,13 +378,26 @@ def calibrate(
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
 
 
+#: The ``auto`` estimator turns to ``windowed`` when the graph fit's std inflation from the
+#: scatter over runs or time blocks exceeds this (simulated white-noise logs: about 1.4;
+#: the OptiOdom sessions: 3 to 9).
+CORRELATED_INFLATION = 2.5
+
+
 def _honest_covariance(sol: Solution, runs: Sequence[RunData], layout: Layout, robot: Robot,
-                       options: EstimationOptions) -> Array:
-    """The solution's covariance, inflated by time blocks when there are too few runs."""
-    if len(runs) >= MIN_CLUSTER_RUNS:
-        return sol.covariance  # the back end's run-to-run inflation is in it
+                       options: EstimationOptions, estimator: EstimatorName,
+                       ) -> tuple[Array, float]:
+    """The solution's covariance, inflated by time blocks when there are too few runs.
+
+    Returns the covariance and the largest std inflation over the noise model's (the back
+    end's run-to-run inflation with :data:`MIN_CLUSTER_RUNS` runs or more, else the time
+    blocks' of the factor graph's scores, for ``graph`` and ``lsq`` whose objective that is).
+    """
+    if len(runs) >= MIN_CLUSTER_RUNS or estimator == "windowed":
+        # The back end's run-to-run inflation is in it.
+        return sol.covariance, float(np.max(sol.extra.get("std_inflation", [1.0])))
     infl = block_inflation(sol, runs, layout, robot.beta, options)
-    return sol.covariance * np.outer(infl, infl)
+    return sol.covariance * np.outer(infl, infl), float(np.max(infl))
 
 
 def _choose_model(
@@ -361,12 +411,14 @@ def _choose_model(
     ``fit.model_selection`` record. The shared fit keeps the per-wheel fit's noise levels (a
     wrong model must not pass as noise).
     """
-    test: ModelTest = wald_test(sol_pw, layout_pw, robot.beta, options.marker_offset,
-                                _honest_covariance(sol_pw, runs, layout_pw, robot, used))
+    cov, inflation = _honest_covariance(sol_pw, runs, layout_pw, robot, used, estimator)
+    test: ModelTest = wald_test(sol_pw, layout_pw, robot.beta, options.marker_offset, cov)
     verdict = (f"Wald statistic {test.statistic:.3g} of the per-wheel fit's {test.tested} "
                f"{'>' if test.rejects_shared else '<='} {test.threshold:.3g} (chi^2, {test.dof} "
                f"dof, level {test.record()['level']:g})")
-    record: dict[str, Any] = {"requested": options.model, **test.record()}
+    record: dict[str, Any] = {"requested": options.model, **test.record(),
+                              "per_wheel_std_inflation": inflation,
+                              "per_wheel_variance_factor": sol_pw.variance_factor}
     if options.model == "auto" and test.rejects_shared:
         why = f"the wheels differ: {verdict}"
         log(f"model: per-wheel ({why})")
@@ -393,15 +445,23 @@ def _choose_model(
 
 def _check_misfit(sol: Solution, runs: Sequence[RunData], layout: Layout, robot: Robot,
                   options: EstimationOptions, estimator: EstimatorName,
-                  log: Callable[[str], None]) -> tuple[Solution, Misfit]:
-    """The misfit check, and the std inflated to match when it flags the fit."""
+                  log: Callable[[str], None], reference_vf: float = 1.0,
+                  ) -> tuple[Solution, Misfit]:
+    """The misfit check, and the std inflated to match when it flags the fit.
+
+    Not with pose fixes: a few poses a run leave neither a share nor a scatter to judge.
+    """
     dof = 3 * sum(r.gt_t.size - 1 for r in runs) - layout.size
-    mis = misfit_check(sol, runs, estimator, options.robust_k, dof)
+    mis = misfit_check(sol, runs, estimator, options.robust_k, dof, reference_vf)
+    if any(r.fixes for r in runs):
+        return sol, replace(mis, flagged=False, reasons=("not checked on pose fixes",))
     if not mis.flagged:
         return sol, mis
     base = np.asarray(sol.extra.get("std_inflation", np.ones(layout.size)), dtype=float)
     if len(runs) >= MIN_CLUSTER_RUNS:
         infl, clusters = np.ones(layout.size), f"{len(runs)} runs"
+    elif estimator == "windowed":  # the time blocks' scores are the factor graph's
+        infl, clusters = np.ones(layout.size), ""
     else:
         infl = block_inflation(sol, runs, layout, robot.beta, options)
         clusters = "time blocks of the runs"

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from calib._typing import Array, EstimatorName
-from calib.estimate.consistency import cluster_inflation
+from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation
 from calib.estimate.graph import _linearize, _run_scores
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
@@ -62,9 +62,10 @@ MIN_BLOCKS = 12
 
 #: How many binomial standard deviations above its expectation the set-aside share may lie.
 OUTLIER_SIGMAS = 3.0
-#: Least excess of the variance factor over 1 called a misfit (on top of three of its own
-#: standard deviations ``sqrt(2 / dof)``): the noise model is a model too.
-VARIANCE_FACTOR_SLACK = 0.25
+#: Least relative excess of the variance factor over its reference called a misfit (when that
+#: exceeds three of its own standard deviations ``sqrt(2 / dof)``): the noise model is a model
+#: too.
+VARIANCE_FACTOR_SLACK = 0.1
 
 
 @dataclass(frozen=True)
@@ -328,14 +329,20 @@ class Misfit:
         if not self.flagged:
             return "the model fits the data within the noise model"
         infl = float(np.max(self.inflation)) if self.inflation.size else 1.0
+        how = (f"std inflated by up to {infl:.1f}x from the scatter over {self.clusters}"
+               if self.clusters else f"too few runs ({MIN_CLUSTER_RUNS} needed) to inflate the "
+               "std from their scatter")
         return ("the model does not fit the data as the noise model says it should ("
-                + "; ".join(self.reasons) + f"): std inflated by up to {infl:.1f}x from the "
-                f"scatter over {self.clusters}")
+                + "; ".join(self.reasons) + f"): {how}")
 
 
 def misfit_check(sol: Solution, runs: Sequence[RunData], estimator: EstimatorName,
-                 robust_k: float, dof: int) -> Misfit:
+                 robust_k: float, dof: int, reference_vf: float = 1.0) -> Misfit:
     """Flag a fit whose set-aside share or variance factor exceeds what the noise allows.
+
+    The variance factor is compared with ``reference_vf`` (1, or the per-wheel fit's at the
+    same noise levels when the shared model was fitted from it) times
+    ``1 + max(3 sqrt(2 / dof), VARIANCE_FACTOR_SLACK)``.
 
     Parameters
     ----------
@@ -346,6 +353,8 @@ def misfit_check(sol: Solution, runs: Sequence[RunData], estimator: EstimatorNam
         The robust threshold (sigmas).
     dof : int
         Degrees of freedom of the variance factor (residuals minus unknowns).
+    reference_vf : float
+        What the variance factor would be with the right model (see above).
 
     Returns
     -------
@@ -356,13 +365,15 @@ def misfit_check(sol: Solution, runs: Sequence[RunData], estimator: EstimatorNam
     n = max(_n_counted(estimator, runs, sol), 1)
     bound = (n * p0 + OUTLIER_SIGMAS * np.sqrt(n * p0)) / n
     vf = float(sol.variance_factor)
-    vf_bound = 1.0 + max(3.0 * np.sqrt(2.0 / max(dof, 1)), VARIANCE_FACTOR_SLACK)
+    ref = max(float(reference_vf), 1e-12)
+    vf_bound = ref * (1.0 + max(3.0 * np.sqrt(2.0 / max(dof, 1)), VARIANCE_FACTOR_SLACK))
     reasons = []
     if np.isfinite(robust_k) and sol.outlier_fraction > bound:
         reasons.append(f"the robust loss set aside {100 * sol.outlier_fraction:.1f} % of the "
                        f"data where Gaussian noise gives at most {100 * bound:.1f} %")
     if vf > vf_bound:
+        ref_text = "" if ref == 1.0 else f" (the per-wheel fit's {ref:.2f} at these levels)"
         reasons.append(f"variance factor {vf:.2f}, above the {vf_bound:.2f} the noise "
-                       "model allows")
+                       f"model allows{ref_text}")
     return Misfit(bool(reasons), tuple(reasons), float(sol.outlier_fraction), float(bound), vf,
                   float(vf_bound))
