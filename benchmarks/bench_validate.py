@@ -4,7 +4,8 @@ Bound. ``--robots`` (200, the documented full run) robots of the standard scenar
 (``sim/scenarios/standard.yaml``: skews +-3 deg, shared radius and arm +-2 %, 60 s exciting
 run, 0.5 mm / 0.1 deg mocap, 1 % white slip), both models: per parameter the RMSE of the
 estimates, the root-mean-square Cramer-Rao bound, their ratio (target <= 1.5) and the coverage
-of the reported 95 % intervals (target 90-98 %), and the held-out odometry improvement.
+of the reported 95 % intervals (target 90-98 %) with its binomial standard error, and the
+held-out odometry improvement.
 
 Speed-up. The same ``--speed-robots`` batch with 1 worker (in process) and 2 worker processes:
 wall-clock times, speed-up (target >= 1.6 on 2 free cores) and whether the rows are identical
@@ -19,6 +20,7 @@ wall-clock times, speed-up (target >= 1.6 on 2 free cores) and whether the rows 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 import time
@@ -43,14 +45,17 @@ def print_bound(result: BatchResult) -> bool:
     for model, s in point["models"].items():
         print(f"\n{model} model: {s['ok']} of {s['robots']} robots reliable "
               f"({s['unreliable']} unreliable, {s['failed']} failed)")
+        # binomial standard error of a coverage over the reliable robots
+        n_ok = max(int(s["ok"]), 1)
         print(f"  {'parameter':<10} {'unit':<4} {'RMSE':>10} {'bound':>10} {'RMSE/bound':>10} "
-              f"{'coverage':>9}  target")
+              f"{'coverage':>9} {'+-SE':>6}  target")
         for name, v in s["parameters"].items():
             good = (v["rmse_over_crb"] <= RATIO_MAX
                     and COVERAGE_RANGE[0] <= v["coverage_95"] <= COVERAGE_RANGE[1])
             ok_all &= good
             print(f"  {name:<10} {v['unit']:<4} {v['rmse']:10.3g} {v['crb']:10.3g} "
-                  f"{v['rmse_over_crb']:10.3f} {v['coverage_95']:9.1%}  "
+                  f"{v['rmse_over_crb']:10.3f} {v['coverage_95']:9.1%} "
+                  f"{math.sqrt(v['coverage_95'] * (1 - v['coverage_95']) / n_ok):6.1%}  "
                   f"{'ok' if good else 'MISSED'}")
     odo = point["odometry"]
     print("\nheld-out final position error, median over robots (mm); improvement over nominal")
