@@ -15,7 +15,7 @@ import pytest
 
 from calib import kinematics
 from calib.errors import EstimateUnreliable, EstimationError, InputError, LogFormatError
-from calib.estimate import EstimationOptions, NoiseModel, calibrate
+from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
 from calib.estimate.identifiability import motion_summary
 from calib.estimate.initial import linear_forward_matrix
 from calib.estimate.problem import (
@@ -95,6 +95,9 @@ def test_simulated_fixes_recover_the_robot_within_3_std(fix_scenario, fix_result
     # the reported std is that, or more (variance factor, run-to-run inflation), never less.
     bound, names = fixes_bound(logs, truth, FIX_OPTIONS, true_ends)
     assert names == fix_result.layout.names
+    # calibrate's own run preparation gives plan's bound of these fixes.
+    crb, _ = cramer_rao_bound(logs, truth, FIX_OPTIONS, true_ends)
+    np.testing.assert_allclose(np.sqrt(np.diag(crb)), np.sqrt(np.diag(bound)), rtol=1e-6)
     noise_std = np.sqrt(np.diag(np.linalg.inv(fix_result.solution.information)))
     np.testing.assert_allclose(noise_std, np.sqrt(np.diag(bound)), rtol=0.05)
     ratio = np.sqrt(np.diag(cov)) / noise_std
