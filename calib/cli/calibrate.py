@@ -13,6 +13,9 @@ shared fit from there unless the test says the wheels differ. The marker offset 
 default when the ground truth is mocap, with the shared model (the per-wheel model's arms absorb
 it), never with pose fixes (``--fixes``, ``--reference fixes``: :mod:`calib.cli.fixes`). The
 choice, the statistic and a misfit warning are in the file's ``fit`` section and on stderr.
+Without ``--estimator`` the back end is ``graph``, or ``windowed`` when the graph fit's errors
+are correlated in time far beyond its white-noise model (as on real robots; the
+``fit.estimator_selection`` record says which and why).
 """
 
 from __future__ import annotations
