@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
+from scipy import stats
 
 from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable
@@ -32,7 +33,12 @@ from calib.estimate.noise import NoiseModel, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import loss_phases, robust_cost, robust_weights
+from calib.estimate.robust import (
+    START_STEP_FACTOR,
+    loss_phases,
+    robust_cost,
+    robust_weights,
+)
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import (
     base_poses,
@@ -242,6 +248,92 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     return np.array(infos), np.array(scores)
 
 
+#: The noise levels are re-scaled at most this many times during a fit.
+MAX_NOISE_UPDATES = 4
+
+#: The noise scale counts as different from the configured one only beyond this many standard
+#: deviations of a variance estimate (``sqrt(2 / dof)`` relative): on data that match the
+#: configured noise, the fit keeps the configured levels.
+NOISE_SIGNIFICANCE = 3.0
+
+
+def residual_scale(norms: Array, k: float, share: float) -> float:
+    """Robust scale of whitened 3-vector residuals: 1 when they follow the noise model.
+
+    The M-estimate of scale with the squared norms truncated at ``k^2`` (each factor counts at
+    most ``k^2``, so mocap glitches and slip bursts do not set the scale): the ``f`` with
+    ``mean(min(s^2 / f^2, k^2)) = share * E[min(chi2_3, k^2 / share)]``, the expectation when
+    each squared norm is ``share`` times a chi^2 with 3 degrees of freedom (``share`` = degrees
+    of freedom per residual: the poses take up part of every factor's). ``k = inf`` is the
+    plain ``sqrt(sum s^2 / (share * 3 * n))``.
+
+    Parameters
+    ----------
+    norms : ndarray, shape (N,)
+        Whitened norms of the factors (each a 3-vector).
+    k : float
+        Threshold of the robust loss, sigmas.
+    share : float
+        Degrees of freedom per residual, in (0, 1].
+
+    Returns
+    -------
+    float
+    """
+    s2 = np.asarray(norms, dtype=float) ** 2
+    if not np.isfinite(k):
+        return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
+    a = k * k / share
+    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
+    lo, hi = -20.0, 20.0  # log f
+    for _ in range(80):  # bisection: the truncated mean falls with f
+        mid = 0.5 * (lo + hi)
+        if np.mean(np.minimum(s2 * np.exp(-2.0 * mid), k * k)) > target:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(0.5 * (lo + hi)))
+
+
+def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int) -> NoiseModel:
+    """The configured levels times the scale the residuals show, never below them.
+
+    ``noise`` is the configured ``floor`` times one factor ``F`` (1 at the start); residuals
+    whitened at ``noise`` with robust scale ``scale`` (:func:`residual_scale`) give the new
+    factor ``F * scale``, applied to slip, mocap position and mocap yaw alike, so the
+    configured ratios between them stay and the robust threshold is taken against the noise
+    the residuals show. A new factor within :data:`NOISE_SIGNIFICANCE` standard deviations of
+    1 (or below 1) gives the configured levels.
+
+    Separate levels per class (variance components, :mod:`calib.estimate.variance`) were
+    measured here and rejected: on the OptiOdom reference split they explain the robot's
+    time-correlated drift as white slip (slip 1.2 per 1 ms, a hundred times the configured
+    1 %), the fit then follows the mocap over each 40 ms interval, and the held-out mean final
+    error doubles (0.135 m against 0.059 m with one common factor).
+
+    Parameters
+    ----------
+    noise : NoiseModel
+        The levels of the linearisation the residuals come from.
+    floor : NoiseModel
+        The configured levels.
+    scale : float
+        Robust scale of the residuals at ``noise``.
+    dof : int
+        Residuals minus unknowns.
+
+    Returns
+    -------
+    NoiseModel
+    """
+    factor = noise.slip_sigma / floor.slip_sigma * scale
+    if factor**2 <= 1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / max(dof, 1)):
+        return floor
+    return replace(floor, slip_sigma=floor.slip_sigma * factor,
+                   sigma_pos_m=floor.sigma_pos_m * factor,
+                   sigma_yaw_deg=floor.sigma_yaw_deg * factor)
+
+
 def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
@@ -250,8 +342,16 @@ def solve_graph(
 
     One iteration solves the damped linear system once; an accepted step lowers the robust
     cost and the damping, a rejected one raises the damping. The loss phases of
-    :func:`calib.estimate.robust.loss_phases` run in turn, each until converged; the run
-    consistency check down-weights odd runs once, when the fit has settled.
+    :func:`calib.estimate.robust.loss_phases` run in turn, each until converged: the relative
+    cost change is below the tolerance, or every calibration step is below
+    ``solver.step_tol_sigma`` (:data:`calib.estimate.robust.START_STEP_FACTOR` times that for
+    a phase that only starts the next) of its standard deviation, the marginal one times the
+    square root of the variance factor when that exceeds 1, recomputed after every
+    re-linearisation; a rejected step that small counts as converged too. With
+    ``options.estimate_noise``, the first phase re-estimates the noise levels from the
+    residuals whenever it has converged (:func:`scaled_noise`, never below ``options.noise``)
+    and goes on at the new levels while they change. The run consistency check down-weights
+    odd runs once, when the fit has settled.
     """
     t_start = time.perf_counter()
     sp = options.solver
@@ -266,14 +366,28 @@ def solve_graph(
     t_lin = t_solve = 0.0
     phases = loss_phases(options.loss)
     phase = 0
+    noise_updates = 0 if options.estimate_noise else MAX_NOISE_UPDATES
 
     def linearize(p: Array, poses: list[Array]) -> _Linear:
         return _linearize(runs, layout, p, poses, beta, noise, options.robust_k, run_scale,
                           offsets, phases[phase])
 
+    def calibration_std(lin: _Linear) -> Array:
+        """Marginal std of the calibration at ``lin`` times sqrt(max(vf, 1)), shape (P,)."""
+        try:
+            c0 = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses,
+                                         layout.size)
+        except RuntimeError:
+            return np.full(layout.size, np.inf)
+        return np.sqrt(np.maximum(np.diag(c0), 1e-300) * max(variance_factor(lin), 1.0))
+
+    def variance_factor(lin: _Linear) -> float:
+        return lin.weighted_chi2 / max(dof, 1)
+
     lin = linearize(p, poses)
+    dof = 3 * lin.n_factors - (3 * n_poses + layout.size)
     checked_runs = False
-    sd_marg: Array | None = None
+    sd: Array | None = None  # recomputed after every re-linearisation
     # Eliminate the poses along each run's chain, segment by segment, the calibration last:
     # linear fill-in (COLAMD, GTSAM's default, is slower on this arrow-shaped graph), and
     # sequential elimination scales better here than multifrontal.
@@ -281,6 +395,8 @@ def solve_graph(
     ordering.push_back(CAL)
     pose_keys = list(_pose_keys(n_poses))
     for it in range(1, sp.max_iterations + 1):
+        last_phase = phase + 1 == len(phases)
+        step_tol = sp.step_tol_sigma * (1.0 if last_phase else START_STEP_FACTOR)
         t0 = time.perf_counter()
         gfg = _gaussian_graph(lin, n_poses, lam)
         t1 = time.perf_counter()
@@ -301,31 +417,29 @@ def solve_graph(
         lin_new = linearize(p_new, new_poses)
         t_lin += time.perf_counter() - t2 + (t1 - t0)
         t_solve += t2 - t1
+        if sd is None:
+            sd = calibration_std(lin)
+        small_step = bool(np.all(np.abs(dc) <= step_tol * sd))
         if lin_new.cost > lin.cost:
             lam *= sp.damping_factor
             log(f"graph: iteration {it}: step rejected (lambda {lam:.1e})")
-            if lam > sp.max_damping:
+            if small_step:  # no lower cost within a tiny step: settled
+                rel = 0.0
+            elif lam > sp.max_damping:
                 status, message = "failed", "Levenberg-Marquardt could not reduce the cost"
                 break
-            continue
-        rel = (lin.cost - lin_new.cost) / max(lin.cost, 1e-300)
-        p, poses, lin = p_new, new_poses, lin_new
-        lam = max(lam / sp.damping_factor, sp.min_damping)
-        log(f"graph: iteration {it}: cost {lin.cost:.6g} (lambda {lam:.1e})")
-        # Converged when the cost has settled or the calibration step is tiny compared with
-        # the calibration's marginal standard deviation, taken once from GTSAM.
-        if sd_marg is None:
-            try:
-                c0 = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses,
-                                             layout.size)
-                sd_marg = np.sqrt(np.maximum(np.diag(c0), 1e-300))
-            except RuntimeError:
-                sd_marg = np.full(layout.size, np.inf)
-        small_step = bool(np.all(np.abs(dc) <= sp.step_tol_sigma * sd_marg))
-        last_phase = phase + 1 == len(phases)
+            else:
+                continue
+        else:
+            rel = (lin.cost - lin_new.cost) / max(lin.cost, 1e-300)
+            p, poses, lin = p_new, new_poses, lin_new
+            lam = max(lam / sp.damping_factor, sp.min_damping)
+            log(f"graph: iteration {it}: cost {lin.cost:.6g}, step {np.max(np.abs(dc) / sd):.2g} "
+                f"std (lambda {lam:.1e})")
         converged = rel < (sp.cost_tol if last_phase else sp.start_cost_tol) or small_step
         # The run consistency check: once the fit has settled a little (or converged), runs
-        # far less consistent than the median run are down-weighted, once.
+        # far less consistent than the median run are down-weighted, once, before the noise
+        # is scaled to the residuals (so that one bad run does not set the scale).
         if not checked_runs and len(runs) > 1 and (converged or it >= sp.run_check_iteration):
             checked_runs = True
             new_scale = run_scales(lin.chi2_run, options.run_outlier_ratio)
@@ -333,15 +447,31 @@ def solve_graph(
                 run_scale = new_scale
                 names = [runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]
                 log(f"graph: down-weighting runs {names}")
-                lin = linearize(p, poses)
+                lin, sd = linearize(p, poses), None
                 continue
+        if converged and phase == 0 and noise_updates < MAX_NOISE_UPDATES:
+            # The first phase has settled: do the residuals show the configured noise
+            # levels? If not, go on at the scale they show.
+            noise_updates += 1
+            norms = np.concatenate(lin.odo_norms + lin.moc_norms)
+            scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+            new_noise = scaled_noise(noise, options.noise, scale, dof)
+            if new_noise != noise:
+                noise = new_noise
+                log(f"graph: noise scaled to the residuals: slip {noise.slip_sigma:.3g}, "
+                    f"mocap {noise.sigma_pos_m * 1e3:.3g} mm / {noise.sigma_yaw_deg:.3g} deg")
+                lin, sd = linearize(p, poses), None
+                continue
+            noise_updates = MAX_NOISE_UPDATES  # settled: no further estimation
         if converged and not last_phase:
             phase += 1
             log(f"graph: switching to the {phases[phase]} loss")
-            lin = linearize(p, poses)
+            lin, sd = linearize(p, poses), None
             continue
         if converged:
-            status, message = "converged", f"relative cost change {rel:.1e}"
+            why = f"relative cost change {rel:.1e}" if not small_step else \
+                f"calibration step below {step_tol:g} std"
+            status, message = "converged", why
             break
     # Covariance of the calibration variable at the optimum (no damping).
     try:
@@ -358,8 +488,8 @@ def solve_graph(
         run_scale=run_scale, run_scores=lambda: _run_scores(lin, runs), status=status,
         message=message, iterations=it, cost=lin.cost,
         outlier_fraction=lin.n_down / max(lin.n_factors, 1), covariance=cov,
-        extra={"seconds_linearize": t_lin, "seconds_solve": t_solve, "poses": poses,
-               "n_poses": n_poses, "n_factors": lin.n_factors,
+        extra={"seconds_linearize": t_lin, "seconds_solve": t_solve,
+               "noise": noise, "poses": poses, "n_poses": n_poses, "n_factors": lin.n_factors,
                "outliers": outlier_report(runs, lin.odo_norms, lin.moc_norms,
                                           options.robust_k)},
     )

@@ -226,8 +226,9 @@ def estimate_noise(
     Raises
     ------
     EstimationError
-        If a class has no redundancy (a run too short to tell its noise apart) or the start
-        levels are not positive.
+        If a class has no redundancy (a run too short to tell its noise apart), the levels
+        diverge until a window's covariance is singular, or the start levels are not
+        positive.
     """
     if min(noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg) <= 0:
         raise EstimationError("variance components need positive start noise levels, got "
@@ -248,7 +249,16 @@ def estimate_noise(
         it += 1
         chi, red = np.zeros(3), np.zeros(3)
         for k, (r, s) in enumerate(zip(runs, systems, strict=True)):
-            poses[k], c, d = _run_step(r, layout, p, s, poses[k], noise)
+            try:
+                poses[k], c, d = _run_step(r, layout, p, s, poses[k], noise)
+            except np.linalg.LinAlgError:
+                # One class's variance has run away (its redundancy shrinks as it grows)
+                # until a window's covariance is numerically singular.
+                n = noise
+                raise EstimationError(
+                    f"the noise levels diverge (slip {n.slip_sigma:.3g}, mocap "
+                    f"{n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg): the residuals "
+                    "do not separate slip from mocap noise") from None
             chi += c
             red += d
         if np.any(red <= 0.5):

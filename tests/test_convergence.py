@@ -1,0 +1,128 @@
+"""The graph back end converges under model mismatch: noise scaled to the data, floored.
+
+On real OptiOdom sessions the residuals are several times larger than the configured noise; the
+graph scales its noise levels by the residuals' variance factor between re-linearisations
+(:func:`calib.estimate.graph.scaled_noise`), never below the configured ones, and its stop test
+compares the calibration step with the standard deviation the data support. The ``lsq`` back
+end stops on the same step test (scipy's ``callback``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.estimate import EstimationOptions, calibrate
+from calib.estimate.graph import residual_scale, scaled_noise
+from calib.estimate.noise import NoiseModel
+from calib.io import read_logs, read_optiodom_robot
+from calib.robot import Robot
+from sim.kinematic import SlipSettings
+from sim.sensors import MocapSettings, SensorSettings, simulate_run
+from sim.trajectories import exciting
+from sim.validation import shared_truth
+
+NOMINAL = Robot.nominal_omr4()
+#: The cheapest shared session (4 runs, 5930 mocap samples).
+SESSION = "circular/221220201643"
+#: Iterations the session may take (measured: 20; all five sessions 17-28; the limit is 100).
+MAX_ITERATIONS = 40
+
+
+@pytest.fixture(scope="module")
+def session(optiodom_dir: Path):
+    folder = optiodom_dir / SESSION
+    robot = read_optiodom_robot(folder)
+    logs = read_logs([folder], robot)
+    return robot, logs, calibrate(logs, robot, EstimationOptions(marker_offset=True))
+
+
+def test_a_real_session_converges_with_the_default_noise(session) -> None:
+    _, _, result = session
+    sol = result.solution
+    assert sol.status == "converged", sol.message
+    assert sol.iterations <= MAX_ITERATIONS
+    assert result.reliable, result.messages
+    # The fit ran at the scale the residuals show: every level the same multiple (> 1) of
+    # the configured one, and the variance factor near 1 (about 2.8 after 60-90 iterations
+    # at the configured levels, most mocap factors set aside as outliers).
+    used, floor = sol.extra["noise"], NoiseModel()
+    factor = used.slip_sigma / floor.slip_sigma
+    assert factor > 2.0
+    assert used.sigma_pos_m / floor.sigma_pos_m == pytest.approx(factor)
+    assert used.sigma_yaw_deg / floor.sigma_yaw_deg == pytest.approx(factor)
+    assert 0.3 < sol.variance_factor < 1.5
+    assert sol.outlier_fraction < 0.3
+
+
+def test_the_fixed_levels_are_kept_when_noise_estimation_is_off(session) -> None:
+    robot, logs, _ = session
+    fixed = EstimationOptions(marker_offset=True, estimate_noise=False,
+                              solver=replace(EstimationOptions().solver, max_iterations=5))
+    sol = calibrate(logs, robot, fixed).solution
+    assert sol.extra["noise"] == NoiseModel()
+
+
+def _log(slip: float, mocap_mm: float, seed: int, duration_s: float = 20.0):
+    rng = np.random.default_rng(seed)
+    truth = shared_truth(NOMINAL, rng)
+    sensors = SensorSettings(mocap=MocapSettings(sigma_pos_m=mocap_mm * 1e-3))
+    motion = exciting(rng, duration_s=duration_s, max_speed_mps=1.0, max_yaw_rate_radps=3.0,
+                      max_accel_mps2=3.0)
+    return truth, simulate_run(NOMINAL, truth, motion, duration_s, rng, sensors,
+                               SlipSettings(slip_sigma=slip)).log
+
+
+def test_residual_scale_is_one_for_the_model_and_ignores_outliers() -> None:
+    rng = np.random.default_rng(5)
+    share = 0.5
+    s2 = share * rng.chisquare(3, size=20_000)
+    assert residual_scale(np.sqrt(s2), 3.0, share) == pytest.approx(1.0, abs=0.02)
+    assert residual_scale(np.sqrt(s2), np.inf, share) == pytest.approx(1.0, abs=0.02)
+    assert residual_scale(np.sqrt(4.0 * s2), 3.0, share) == pytest.approx(2.0, rel=0.02)
+    # 1 % glitches at 100 sigma: the truncated scale barely moves, the plain one triples.
+    glitchy = s2.copy()
+    glitchy[::100] = 1e4
+    assert residual_scale(np.sqrt(glitchy), 3.0, share) == pytest.approx(1.0, abs=0.05)
+    assert residual_scale(np.sqrt(glitchy), np.inf, share) > 3.0
+
+
+def test_scaled_noise_keeps_the_floor_and_scales_all_levels_alike() -> None:
+    floor = NoiseModel()
+    high = replace(floor, slip_sigma=0.04, sigma_pos_m=2e-3, sigma_yaw_deg=0.4)
+    # Residuals at 4x the floor with half the expected scale: 2x the floor.
+    half = scaled_noise(high, floor, 0.5, 10_000)
+    assert (half.slip_sigma, half.sigma_pos_m, half.sigma_yaw_deg) == pytest.approx(
+        (0.02, 1e-3, 0.2))
+    # Never below the floor, and within 3 std of it (sqrt(2 / dof) = 1.4 % in variance):
+    # the floor itself.
+    assert scaled_noise(high, floor, 0.1, 10_000) == floor
+    assert scaled_noise(floor, floor, 1.02, 10_000) == floor
+    up = scaled_noise(floor, floor, 2.0, 10_000)
+    assert (up.slip_sigma, up.sigma_pos_m, up.sigma_yaw_deg) == pytest.approx(
+        (0.02, 1e-3, 0.2))
+
+
+def test_noise_below_the_configured_levels_keeps_the_configured_floor() -> None:
+    # Simulated slip 0.2 % and mocap 0.2 mm under the configured 1 % and 0.5 mm.
+    _, log = _log(0.002, 0.2, seed=21)
+    options = EstimationOptions()
+    sol = calibrate([log], NOMINAL, options).solution
+    assert sol.status == "converged"
+    assert sol.extra["noise"] == options.noise
+
+
+def test_noise_above_the_configured_levels_is_scaled_and_covered() -> None:
+    # Simulated slip 5 % and mocap 2.5 mm against the configured 1 % and 0.5 mm: the fit
+    # scales the levels up about fivefold and the planted parameters lie within 3 reported std.
+    truth, log = _log(0.05, 2.5, seed=22)
+    sol = calibrate([log], NOMINAL, EstimationOptions()).solution
+    assert sol.status == "converged"
+    used = sol.extra["noise"]
+    assert 3.5 < used.slip_sigma / 0.01 < 6.5, used
+    assert 0.7 < sol.variance_factor < 1.3
+    err = (sol.p - truth.params("shared")) / np.sqrt(np.diag(sol.covariance))
+    assert np.all(np.abs(err) < 3.0), err
