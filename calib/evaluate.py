@@ -1,6 +1,7 @@
 """Dead-reckoning accuracy of a robot file on logged runs with ground truth.
 
-Each run is dead-reckoned from its first ground-truth pose with exact SE(2) arcs, the ticks
+Each run is dead-reckoned from its first ground-truth pose with exact SE(2) arcs (through the
+calibration's mocap extrinsic, the fitted marker offset, when it has one), the ticks
 taken at the ground-truth stamps (linear interpolation of the cumulative counts), and compared
 with the ground truth: final and maximum position error and final heading error (the measures
 OptiOdom reports), and APE and RPE as evo defines them (translation part, no alignment; RPE
@@ -17,7 +18,7 @@ import numpy as np
 from calib import kinematics, se2
 from calib._typing import Array
 from calib.errors import EstimationError
-from calib.robot import Robot
+from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
 
 
@@ -39,11 +40,15 @@ class RunErrors:
         return asdict(self)
 
 
-def dead_reckon_run(run: RunLog, robot: Robot) -> tuple[Array, Array, Array]:
+def dead_reckon_run(run: RunLog, robot: Robot,
+                    extrinsic: MocapExtrinsic | None = None) -> tuple[Array, Array, Array]:
     """Dead-reckon a run at its ground-truth stamps inside the encoder span.
 
     The ticks are taken at the ground-truth stamps and integrated by
-    :func:`calib.kinematics.dead_reckon` from the first ground-truth pose.
+    :func:`calib.kinematics.dead_reckon`. With a mocap extrinsic ``M`` (the pose of the mocap
+    body in the base frame, a calibration's fitted marker offset), the base starts at
+    ``Z_0 M^-1`` and the track compared with the ground truth ``Z`` is the marker's, ``X M``;
+    without one the base is taken to sit at the marker.
 
     Parameters
     ----------
@@ -51,13 +56,16 @@ def dead_reckon_run(run: RunLog, robot: Robot) -> tuple[Array, Array, Array]:
         A run with encoders and ground truth.
     robot : Robot
         The robot (or calibration) whose wheel matrix and tick resolution integrate the ticks.
+    extrinsic : MocapExtrinsic, optional
+        Marker pose in the base frame (m, m, deg); None or all zeros for none.
 
     Returns
     -------
     t : ndarray, shape (M,)
         Ground-truth stamps, s.
     estimate : ndarray, shape (M, 3)
-        Dead-reckoned poses, starting at the first ground-truth pose (heading unwrapped).
+        Dead-reckoned marker poses, starting at the first ground-truth pose (heading
+        unwrapped).
     truth : ndarray, shape (M, 3)
         Ground-truth poses (heading unwrapped).
 
@@ -76,10 +84,34 @@ def dead_reckon_run(run: RunLog, robot: Robot) -> tuple[Array, Array, Array]:
     t = run.gt_t[keep]
     truth = run.gt_pose[keep].copy()
     truth[:, 2] = np.unwrap(truth[:, 2])
-    est = kinematics.dead_reckon(robot.wheel_matrix(), np.diff(run.ticks_at(t), axis=0),
-                                 robot.ticks_per_rev, robot.encoder_sign, start=truth[0],
-                                 continuous_heading=True)
-    return t, est, truth
+    m = np.zeros(3) if extrinsic is None else np.array(
+        [extrinsic.x_m, extrinsic.y_m, np.radians(extrinsic.yaw_deg)])
+    start = se2.compose(truth[0], se2.inverse(m))
+    start[2] = truth[0, 2] - m[2]  # continuous heading, as the truth's
+    base = kinematics.dead_reckon(robot.wheel_matrix(), np.diff(run.ticks_at(t), axis=0),
+                                  robot.ticks_per_rev, robot.encoder_sign, start=start,
+                                  continuous_heading=True)
+    return t, marker_track(base, m), truth
+
+
+def marker_track(base: Array, marker: Array) -> Array:
+    """Poses ``X M`` of a body at ``marker`` in the base frame along base poses ``X``.
+
+    Parameters
+    ----------
+    base : ndarray, shape (M, 3)
+        Base poses (heading continuous).
+    marker : ndarray, shape (3,)
+        ``(x, y, yaw)`` of the body in the base frame, m and rad.
+
+    Returns
+    -------
+    ndarray, shape (M, 3)
+        Heading continuous (``base`` heading plus the marker yaw, not wrapped).
+    """
+    c, s = np.cos(base[:, 2]), np.sin(base[:, 2])
+    return np.stack([base[:, 0] + c * marker[0] - s * marker[1],
+                     base[:, 1] + s * marker[0] + c * marker[1], base[:, 2] + marker[2]], axis=1)
 
 
 def position_errors(estimate: Array, truth: Array) -> Array:

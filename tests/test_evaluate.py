@@ -11,12 +11,13 @@ from calib import se2
 from calib.errors import EstimationError
 from calib.evaluate import (
     dead_reckon_run,
+    marker_track,
     position_errors,
     rpe_rmse,
     summarise,
     track_errors,
 )
-from calib.robot import Robot
+from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
 from sim import MocapSettings, SensorSettings, draw_truth, rotation, simulate_run
 
@@ -44,6 +45,24 @@ def test_true_robot_follows_the_truth_through_three_turns(spin: tuple[Robot, Run
     assert np.max(position_errors(est, gt)) < 1e-4
     nominal = track_errors(log.name, *dead_reckon_run(log, Robot.nominal_omr4()))
     assert nominal.final_heading_deg > 100 * np.degrees(abs(est[-1, 2] - gt[-1, 2]))
+
+
+def test_the_mocap_extrinsic_puts_the_track_on_the_marker(spin: tuple[Robot, RunLog]) -> None:
+    # The mocap body 5.8 cm off the wheel centre and turned 2 deg: on the spot it circles the
+    # centre, which dead reckoning with the extrinsic follows and without it does not.
+    truth, log = spin
+    ext = MocapExtrinsic(0.05, -0.03, 2.0, estimated=True)
+    marker = marker_track(log.gt_pose, np.array([0.05, -0.03, np.radians(2.0)]))
+    moved = replace(log, gt_pose=marker)
+    _, est, gt = dead_reckon_run(moved, truth, ext)
+    np.testing.assert_allclose(est[0], gt[0], atol=1e-12)
+    assert np.max(position_errors(est, gt)) < 1e-4
+    np.testing.assert_allclose(est[:, 2], gt[:, 2], atol=1e-3)
+    _, est0, gt0 = dead_reckon_run(moved, truth)
+    assert np.max(position_errors(est0, gt0)) > 0.1  # about twice the 5.8 cm lever
+    # A zero extrinsic is no extrinsic.
+    np.testing.assert_array_equal(dead_reckon_run(log, truth, MocapExtrinsic())[1],
+                                  dead_reckon_run(log, truth)[1])
 
 
 def test_planted_offsets_give_their_errors() -> None:

@@ -1,5 +1,9 @@
 """``omnical evaluate LOG... --robot CALIB.yaml``: dead-reckoning errors, beside a baseline.
 
+The calibration's ``mocap_extrinsic`` (its fitted marker offset) places the mocap body on the
+dead-reckoned base, so the track compared with the ground truth is the marker's; the
+``--baseline`` robot is taken with the body at its base.
+
 With ``--tum DIR`` the ground truth and the dead-reckoned trajectories of every run are written
 as ``DIR/<run>_<label>.tum``, all or none; a run name from the log is made one safe path
 component first.
@@ -8,6 +12,7 @@ component first.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from calib._files import safe_component
@@ -22,7 +27,7 @@ from calib.cli.common import (
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import write_tum
-from calib.robot import load_robot
+from calib.robot import PRESETS, Calibration, MocapExtrinsic, load_robot
 
 _COLS = (("final_position_m", "final m"), ("max_position_m", "max m"),
          ("final_heading_deg", "head deg"), ("ape_rmse_m", "APE m"), ("rpe_rmse_m", "RPE m"))
@@ -43,6 +48,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def mocap_extrinsic(spec: str) -> MocapExtrinsic | None:
+    """The ``mocap_extrinsic`` of the calibration file ``spec`` (None for a preset name).
+
+    A robot file without one reads as the identity; the fitted marker offset of a calibration
+    makes the dead-reckoned track the marker's, as the ground truth is.
+    """
+    if not os.path.exists(spec) and spec in PRESETS:
+        return None
+    return Calibration.from_yaml(spec).mocap_extrinsic
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical evaluate``."""
     if not args.robot:
@@ -52,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
         folder = outputs.folder(args.tum) if args.tum else None
         robot, runs = load_logs(args)
         robots = {"calibrated": robot}
+        extrinsics = {"calibrated": mocap_extrinsic(args.robot)}
         if args.baseline:
             robots["baseline"] = load_robot(args.baseline)
-        tracks = {label: [dead_reckon_run(r, rob) for r in runs] for label, rob in robots.items()}
+            extrinsics["baseline"] = None
+        tracks = {label: [dead_reckon_run(r, rob, extrinsics[label]) for r in runs]
+                  for label, rob in robots.items()}
         report: dict = {}
         for label, tr in tracks.items():
             errs = [track_errors(r.name, *x, rpe_delta=args.rpe_delta)
