@@ -120,16 +120,16 @@ def test_fixes_file_and_its_noise(fix_logs, tmp_path, capsys):
         assert a["std"]["skew_deg"] > 1.1 * b["std"]["skew_deg"]
 
 
-def test_fixes_default_to_the_lsq_back_end(fix_logs):
-    """Without --estimator, fixes go to lsq (GTSAM can find two-pose runs singular in metres);
+def test_fixes_default_to_the_graph_back_end(fix_logs):
+    """Without --estimator, fixes go to graph (no windowed refit of spans between fixes);
     mocap keeps the default, and an explicit choice is kept."""
     parser = argparse.ArgumentParser()
     add_estimation_arguments(parser)
     add_fix_arguments(parser)
     runs = read_logs(fix_logs["tum"], NOMINAL)
     default = str(parser.get_default("estimator"))
-    for argv, expected in (([], default), (["--reference", "fixes"], "lsq"),
-                           (["--reference", "fixes", "--estimator", "graph"], "graph"),
+    for argv, expected in (([], default), (["--reference", "fixes"], "graph"),
+                           (["--reference", "fixes", "--estimator", "lsq"], "lsq"),
                            (["--estimator", "windowed"], "windowed")):
         args = parser.parse_args(argv)
         got, options = fix_ground_truth(args, runs, estimation_options(args))

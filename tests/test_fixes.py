@@ -1,9 +1,9 @@
 """Pose fixes: the fixes file, sparse ground truth in the estimators, fixes-only calibrations.
 
 A simulated robot on eight open runs with only its start and end poses (2 mm / 0.5 deg) is
-recovered within 3 of the reported standard deviations; the OptiOdom sample's start and end
-poses alone give a calibration no worse than the nominal robot on the held-out runs (or exit 1
-naming what they cannot determine).
+recovered within 3 of the reported standard deviations; closed paths are named as what their
+fixes cannot determine (the OptiOdom sample's start and end poses: ``tests/test_cli_fixes.py``);
+the OptiOdom sample with a fix every 10 s beats Lin et al.'s mocap calibration held out.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def fix_scenario():
 @pytest.fixture(scope="module")
 def fix_result(fix_scenario):
     _, _, logs, _ = fix_scenario
-    return calibrate(logs, NOMINAL, FIX_OPTIONS, "lsq")
+    return calibrate(logs, NOMINAL, FIX_OPTIONS, "graph")
 
 
 # --------------------------------------------------------------------- the estimators
@@ -195,22 +195,6 @@ def test_closed_paths_name_what_their_fixes_cannot_determine():
     # What it cannot determine is indeed off: the mean skew by more than a degree.
     mean_err = np.degrees(np.mean(result.solution.p[:3] - truth.params("shared")[:3]))
     assert abs(mean_err) > 1.0
-
-
-def test_optiodom_start_and_end_poses_alone(optiodom_dir):
-    """Closed squares and circles with their start and end poses only (issue 10, item 2): the
-    fixes are refused, naming the directions closed paths hide (the fit moves the mean skew by
-    about 3.7 deg from the mocap calibration, against a reported std of about 0.5 deg)."""
-    robot = read_optiodom_robot(optiodom_dir / TRAIN[0])
-    train = read_logs([optiodom_dir / s for s in TRAIN], robot)
-    fixes = [as_fixes(r) for r in apply_fixes(train, FixTable.from_runs(train))]
-    assert all(r.gt_t.size == 2 for r in fixes)
-    result = calibrate(fixes, robot, FIX_OPTIONS, "graph")
-    assert not result.reliable
-    text = "; ".join(result.messages)
-    assert "the pose fixes are on closed paths" in text
-    assert "the mean skew (a rotation of all drive directions) is weakly determined" in text
-    assert "common scale of the radius and the arm" in text
 
 
 def test_optiodom_fixes_every_10_s_beat_the_linear_calibration(optiodom_dir):

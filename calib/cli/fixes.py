@@ -15,9 +15,14 @@ estimate them from two poses a run). A clock offset cannot be estimated from fix
 stands still on its marks). The runs' gyro, if any, is not used: the estimators fit encoders to
 ground-truth poses only.
 
-Without ``--estimator`` the back end for fixes is ``lsq``: the ``graph`` back end (GTSAM) can
-find two-pose runs singular in metres (see :func:`sim.plan.fixes_bound`'s unit retries).
-Given explicitly, ``--estimator graph`` is used as asked.
+Without ``--estimator`` the back end for fixes is ``graph`` (:data:`FIXES_ESTIMATOR`), not
+the ``auto`` choice: its refit with ``windowed`` takes each span between two fixes as one window
+with the poses held at the fixes, which on the OptiOdom sample with a fix every 10 s
+dead-reckons the held-out runs worse than the nominal robot (0.185 m against 0.159 m; ``graph``
+0.063 m). For two fixes a run the three back ends have the same objective. GTSAM can report a
+well-posed fixes problem singular in metres (``sim.plan`` retries in mm for that): then
+``--estimator lsq`` solves the same objective with scipy. Given explicitly, ``--estimator`` is
+used as asked.
 
 The ``calibrate`` command calls :func:`add_fix_arguments` when it builds its parser (after the
 estimation arguments) and :func:`fix_ground_truth` once the logs are read.
@@ -44,8 +49,8 @@ REFERENCES = ("mocap", "fixes")
 #: Default noise of a hand-measured fix: position std per axis (mm) and heading std (deg).
 DEFAULT_FIX_SIGMA_MM = 2.0
 DEFAULT_FIX_SIGMA_DEG = 0.5
-#: The back end for fixes when ``--estimator`` is not given.
-FIXES_ESTIMATOR = "lsq"
+#: The back end for fixes when ``--estimator`` is not given (see the module docstring).
+FIXES_ESTIMATOR = "graph"
 
 
 class _DefaultName(str):
