@@ -15,15 +15,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.estimate import EstimationOptions, calibrate
+from calib.estimate import EstimationOptions, SolverParams, calibrate
+from calib.estimate.api import initial_guess
 from calib.estimate.graph import residual_scale, scaled_noise
+from calib.estimate.lsq import Objective, _Projected, least_squares_pass
 from calib.estimate.noise import NoiseModel
+from calib.estimate.problem import prepare_runs
 from calib.io import read_logs, read_optiodom_robot
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
 from sim.sensors import MocapSettings, SensorSettings, simulate_run
 from sim.trajectories import exciting
-from sim.validation import shared_truth
+from sim.validation import shared_truth, standard_scenario
 
 NOMINAL = Robot.nominal_omr4()
 #: The cheapest shared session (4 runs, 5930 mocap samples).
@@ -126,3 +129,40 @@ def test_noise_above_the_configured_levels_is_scaled_and_covered() -> None:
     assert 0.7 < sol.variance_factor < 1.3
     err = (sol.p - truth.params("shared")) / np.sqrt(np.diag(sol.covariance))
     assert np.all(np.abs(err) < 3.0), err
+
+
+@pytest.fixture(scope="module")
+def clean30():
+    _, truth, res = standard_scenario(3, duration_s=30.0)
+    return truth, res.log
+
+
+def test_lsq_stops_on_the_step_test_at_the_full_precision_answer(clean30) -> None:
+    # One Huber pass from the linear start, with and without the step test (scipy's
+    # tolerances alone, the former behaviour): the same calibration within 0.05 std, in
+    # fewer trial steps, and scipy's status -2 (stopped by the callback) is "converged".
+    _, log = clean30
+    options = EstimationOptions(loss="huber")
+    runs, layout = prepare_runs([log], NOMINAL, options)
+    p0 = initial_guess(runs, layout, NOMINAL, options.window_s)
+    out = []
+    for n_eliminated in (3 * sum(r.gt_t.size for r in runs), None):
+        obj = Objective(runs, layout, p0, NOMINAL.beta, options)
+        proj = _Projected(obj, obj.initial(p0), options)
+        out.append(least_squares_pass(proj.fun, proj.jac, p0, "huber", options, 100,
+                                      n_eliminated=n_eliminated))
+    (fast, n_fast, st_fast), (full, n_full, st_full) = out
+    assert (fast.status, st_fast, st_full) == (-2, "converged", "converged")
+    assert n_fast < n_full
+    sol = calibrate([log], NOMINAL, EstimationOptions(), "lsq").solution
+    assert sol.status == "converged" and sol.success
+    sd = np.sqrt(np.diag(sol.covariance))
+    assert np.all(np.abs(fast.x - full.x) < 0.05 * sd), (fast.x - full.x) / sd
+
+
+def test_lsq_out_of_passes_before_the_final_loss_is_not_converged(clean30) -> None:
+    _, log = clean30
+    one = EstimationOptions(solver=SolverParams(max_passes=1))  # Huber only, Cauchy never
+    sol = calibrate([log], NOMINAL, one, "lsq").solution
+    assert sol.status == "max-iterations" and not sol.success
+    assert "pass limit" in sol.message

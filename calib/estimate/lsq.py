@@ -24,23 +24,40 @@ from calib.estimate.noise import whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
+from calib.estimate.robust import (
+    START_STEP_FACTOR,
+    loss_phases,
+    robust_weights,
+    scipy_loss,
+)
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import base_poses, mocap_terms, odometry_terms
 
-__all__ = ["Objective", "least_squares_pass", "solve_lsq"]
+__all__ = ["Objective", "least_squares_pass", "pass_limit_message", "solve_lsq"]
 
 
 def least_squares_pass(
     fun: Callable[[Array], Array], jac: Callable[[Array], Any], p: Array, loss: LossName,
     options: EstimationOptions, budget: int, final: bool = True,
+    n_eliminated: int | None = None,
 ) -> tuple[OptimizeResult, int, str]:
     """One pass of ``scipy.optimize.least_squares`` (trust region) from ``p``.
+
+    Besides scipy's own tolerances, with ``n_eliminated`` given the pass stops (converged)
+    once an accepted step moves every parameter by at most ``solver.step_tol_sigma`` of its
+    standard deviation
+    (:data:`calib.estimate.robust.START_STEP_FACTOR` times that for a pass that only starts
+    the next loss phase): the Gauss-Newton std from the Jacobian at the new point with the
+    robust weights, times the square root of the variance factor when that exceeds 1, as
+    ``graph``'s stop test. scipy's relative tolerances alone would polish the calibration far
+    below its uncertainty, one costly pose solve per trial step.
 
     Parameters
     ----------
     fun, jac : callable
-        Whitened residuals, shape (m,), and their Jacobian, shape (m, P), at a vector.
+        Whitened residuals, shape (m,), and their Jacobian, shape (m, P), at a vector; for
+        variable projection the projected Jacobian (its Gauss-Newton information is the
+        calibration's with the other unknowns eliminated).
     p : ndarray, shape (P,)
         Start.
     loss : {"huber", "cauchy"}
@@ -53,6 +70,9 @@ def least_squares_pass(
         False for a Huber phase that only starts a Cauchy one: it stops at a relative cost
         change of ``solver.start_cost_tol`` (``ftol``) instead of ``solver.scipy_tol``, as
         ``graph``'s does.
+    n_eliminated : int, optional
+        Unknowns eliminated from the Jacobian (the poses under variable projection), for the
+        degrees of freedom of the variance factor; None for scipy's tolerances alone.
 
     Returns
     -------
@@ -63,14 +83,57 @@ def least_squares_pass(
     status : str
         ``converged``, ``max-iterations`` or ``failed``.
     """
-    tol = options.solver.scipy_tol
-    ftol = tol if final else options.solver.start_cost_tol
+    sp = options.solver
+    tol = sp.scipy_tol
+    ftol = tol if final else sp.start_cost_tol
+    step_tol = sp.step_tol_sigma * (1.0 if final else START_STEP_FACTOR)
     k = options.robust_k
     scipy_rho, f_scale = (scipy_loss(loss), k) if np.isfinite(k) else ("linear", 1.0)
-    res = least_squares(fun, p, jac=jac, loss=scipy_rho, f_scale=f_scale, method="trf",
-                        x_scale="jac", max_nfev=budget + 1, xtol=tol, ftol=ftol, gtol=tol)
-    status = "converged" if res.status > 0 else "max-iterations" if res.status == 0 else "failed"
+    last: dict[str, Array] = {"x": np.asarray(p, dtype=float).copy()}
+
+    def jac_kept(x: Array) -> Any:
+        j = jac(x)
+        last["jac_x"], last["jac"] = np.array(x, dtype=float), j
+        return j
+
+    def stop_when_settled(intermediate_result: OptimizeResult) -> None:
+        x = np.asarray(intermediate_result.x, dtype=float)
+        step, last["x"] = np.abs(x - last["x"]), x.copy()
+        if n_eliminated is None or "jac" not in last or not np.array_equal(last["jac_x"], x):
+            return
+        std = _step_std(np.asarray(last["jac"]), np.asarray(intermediate_result.fun), k, loss,
+                        n_eliminated)
+        if np.all(step <= step_tol * std):
+            raise StopIteration
+
+    res = least_squares(fun, p, jac=jac_kept, loss=scipy_rho, f_scale=f_scale, method="trf",
+                        x_scale="jac", max_nfev=budget + 1, xtol=tol, ftol=ftol, gtol=tol,
+                        callback=stop_when_settled)
+    # -2: stopped by the step test above.
+    status = ("converged" if res.status > 0 or res.status == -2 else
+              "max-iterations" if res.status == 0 else "failed")
     return res, int(res.nfev) - 1, status
+
+
+def _step_std(jac: Array, r: Array, k: float, loss: LossName, n_eliminated: int) -> Array:
+    """Gauss-Newton std of the parameters, times sqrt(max(vf, 1)), shape (P,).
+
+    ``jac`` (m, P) and the residuals ``r`` (m,) at one point; robust weights of ``loss``.
+    """
+    w = robust_weights(np.abs(r), k, loss)
+    info = jac.T @ (w[:, None] * jac)
+    vf = float(np.sum(w * r**2)) / max(r.size - jac.shape[1] - n_eliminated, 1)
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return np.full(jac.shape[1], np.inf)
+    return np.sqrt(np.maximum(np.diag(cov), 0.0) * max(vf, 1.0))
+
+
+def pass_limit_message(max_passes: int) -> str:
+    """The message of a back end whose passes ran out before they settled."""
+    return (f"pass limit reached ({max_passes} passes) before a pass in the final loss left "
+            "the parameters and run weights unchanged")
 
 
 class Objective:
@@ -262,7 +325,8 @@ def solve_lsq(
         proj.loss = phases[min(k, len(phases) - 1)]
         res, used, status = least_squares_pass(proj.fun, proj.jac, p, proj.loss, options,
                                                sp.max_iterations - iterations,
-                                               final=k >= len(phases) - 1)
+                                               final=k >= len(phases) - 1,
+                                               n_eliminated=3 * int(sum(obj.sizes)))
         iterations += used
         message, cost = str(res.message), float(res.cost)
         p = res.x
@@ -275,6 +339,8 @@ def solve_lsq(
         obj.refresh(z)
         if status != "converged" or (k >= max(1, len(phases) - 1) and not changed):
             break
+    else:  # every pass converged, but the passes never settled (final loss, runs unchanged)
+        status, message = "max-iterations", pass_limit_message(sp.max_passes)
     r = obj.residuals(z)
     jac = obj.jacobian(z)
     wts = robust_weights(np.abs(r), options.robust_k, proj.loss)
