@@ -8,8 +8,8 @@ nominal robot implies, and raise an :class:`~calib.errors.OmnicalError` naming t
 
 - :func:`motion_ratios`: how far the ground truth moves and turns compared with the wheels of
   the nominal robot (ticks -> wheel angles -> body motion through the kinematics), as medians of
-  ratios over windows of about a second in which the wheels moved (robust to pauses, noise and a
-  mocap marker that is not at the wheel centre).
+  ratios over windows of two seconds in which the wheels moved (robust to pauses, noise, a
+  mocap marker that is not at the wheel centre and the skew errors of the nominal robot).
 - :func:`check_time_units`: encoder (or ground-truth) stamps at a rate no robot logs at.
 - :func:`check_motion_units`: the ratios far outside :data:`PLAUSIBLE_RATIO`.
 - :func:`check_run`, :func:`findings`: both, raising the first problem or listing them all.
@@ -116,9 +116,10 @@ class MotionRatios:
     Attributes
     ----------
     position : float
-        Median over moving windows of (ground-truth chord) / (wheel chord); NaN without any.
+        Median over moving windows of (ground-truth path) / (wheels' path), or of chords
+        between sparse poses; NaN without any such window.
     heading : float
-        Median over turning windows of |ground-truth turn| / |wheel turn|; NaN without any.
+        Median over turning windows of (ground-truth turn) / (wheels' turn); NaN without any.
     n_position, n_heading : int
         Number of windows behind each median.
     dense : bool
