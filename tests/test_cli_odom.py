@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 from contextlib import redirect_stderr, redirect_stdout
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from calib.cli.main import main
-from calib.io import read_log, write_odometry
+from calib.io import read_log, write_log, write_odometry
 from calib.odometry import UNUSED_VARIANCE, covariance_3x3
 from calib.robot import Calibration
 
@@ -76,6 +77,19 @@ def odom_out(sim_log: Path, tmp_path_factory: pytest.TempPathFactory
         assert main(argv) == 0
     assert "warning" not in se.getvalue()
     return out, tum, json.loads(so.getvalue())
+
+
+def test_a_mocap_gap_does_not_split_the_odometry(sim_log, tmp_path, capsys):
+    """calibrate and evaluate split a run at a ground-truth gap; odom keeps it whole."""
+    cal = _calibration(tmp_path / "cal.yaml", slip=0.01)
+    run = read_log(sim_log, Calibration.from_yaml(cal).robot)
+    keep = (run.gt_t <= run.gt_t[0] + 3.0) | (run.gt_t >= run.gt_t[0] + 8.0)
+    gap = tmp_path / "gap.mcap"
+    write_log(gap, replace(run, gt_t=run.gt_t[keep], gt_pose=run.gt_pose[keep]))
+    out = tmp_path / "odom.mcap"
+    assert main(["odom", str(gap), "--robot", str(cal), "-o", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert len(summary["runs"]) == 1, summary
 
 
 def test_odom_mcap_has_tf(odom_out):

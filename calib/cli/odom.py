@@ -285,7 +285,9 @@ def run(args: argparse.Namespace) -> int:
         # The configuration is built (and the covariance checked) before the log is read.
         config = odometry_config(calibration, noise, gyro=False, consider=not args.no_consider)
         robot: Robot = calibration.robot
-        runs = read_logs([log], robot, **log_read_options(args))
+        # The filter runs on the encoders alone: a gap in the ground truth does not split
+        # the run here (calibrate and evaluate split it).
+        runs = read_logs([log], robot, split_gaps=False, **log_read_options(args))
         if single and len(runs) > 1:
             raise InputError(f"{log} has {len(runs)} runs; give -o DIR (and --tum DIR) for one "
                              f"<run>{MCAP_SUFFIX} per run")
