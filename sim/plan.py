@@ -548,51 +548,6 @@ def fix_run_data(log: RunLog, robot: Robot) -> RunData:
     return RunData(log.name, log.gt_t[keep], pose, log.enc_t, phi, robot.ticks_per_rev)
 
 
-#: Length units (m) the fixes problems are handed to the graph back end in, tried in turn
-#: (see :func:`_in_unit`).
-_FIX_UNITS_M = (1e-3, 1e-4, 1e-5)
-
-
-def _in_unit(robot: Robot, logs: Sequence[RunLog], poses: Sequence[Array] | None,
-             options: EstimationOptions, unit_m: float
-             ) -> tuple[Robot, list[RunLog], list[Array] | None, EstimationOptions, Array]:
-    """The same fixes problem with every length in units of ``unit_m`` metres.
-
-    The kinematics do not change with the length unit (wheel angles and ticks are
-    dimensionless, slip is relative), so the information is the same up to the unit. The graph
-    back end needs this: with two ground-truth poses per run, one odometry factor spans a whole
-    run and, in metres, its whitened Jacobian columns for the radius and the arm reach ~1e5
-    against ~1e3 for the skews. GTSAM's elimination of the calibration proxy
-    (``calib.estimate.graph._calibration_covariance``, ``eliminatePartialSequential``) then
-    reports a well-posed system as indeterminate on some runs (``EstimateUnreliable: the factor
-    graph is singular``; the dense whitened Jacobian of such a case has full rank, smallest
-    singular value 0.5). In millimetres it does so more rarely, in 0.1 mm more rarely still.
-
-    Returns
-    -------
-    robot, logs, poses, options
-        The problem in the new unit.
-    to_si : ndarray, shape (P,)
-        Per-parameter factor from the new problem back to rad and m.
-    """
-    k = 1.0 / unit_m
-    model = kinematics.ParamModel.named(options.model, robot.n_wheels)
-    is_len = np.array([not n.startswith("skew") for n in model.names])
-    robot_u = robot.with_params(model, robot.params(model) * np.where(is_len, k, 1.0))
-    xy = np.array([k, k, 1.0])
-    logs_u = [replace(lg, gt_pose=lg.gt_pose * xy) for lg in logs]
-    poses_u = None if poses is None else [np.asarray(tp, dtype=float) * xy for tp in poses]
-    noise = replace(options.noise, sigma_pos_m=options.noise.sigma_pos_m * k)
-    return robot_u, logs_u, poses_u, replace(options, noise=noise), \
-        np.where(is_len, unit_m, 1.0)
-
-
-def _singular(exc: Exception) -> EstimateUnreliable:
-    return EstimateUnreliable(
-        "the graph back end reports these fixes runs singular in every length unit tried "
-        f"({', '.join(f'{u:g} m' for u in _FIX_UNITS_M)}): {str(exc).splitlines()[0]}")
-
-
 def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions,
                 true_poses: Sequence[Array]) -> tuple[Array, tuple[str, ...]]:
     """Cramer-Rao bound of a calibration on runs with start and end fixes only.
@@ -601,8 +556,7 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     evaluated at the truth), built from :func:`fix_run_data` because ``cramer_rao_bound``'s run
     preparation needs 20 ground-truth poses per run. With two poses per run the graph has one
     odometry factor over the whole run (its noise propagated over every encoder increment) and
-    two pose priors at the fix noise (``options.noise``'s mocap fields). Evaluated in
-    millimetres, or a smaller unit if GTSAM needs it (:func:`_in_unit`).
+    two pose priors at the fix noise (``options.noise``'s mocap fields).
 
     Returns
     -------
@@ -613,26 +567,20 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     Raises
     ------
     EstimateUnreliable
-        If the graph back end finds the system singular in every unit.
+        If the graph back end finds the system singular.
     """
     layout = Layout(kinematics.ParamModel.named(options.model, truth.n_wheels),
                     options.marker_offset, 0)
-    last: Exception | None = None
-    for unit in _FIX_UNITS_M:
-        robot_u, logs_u, poses_u, opt_u, to_si = _in_unit(truth, logs, true_poses, options, unit)
-        assert poses_u is not None
-        runs = [replace(fix_run_data(lg, robot_u), gt_pose=tp)
-                for lg, tp in zip(logs_u, poses_u, strict=True)]
-        p = np.zeros(layout.size)
-        p[: layout.n_model] = robot_u.params(layout.model)
-        try:
-            cov = graph_backend.marginal_covariance(runs, layout, p, robot_u.beta, opt_u)
-        except RuntimeError as exc:
-            last = exc
-            continue
-        return cov * np.outer(to_si, to_si), layout.names
-    assert last is not None
-    raise _singular(last)
+    runs = [replace(fix_run_data(lg, truth), gt_pose=np.asarray(tp, dtype=float))
+            for lg, tp in zip(logs, true_poses, strict=True)]
+    p = np.zeros(layout.size)
+    p[: layout.n_model] = truth.params(layout.model)
+    try:
+        cov = graph_backend.marginal_covariance(runs, layout, p, truth.beta, options)
+    except RuntimeError as exc:
+        raise EstimateUnreliable("the graph back end reports these fixes runs singular: "
+                                 f"{str(exc).splitlines()[0]}") from None
+    return cov, layout.names
 
 
 def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions,
@@ -644,8 +592,7 @@ def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions
     the graph back end started at the nominal robot (the linear initialiser fits windows of
     ``options.window_s`` along the ground truth, which two poses per run do not have), and no
     excitation check (``calibrate``'s measures rotation and travel on the ground-truth poses,
-    which for two poses is only the net turn and distance). Solved in millimetres, or a smaller
-    unit if GTSAM needs it (:func:`_in_unit`); the solution is returned in rad and m.
+    which for two poses is only the net turn and distance).
 
     Parameters
     ----------
@@ -659,37 +606,19 @@ def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions
     Returns
     -------
     Solution
-        The graph back end's result (full vector, covariance and information in rad and m;
-        the poses in ``extra["poses"]`` in m).
+        The graph back end's result (rad and m).
 
     Raises
     ------
     EstimateUnreliable
-        If the graph back end finds the system singular in every unit.
+        If the graph back end finds the system singular.
     """
     layout = Layout(kinematics.ParamModel.named(options.model, nominal.n_wheels),
                     options.marker_offset, 0)
-    last: Exception | None = None
-    for unit in _FIX_UNITS_M:
-        robot_u, logs_u, _, opt_u, to_si = _in_unit(nominal, logs, None, options, unit)
-        runs = [fix_run_data(lg, robot_u) for lg in logs_u]
-        p0 = np.zeros(layout.size)
-        p0[: layout.n_model] = robot_u.params(layout.model)
-        try:
-            sol = BACKENDS["graph"](runs, layout, p0, robot_u.beta, opt_u, log)
-        except EstimateUnreliable as exc:
-            if "singular" not in str(exc):
-                raise
-            last = exc
-            continue
-        extra = dict(sol.extra)
-        if "poses" in extra:
-            extra["poses"] = [np.asarray(x) * np.array([unit, unit, 1.0])
-                              for x in extra["poses"]]
-        return replace(sol, p=sol.p * to_si, covariance=sol.covariance * np.outer(to_si, to_si),
-                       information=sol.information / np.outer(to_si, to_si), extra=extra)
-    assert last is not None
-    raise _singular(last)
+    runs = [fix_run_data(lg, nominal) for lg in logs]
+    p0 = np.zeros(layout.size)
+    p0[: layout.n_model] = nominal.params(layout.model)
+    return BACKENDS["graph"](runs, layout, p0, nominal.beta, options, log)
 
 
 def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.estimate import EstimationOptions, SolverParams, calibrate
+from calib.estimate import EstimationOptions, SolverParams, calibrate, graph
 from calib.estimate.api import initial_guess
 from calib.estimate.graph import residual_scale, scaled_noise
 from calib.estimate.lsq import Objective, _Projected, least_squares_pass
@@ -24,6 +24,7 @@ from calib.estimate.problem import prepare_runs
 from calib.io import read_logs, read_optiodom_robot
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
+from sim.plan import PlanNoise, plan_fixes, robot_limits
 from sim.sensors import MocapSettings, SensorSettings, simulate_run
 from sim.trajectories import exciting
 from sim.validation import shared_truth, standard_scenario
@@ -166,3 +167,26 @@ def test_lsq_out_of_passes_before_the_final_loss_is_not_converged(clean30) -> No
     sol = calibrate([log], NOMINAL, one, "lsq").solution
     assert sol.status == "max-iterations" and not sol.success
     assert "pass limit" in sol.message
+
+
+def test_graphs_with_two_poses_per_run_solve_in_metres(monkeypatch) -> None:
+    # Six open runs between start and end fixes, the plan search's 41 candidates: with the
+    # calibration variable unscaled (lengths in metres, whitened columns 1e2-1e4 times the
+    # skews'), GTSAM called 14 of these well-posed systems indeterminate.
+    calls, failures = [], []
+    inner = graph.marginal_covariance
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        try:
+            return inner(*args, **kwargs)
+        except RuntimeError:
+            failures.append(1)
+            raise
+
+    monkeypatch.setattr(graph, "marginal_covariance", counted)
+    limits = robot_limits(NOMINAL, max_extent_m=1.5)
+    plan = plan_fixes(NOMINAL, 6, 20.0, limits, PlanNoise(), np.random.default_rng(3),
+                      max_evals=40)
+    assert len(calls) > 30 and not failures
+    assert np.all(np.isfinite(plan.std)) and np.all(plan.std > 0)

@@ -80,6 +80,9 @@ class _Linear:
     moc_norms: list[Array]
     n_down: int
     n_factors: int
+    # (P,) scale of the calibration variable in the linear system: the columns of oc and mc
+    # are the Jacobian's times cal_scale (unit norm), its solution is dc / cal_scale
+    cal_scale: Array
 
 
 def _robust(norm: Array, k: float, loss: LossName) -> tuple[Array, float, float, int]:
@@ -132,8 +135,16 @@ def _linearize(
         chi2.append((chi2_odo + float(np.sum(mnorm**2))) / (3.0 * (norm.size + mnorm.size)))
         n_f += t.e.shape[0] + e.shape[0]
     cat = np.concatenate
-    return _Linear(cat(oa), cat(ob), cat(oc), cat(orhs), cat(ka), cat(kb), cat(ma), cat(mc),
-                   cat(mrhs), cost, wr2, chi2, odo_norms, moc_norms, n_down, n_f)
+    oc_all, mc_all = cat(oc), cat(mc)
+    # The calibration variable in units of its own Jacobian column norms: lengths in metres
+    # give whitened columns 1e2-1e4 times the skews' (for two poses per run, one factor
+    # spanning a whole run), where GTSAM's elimination of the constrained proxy ties judges a
+    # well-posed system indeterminate; scaled to unit columns it does not.
+    norm = np.sqrt(np.sum(oc_all**2, axis=(0, 1)) + np.sum(mc_all**2, axis=(0, 1)))
+    scale = np.where(norm > 0.0, 1.0 / np.where(norm > 0.0, norm, 1.0), 1.0)
+    return _Linear(cat(oa), cat(ob), oc_all * scale, cat(orhs), cat(ka), cat(kb), cat(ma),
+                   mc_all * scale, cat(mrhs), cost, wr2, chi2, odo_norms, moc_norms, n_down,
+                   n_f, scale)
 
 
 def proxy_key(j: int) -> int:
@@ -224,6 +235,17 @@ def _calibration_covariance(gfg: gtsam.GaussianFactorGraph, n_poses: int, size: 
     return np.asarray(gtsam.Marginals(rest, zero).marginalCovariance(CAL))
 
 
+def _covariance(lin: _Linear, n_poses: int) -> Array:
+    """Marginal covariance of the calibration at ``lin`` (no damping), shape (P, P).
+
+    In the calibration's own units (the system's scaled variable mapped back). Raises
+    RuntimeError when the system is indeterminant.
+    """
+    size = lin.oc.shape[2]
+    cov = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, size)
+    return cov * np.outer(lin.cal_scale, lin.cal_scale)
+
+
 def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     """Per run, the calibration's information and score with that run's poses eliminated.
 
@@ -242,8 +264,9 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
             mrhs=lin.mrhs[m0:m0 + m])
         _, rest = _gaussian_graph(sub, m, 0.0).eliminatePartialSequential(_pose_ordering(m))
         a, b = gtsam.JacobianFactor(rest).jacobian()
-        infos.append(a.T @ a)
-        scores.append(a.T @ b)
+        d = lin.cal_scale  # back from the scaled variable to the calibration's units
+        infos.append((a.T @ a) * np.outer(1.0 / d, 1.0 / d))
+        scores.append((a.T @ b) / d)
         o0, m0 = o0 + w, m0 + m
     return np.array(infos), np.array(scores)
 
@@ -375,8 +398,7 @@ def solve_graph(
     def calibration_std(lin: _Linear) -> Array:
         """Marginal std of the calibration at ``lin`` times sqrt(max(vf, 1)), shape (P,)."""
         try:
-            c0 = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses,
-                                         layout.size)
+            c0 = _covariance(lin, n_poses)
         except RuntimeError:
             return np.full(layout.size, np.inf)
         return np.sqrt(np.maximum(np.diag(c0), 1e-300) * max(variance_factor(lin), 1.0))
@@ -408,7 +430,7 @@ def solve_graph(
                 status, message = "failed", "the linear system stays singular"
                 break
             continue
-        dc = np.asarray(delta.at(CAL))
+        dc = np.asarray(delta.at(CAL)) * lin.cal_scale
         v_all = np.asarray(delta.vector(pose_keys)).reshape(-1, 3)
         new_poses = [retract(poses[k], v_all[offsets[k]: offsets[k] + run.gt_t.size])
                      for k, run in enumerate(runs)]
@@ -475,7 +497,7 @@ def solve_graph(
             break
     # Covariance of the calibration variable at the optimum (no damping).
     try:
-        cov = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, layout.size)
+        cov = _covariance(lin, n_poses)
     except RuntimeError as exc:  # an indeterminant system: a gauge the data cannot fix
         raise EstimateUnreliable(
             "the factor graph is singular at the estimate: some parameters form a gauge the "
@@ -509,4 +531,4 @@ def marginal_covariance(
     n_poses = sum(r.gt_t.size for r in runs)
     lin = _linearize(runs, layout, p, poses, beta, options.noise, np.inf, np.ones(len(runs)),
                      offsets)
-    return _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, layout.size)
+    return _covariance(lin, n_poses)
