@@ -338,10 +338,23 @@ def calibrate(
     p0 = initial_guess(runs, layout, robot, options.window_s)
     initial = robot.with_params(layout.model, p0[: layout.n_model])
     check_plausible(robot, initial)  # a unit mistake shows in the linear fit already
-    sol = BACKENDS[est](runs, layout, p0, robot.beta, first, log)
-    used = replace(first, noise=sol.extra.get("noise", first.noise))
-    est_record = None
-    if estimator == "auto":
+    try:
+        sol = BACKENDS[est](runs, layout, p0, robot.beta, first, log)
+    except EstimateUnreliable as exc:
+        if estimator != "auto":
+            raise
+        # The graph found its system singular: the windowed back end's identifiability
+        # analysis says whether the data really leave a gauge.
+        why = f"the graph back end failed: {str(exc).splitlines()[0].split(' (')[0]}"
+        log(f"estimator: windowed ({why})")
+        est = "windowed"
+        sol = BACKENDS[est](runs, layout, p0, robot.beta, first, log)
+        used = replace(first, noise=sol.extra.get("noise", first.noise))
+        est_record: dict[str, Any] | None = {"requested": "auto", "chosen": est, "why": why}
+    else:
+        used = replace(first, noise=sol.extra.get("noise", first.noise))
+        est_record = None
+    if estimator == "auto" and est_record is None:
         _, inflation = _honest_covariance(sol, runs, layout, robot, used, est)
         clusters = "runs" if len(runs) >= MIN_CLUSTER_RUNS else "time blocks"
         est_record = {"requested": "auto", "graph_std_inflation": inflation,
@@ -372,9 +385,9 @@ def calibrate(
     if est_record is not None:
         cal = replace(cal, fit={**cal.fit, "estimator_selection": est_record})
     check_plausible(robot, cal.robot)
-    cal = replace(cal, noise=_noise_record(runs, layout, sol, robot,
-                                           replace(used, estimate_noise=options.estimate_noise),
-                                           log))
+    # The noise section starts from the configured levels (the back end's rescaled ones can
+    # leave a class without redundancy) and records them as given without estimate_noise.
+    cal = replace(cal, noise=_noise_record(runs, layout, sol, robot, options, log))
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
 
 
