@@ -29,7 +29,7 @@ from calib._json import to_json_types
 from calib._typing import PathLike
 from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
 from calib.html import Figure, Files, Page, Section, Table, Text, write_index
-from calib.robot import Robot
+from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
 
 
@@ -282,6 +282,15 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
     return Page(title or f"Calibration of {summary.get('name', nominal.name)}", sections, sub)
 
 
+def _extrinsic(summary: Mapping[str, Any]) -> MocapExtrinsic | None:
+    """The calibration mapping's ``mocap_extrinsic`` (None without one)."""
+    e = summary.get("mocap_extrinsic")
+    if not e:
+        return None
+    return MocapExtrinsic(float(e.get("x_m", 0.0)), float(e.get("y_m", 0.0)),
+                          float(e.get("yaw_deg", 0.0)), bool(e.get("estimated", False)))
+
+
 def write_report(
     folder: PathLike, logs: Sequence[RunLog], nominal: Robot, calibrated: Robot,
     summary: Mapping[str, Any], identifiability: Sequence[Mapping[str, Any]],
@@ -321,7 +330,10 @@ def write_report(
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False)
     # Dead-reckon every run once per robot; plots and errors share the tracks.
     tracks_nom = [dead_reckon_run(run, nominal) for run in logs]
-    tracks_cal = [dead_reckon_run(run, calibrated) for run in logs]
+    # The calibrated track is the marker's when the calibration fitted a marker offset, as
+    # in ``omnical evaluate`` (the nominal robot's is the base's, as its baseline).
+    ext = _extrinsic(summary)
+    tracks_cal = [dead_reckon_run(run, calibrated, ext) for run in logs]
     errs_nom = [track_errors(r.name, *tr) for r, tr in zip(logs, tracks_nom, strict=True)]
     errs_cal = [track_errors(r.name, *tr) for r, tr in zip(logs, tracks_cal, strict=True)]
     for ax, run, (_, est_n, truth), (_, est_c, _) in zip(axes.ravel(), logs, tracks_nom,
