@@ -37,12 +37,6 @@ from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odomet
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
 
-#: Share of the estimators' white quantisation variance ``q^2/6`` per window kept here. Tick
-#: quantisation does not accumulate along a chain of windows (consecutive increment errors cancel,
-#: the error of a whole run is one count), so as white noise it would take the random walk that
-#: is the slip's; a small share keeps a standing window's covariance invertible.
-QUANTISATION_SHARE = 0.01
-
 #: Gauss-Newton pose steps at the start levels before the first variance-component iteration
 #: (the first step from the raw mocap poses is not yet at the optimum; later iterations start
 #: from the previous one's poses and take one step).
@@ -104,7 +98,9 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
     # e = between(X_a, X_b) - D, so D = between - e at any poses.
     rel = t0.e + 0.0
     d = odometry_error(poses[t0.ia], poses[t0.ib], np.zeros_like(rel))[0] - rel
-    return _RunSystem(d, QUANTISATION_SHARE * t0.cov, t1.cov - t0.cov, t0.ia), poses
+    # The estimators' increment variances already keep only a share of the quantisation
+    # (calib.estimate.noise.QUANTISATION_SHARE): their slip-free window covariance is it.
+    return _RunSystem(d, t0.cov, t1.cov - t0.cov, t0.ia), poses
 
 
 def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
