@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
+# pytest-xdist workers (one per core; a test module stays in one worker, so its fixtures are
+# built once). TEST_WORKERS=0 runs the suite in one process.
+TEST_WORKERS ?= auto
 
 .PHONY: demo test lint bench clean venv datasets
 
@@ -22,8 +25,8 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy calib sim
 
 test: $(STAMP) lint
-	OMNICAL_FAST=1 $(VENV)/bin/pytest -q --nbmake notebooks
-	$(VENV)/bin/pytest -q
+	OMNICAL_FAST=1 $(VENV)/bin/pytest -q -n $(TEST_WORKERS) --nbmake notebooks
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 datasets: $(STAMP)
 	$(PY) -m sim.datasets
