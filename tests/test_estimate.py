@@ -13,7 +13,7 @@ import pytest
 
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate import ESTIMATORS, EstimationOptions, calibrate, cramer_rao_bound
-from calib.estimate.consistency import cluster_inflation
+from calib.estimate.consistency import cluster_inflation, cluster_threshold
 from calib.estimate.problem import prepare_runs
 from calib.estimate.robust import robust_cost, robust_weights, scipy_loss
 from calib.estimate.terms import base_poses, odometry_terms
@@ -211,6 +211,25 @@ def test_cluster_inflation_finds_runs_that_disagree(rng):
     # Runs three times as scattered as the model says: the std grows about threefold.
     inflated = cluster_inflation(infos, 3.0 * scores, cov)
     assert np.all((inflated > 2.6) & (inflated < 3.4)), inflated
+
+
+def test_cluster_inflation_leaves_honest_low_dof_runs_alone(rng):
+    # Eight runs as scattered as the model says (pose fixes: few dof per run). Their variance
+    # ratio is about chi2_7 / 7, above 1 half of the time: the test at 0.99 inflates about 1 %
+    # of the parameters, max(1, ratio) alone about half of them (by 10-40 %).
+    p, runs, trials = 5, 8, 400
+    base = np.diag([4.0, 1.0, 9.0, 2.0, 0.5])
+    infos = np.broadcast_to(base, (runs, p, p)).copy()
+    chol = np.linalg.cholesky(base)
+    cov = np.linalg.inv(infos.sum(axis=0))
+    inflated = []
+    for _ in range(trials):
+        scores = rng.normal(size=(runs, p)) @ chol.T
+        scores -= scores.mean(axis=0)
+        inflated.append(cluster_inflation(infos, scores, cov) > 1.0)
+    share = float(np.mean(inflated))
+    assert share < 0.03, share
+    assert cluster_threshold(8) == pytest.approx(18.475 / 7, rel=1e-3)
 
 
 def test_run_to_run_check_agrees_across_back_ends(rng):

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.stats import chi2
 
 from calib._typing import Array
 
@@ -33,17 +34,37 @@ def run_scales(chi2: Sequence[float], ratio: float) -> Array:
     return np.where(chi > ratio * med, chi / med, 1.0)
 
 
-def cluster_inflation(infos: Array, scores: Array, cov: Array) -> Array:
+#: Level of the test that the run-to-run scatter exceeds the noise model's before it inflates.
+CLUSTER_TEST_LEVEL = 0.99
+
+
+def cluster_threshold(clusters: int, level: float = CLUSTER_TEST_LEVEL) -> float:
+    """Variance ratio above which :func:`cluster_inflation` inflates: ``chi2_{R-1}(level)/(R-1)``.
+
+    Under the noise model a parameter's sandwich-to-model variance ratio over ``R`` clusters is
+    about ``chi2_{R-1} / (R-1)``: with 8 runs it exceeds 1 half of the time by chance (up to
+    2.6 at the 0.99 level), so ``max(1, ratio)`` alone would inflate honest standard deviations
+    by 10-40 % on low-dof runs such as pose fixes.
+    """
+    dof = max(clusters - 1, 1)
+    return float(chi2.ppf(level, dof) / dof)
+
+
+def cluster_inflation(infos: Array, scores: Array, cov: Array,
+                      level: float = CLUSTER_TEST_LEVEL) -> Array:
     """Per-parameter std inflation (>= 1) from the run-to-run scatter of the scores.
 
     The cluster-robust ("sandwich") covariance ``I^-1 (R/(R-1) sum_r g_r g_r^T) I^-1`` treats
-    runs as independent clusters; where the runs disagree more than the noise model says (as on
-    real robots, whose errors are time-correlated), it exceeds the model covariance ``cov``.
-    Returns ``sqrt(max(1, diag(sandwich) / diag(cov)))``, shape (P,).
+    runs (or time blocks) as independent clusters; where they disagree more than the noise model
+    says (as on real robots, whose errors are time-correlated), it exceeds the model covariance
+    ``cov``. A parameter is inflated only where its variance ratio passes the test of
+    :func:`cluster_threshold` (the scatter is then significantly beyond the model), and then by
+    the whole ratio: ``sqrt(ratio)`` if ``ratio > threshold`` else 1, shape (P,).
     """
     r = scores.shape[0]
     info = infos.sum(axis=0)
     inv = np.linalg.pinv(info)
     meat = (r / (r - 1)) * np.einsum("rp,rq->pq", scores, scores)
     sandwich = inv @ meat @ inv
-    return np.sqrt(np.maximum(1.0, np.diag(sandwich) / np.maximum(np.diag(cov), 1e-300)))
+    ratio = np.diag(sandwich) / np.maximum(np.diag(cov), 1e-300)
+    return np.where(ratio > cluster_threshold(r, level), np.sqrt(np.maximum(ratio, 1.0)), 1.0)
