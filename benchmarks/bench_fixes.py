@@ -1,0 +1,101 @@
+"""Pose fixes through ``calibrate``: the issue-10 figures for start and end poses only.
+
+``--robots`` (120) simulated robots of the shared model (skews +-3 deg, radius and arm +-2 %),
+each driven on 8 open runs (directions over a half turn on a 4 m floor, every other one
+turning, as ``omnical plan --reference fixes`` lays them out) and calibrated by ``calibrate``
+(graph, shared) from the start and end poses alone, measured at 2 mm / 0.5 deg. Per parameter:
+the RMSE against the root-mean-square Cramer-Rao bound of the same fixes (target <= 1.5), the
+reported std against the empirical spread (target within 30 %), the coverage of the reported
+95 % intervals and the share of robots whose std the run-to-run check inflated. Two worker
+processes.
+
+    python benchmarks/bench_fixes.py [--robots 120] [--seed 30000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from multiprocessing import Pool
+
+import numpy as np
+
+from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
+from calib.estimate.problem import as_fixes
+from calib.robot import Robot
+from sim.kinematic import SlipSettings
+from sim.plan import PlannedRun, PlanNoise, ends_only, line_waypoints, robot_limits
+from sim.sensors import simulate_run
+from sim.validation import shared_truth
+
+NOMINAL = Robot.nominal_omr4()
+NOISE = PlanNoise()  # fixes at 2 mm / 0.5 deg, 1 % slip
+OPTIONS = EstimationOptions(noise=NoiseModel(NOISE.fix_sigma_pos_m, NOISE.fix_sigma_yaw_deg,
+                                             NOISE.slip_sigma), estimate_noise=False)
+NAMES = ("skew_1", "skew_2", "skew_3", "radius", "arm")
+
+
+def planned_runs(n: int = 8) -> list[PlannedRun]:
+    """Open runs: directions over a half turn, every other one turning 0.8 rad/s either way."""
+    lim = robot_limits(NOMINAL, max_extent_m=4.0)
+    runs = []
+    for i in range(n):
+        turn = 0.0 if i % 2 == 0 else (0.8 if (i // 2) % 2 == 0 else -0.8)
+        rows, acc = line_waypoints(NOMINAL, np.pi * i / n, turn, lim, 60.0)
+        runs.append(PlannedRun.make(f"run_{i + 1:02d}", rows, acc))
+    return runs
+
+
+def one_robot(seed: int) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Reliable flag, error, reported std, bound std and inflation of one robot, shape (5,)."""
+    rng = np.random.default_rng(seed)
+    truth = shared_truth(NOMINAL, rng)
+    logs, ends = [], []
+    for r in planned_runs():
+        res = simulate_run(NOMINAL, truth, r.trajectory, r.duration_s, rng,
+                           NOISE.sensors("fixes", True), SlipSettings(slip_sigma=NOISE.slip_sigma),
+                           name=r.name)
+        logs.append(as_fixes(ends_only(res.log)))
+        ends.append(res.truth_pose[[0, -1]])
+    result = calibrate(logs, NOMINAL, OPTIONS, "graph")
+    bound, _ = cramer_rao_bound(logs, truth, OPTIONS, ends)
+    err = result.solution.p[:5] - truth.params("shared")
+    std = np.sqrt(np.diag(result.solution.covariance))[:5]
+    inflation = np.asarray(result.solution.extra.get("std_inflation", np.ones(5)))[:5]
+    return result.reliable, err, std, np.sqrt(np.diag(bound))[:5], inflation
+
+
+def main() -> int:
+    """Run the batch and print the table; exit 1 when a target is missed."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", type=int, default=120)
+    ap.add_argument("--seed", type=int, default=30000)
+    args, _ = ap.parse_known_args()
+    t0 = time.perf_counter()
+    with Pool(2) as pool:
+        rows = pool.map(one_robot, range(args.seed, args.seed + args.robots))
+    wall = time.perf_counter() - t0
+    ok = np.array([r[0] for r in rows])
+    err, std, bound, infl = (np.array([r[k] for r in rows]) for k in (1, 2, 3, 4))
+    rmse = np.sqrt(np.mean(err**2, axis=0))
+    rms_bound = np.sqrt(np.mean(bound**2, axis=0))
+    rms_std = np.sqrt(np.mean(std**2, axis=0))
+    cover = np.mean(np.abs(err / std) < 1.96, axis=0)
+    print(f"pose fixes: {args.robots} robots x 8 open runs, start/end at 2 mm / 0.5 deg; "
+          f"{ok.sum()} reliable; {wall:.1f} s wall on 2 workers")
+    print(f"  {'parameter':10s} {'RMSE/bound':>10s} {'reported/empirical':>18s} "
+          f"{'coverage':>9s} {'inflated':>9s}")
+    for k, name in enumerate(NAMES):
+        print(f"  {name:10s} {rmse[k] / rms_bound[k]:10.3f} {rms_std[k] / rmse[k]:18.3f} "
+              f"{cover[k]:8.1%} {np.mean(infl[:, k] > 1.0):8.1%}")
+    good = (np.all(rmse / rms_bound <= 1.5) and np.all(np.abs(rms_std / rmse - 1) <= 0.3)
+            and ok.all())
+    print("targets (RMSE within 1.5x of the bound, std within 30 % of the spread):",
+          "met" if good else "MISSED")
+    return 0 if good else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
