@@ -25,7 +25,7 @@ from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_
 from calib.estimate.problem import as_fixes
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
-from sim.plan import PlannedRun, PlanNoise, ends_only, line_waypoints, robot_limits
+from sim.plan import PlanNoise, ends_only, open_line_runs
 from sim.sensors import simulate_run
 from sim.validation import shared_truth
 
@@ -36,23 +36,12 @@ OPTIONS = EstimationOptions(noise=NoiseModel(NOISE.fix_sigma_pos_m, NOISE.fix_si
 NAMES = ("skew_1", "skew_2", "skew_3", "radius", "arm")
 
 
-def planned_runs(n: int = 8) -> list[PlannedRun]:
-    """Open runs: directions over a half turn, every other one turning 0.8 rad/s either way."""
-    lim = robot_limits(NOMINAL, max_extent_m=4.0)
-    runs = []
-    for i in range(n):
-        turn = 0.0 if i % 2 == 0 else (0.8 if (i // 2) % 2 == 0 else -0.8)
-        rows, acc = line_waypoints(NOMINAL, np.pi * i / n, turn, lim, 60.0)
-        runs.append(PlannedRun.make(f"run_{i + 1:02d}", rows, acc))
-    return runs
-
-
 def one_robot(seed: int) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Reliable flag, error, reported std, bound std and inflation of one robot, shape (5,)."""
     rng = np.random.default_rng(seed)
     truth = shared_truth(NOMINAL, rng)
     logs, ends = [], []
-    for r in planned_runs():
+    for r in open_line_runs(NOMINAL):
         res = simulate_run(NOMINAL, truth, r.trajectory, r.duration_s, rng,
                            NOISE.sensors("fixes", True), SlipSettings(slip_sigma=NOISE.slip_sigma),
                            name=r.name)

@@ -492,6 +492,41 @@ def line_waypoints(robot: Robot, body_dir_rad: float, turn_frac: float, limits: 
     return np.array([[0.0, 0.0, 0.0, 0.0], [end[0], end[1], v, v * k]]), accel
 
 
+def open_line_runs(robot: Robot, n: int = 8, max_extent_m: float = 4.0,
+                   turn_frac: float = 0.8, max_run_s: float = 60.0) -> list[PlannedRun]:
+    """A simple fixed layout of open fix runs: lines in ``n`` directions over a half turn.
+
+    Every other line turns while it drives (``+turn_frac``, ``-turn_frac`` alternately, as a
+    fraction of :func:`max_turn_per_m`); each starts and ends on a mark. The layout the tests
+    and ``benchmarks/bench_fixes.py`` calibrate from start and end fixes (``omnical plan``
+    searches its own).
+
+    Parameters
+    ----------
+    robot : Robot
+    n : int
+        Number of runs.
+    max_extent_m : float
+        Floor size: the longest line, m.
+    turn_frac : float
+        Turn of the turning lines, a fraction of the most the wheels allow.
+    max_run_s : float
+        Longest run, s.
+
+    Returns
+    -------
+    list of PlannedRun
+        Named ``run_01`` ... .
+    """
+    lim = robot_limits(robot, max_extent_m=max_extent_m)
+    runs = []
+    for i in range(n):
+        turn = 0.0 if i % 2 == 0 else (turn_frac if (i // 2) % 2 == 0 else -turn_frac)
+        rows, acc = line_waypoints(robot, np.pi * i / n, turn, lim, max_run_s)
+        runs.append(PlannedRun.make(f"run_{i + 1:02d}", rows, acc))
+    return runs
+
+
 # --------------------------------------------------------------------------- bounds
 def noise_free_run(robot: Robot, run: PlannedRun, noise: PlanNoise, reference: str,
                    step_hz: float = 1000.0) -> tuple[RunLog, Array]:

@@ -33,12 +33,10 @@ from calib.robot import Robot
 from calib.runlog import RunLog
 from sim.kinematic import SlipSettings
 from sim.plan import (
-    PlannedRun,
     PlanNoise,
     ends_only,
     fixes_bound,
-    line_waypoints,
-    robot_limits,
+    open_line_runs,
 )
 from sim.sensors import simulate_run
 from sim.trajectories import circle, square
@@ -52,24 +50,13 @@ TRAIN = ("square/221220201934", "circular/221220201701")
 TEST = ("joystick/221220202228", "circular/221220201643", "circular/221220201716")
 
 
-def open_runs(n: int = 8) -> list[PlannedRun]:
-    """Open runs on a 4 m floor: directions over a half turn, every other one turning."""
-    lim = robot_limits(NOMINAL, max_extent_m=4.0)
-    out = []
-    for i in range(n):
-        turn = 0.0 if i % 2 == 0 else (0.8 if (i // 2) % 2 == 0 else -0.8)
-        rows, acc = line_waypoints(NOMINAL, np.pi * i / n, turn, lim, 60.0)
-        out.append(PlannedRun.make(f"run_{i + 1:02d}", rows, acc))
-    return out
-
-
 @pytest.fixture(scope="module")
 def fix_scenario():
     """A simulated robot, its eight open runs with start and end fixes, and their dense logs."""
     rng = np.random.default_rng(20_001)
     truth = shared_truth(NOMINAL, rng)
     dense, true_ends = [], []
-    for r in open_runs():
+    for r in open_line_runs(NOMINAL):
         res = simulate_run(NOMINAL, truth, r.trajectory, r.duration_s, rng,
                            NOISE.sensors("fixes", True), SlipSettings(slip_sigma=NOISE.slip_sigma),
                            name=r.name)
