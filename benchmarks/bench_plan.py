@@ -13,9 +13,8 @@ floor, start and end poses measured at 2 mm / 0.5 deg. Over 30 simulated robots:
 bound, reported (with and without the graph's run-to-run inflation) over the empirical spread,
 and the dead-reckoning error (evo APE, translation RMSE) on held-out runs (a UMBmark square in
 both directions and a 60 s ``exciting`` run) of the nominal robot, the fixes calibration and a
-mocap calibration of the same robot on the planned 60 s excitation. ``calibrate`` refuses runs
-with two poses today, so the fixes are fitted by :func:`sim.plan.fit_fixes` (the graph back end
-on the same runs).
+mocap calibration of the same robot on the planned 60 s excitation. The fixes are fitted by
+``calibrate`` (graph) on the runs declared as pose fixes.
 
 Last, the scaling the ``--target-std`` time rests on: the variance of the mocap plan at twice
 the duration, and of the fixes plan with its runs driven twice, over the variance at one.
@@ -32,6 +31,7 @@ from dataclasses import replace
 import numpy as np
 
 from calib.estimate import calibrate
+from calib.estimate.problem import as_fixes
 from calib.evaluate import ape_rmse, dead_reckon_run
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
@@ -40,7 +40,6 @@ from sim.plan import (
     PlanNoise,
     baseline_bound,
     ends_only,
-    fit_fixes,
     limits_of,
     plan_fixes,
     plan_mocap,
@@ -140,7 +139,7 @@ def fixes_study(seeds: int, evals: int, mocap_plan: Plan) -> Plan:
                                NOISE.sensors("fixes", True),
                                SlipSettings(slip_sigma=NOISE.slip_sigma), name=r.name)
             logs.append(ends_only(res.log))
-        sol = fit_fixes(logs, NOMINAL, opts)
+        sol = calibrate([as_fixes(lg) for lg in logs], NOMINAL, opts, "graph").solution
         err.append(sol.p[:5] - truth.params("shared"))
         sd = np.sqrt(np.diag(sol.covariance))[:5]
         rep.append(sd)

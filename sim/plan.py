@@ -21,10 +21,8 @@ Two references, two kinds of plan:
   run are optimised for the same criterion on the bound of start and end poses only.
 
 The bound is that of the factor graph at the nominal robot, from noise-free logs of the planned
-motion (:func:`noise_free_run`): :func:`calib.estimate.cramer_rao_bound` for mocap. For fixes,
-``cramer_rao_bound`` (like ``calibrate``) refuses runs with fewer than 20 ground-truth poses
-today, so :func:`fixes_bound` evaluates the same graph information directly on runs with two
-poses (see its docstring): the graph back end handles such runs as they are.
+motion (:func:`noise_free_run`): :func:`calib.estimate.cramer_rao_bound`, for fixes on the runs
+declared as pose fixes (:func:`fixes_bound`), as ``calibrate`` fits them.
 
 Limits (:class:`PlanLimits`): the peak wheel speed ``max_i |w_i|`` (rad/s, nominal wheel matrix)
 and the acceleration, taken as the larger of the world linear acceleration of the centre and the
@@ -49,13 +47,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
-from calib import kinematics
 from calib._typing import Array
 from calib.errors import EstimateUnreliable, InputError
-from calib.estimate import BACKENDS, EstimationOptions, NoiseModel, cramer_rao_bound
-from calib.estimate import graph as graph_backend
-from calib.estimate.problem import Layout, RunData
-from calib.estimate.solution import Solution
+from calib.estimate import EstimationOptions, NoiseModel, cramer_rao_bound
+from calib.estimate.problem import as_fixes
 from calib.robot import Robot
 from calib.runlog import RunLog
 from sim.dynamic import DynamicParams
@@ -567,31 +562,14 @@ def ends_only(log: RunLog) -> RunLog:
     return replace(log, gt_t=log.gt_t[idx], gt_pose=log.gt_pose[idx])
 
 
-def fix_run_data(log: RunLog, robot: Robot) -> RunData:
-    """A run with start and end fixes prepared for the graph, as ``RunData.from_log`` would.
-
-    ``RunData.from_log`` refuses runs with fewer than 20 ground-truth samples
-    (``calib.estimate.problem.MIN_SAMPLES``); everything else it does is repeated here.
-    """
-    keep = (log.gt_t >= log.enc_t[0]) & (log.gt_t <= log.enc_t[-1])
-    if keep.sum() < 2:
-        raise InputError(f"run {log.name!r}: fewer than two ground-truth poses inside the "
-                         "encoder span")
-    pose = log.gt_pose[keep].copy()
-    pose[:, 2] = np.unwrap(pose[:, 2])
-    phi = kinematics.ticks_to_angles(log.ticks, robot.ticks_per_rev, robot.encoder_sign)
-    return RunData(log.name, log.gt_t[keep], pose, log.enc_t, phi, robot.ticks_per_rev)
-
-
 def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions,
                 true_poses: Sequence[Array]) -> tuple[Array, tuple[str, ...]]:
     """Cramer-Rao bound of a calibration on runs with start and end fixes only.
 
-    The same graph information as :func:`calib.estimate.cramer_rao_bound` (poses marginalised,
-    evaluated at the truth), built from :func:`fix_run_data` because ``cramer_rao_bound``'s run
-    preparation needs 20 ground-truth poses per run. With two poses per run the graph has one
-    odometry factor over the whole run (its noise propagated over every encoder increment) and
-    two pose priors at the fix noise (``options.noise``'s mocap fields).
+    :func:`calib.estimate.cramer_rao_bound` on the runs declared as pose fixes
+    (:func:`calib.estimate.problem.as_fixes`): with two poses per run the graph has one odometry
+    factor over the whole run (its noise propagated over every encoder increment) and two pose
+    priors at the fix noise (``options.noise``'s mocap fields).
 
     Returns
     -------
@@ -604,56 +582,11 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     EstimateUnreliable
         If the graph back end finds the system singular.
     """
-    layout = Layout(kinematics.ParamModel.named(options.model, truth.n_wheels),
-                    options.marker_offset, 0)
-    runs = [replace(fix_run_data(lg, truth), gt_pose=np.asarray(tp, dtype=float))
-            for lg, tp in zip(logs, true_poses, strict=True)]
-    p = np.zeros(layout.size)
-    p[: layout.n_model] = truth.params(layout.model)
     try:
-        cov = graph_backend.marginal_covariance(runs, layout, p, truth.beta, options)
+        return cramer_rao_bound([as_fixes(lg) for lg in logs], truth, options, true_poses)
     except RuntimeError as exc:
         raise EstimateUnreliable("the graph back end reports these fixes runs singular: "
                                  f"{str(exc).splitlines()[0]}") from None
-    return cov, layout.names
-
-
-def fit_fixes(logs: Sequence[RunLog], nominal: Robot, options: EstimationOptions,
-              log: Callable[[str], None] = lambda m: None) -> Solution:
-    """Calibrate on runs with start and end fixes only, with the graph back end.
-
-    What :func:`calib.estimate.calibrate` would do for such runs, were it to accept them: the
-    runs prepared by :func:`fix_run_data` (``calibrate`` refuses fewer than 20 poses per run),
-    the graph back end started at the nominal robot (the linear initialiser fits windows of
-    ``options.window_s`` along the ground truth, which two poses per run do not have), and no
-    excitation check (``calibrate``'s measures rotation and travel on the ground-truth poses,
-    which for two poses is only the net turn and distance).
-
-    Parameters
-    ----------
-    logs : sequence of RunLog
-        Runs whose ground truth is their start and end pose (more poses are used as given).
-    nominal : Robot
-    options : EstimationOptions
-        The fix noise in the mocap fields of ``options.noise``.
-    log : callable
-
-    Returns
-    -------
-    Solution
-        The graph back end's result (rad and m).
-
-    Raises
-    ------
-    EstimateUnreliable
-        If the graph back end finds the system singular.
-    """
-    layout = Layout(kinematics.ParamModel.named(options.model, nominal.n_wheels),
-                    options.marker_offset, 0)
-    runs = [fix_run_data(lg, nominal) for lg in logs]
-    p0 = np.zeros(layout.size)
-    p0[: layout.n_model] = nominal.params(layout.model)
-    return BACKENDS["graph"](runs, layout, p0, nominal.beta, options, log)
 
 
 def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,

@@ -108,9 +108,9 @@ def plan_notes(plan: Plan) -> list[str]:
     if plan.reference == "fixes":
         notes.append("fixes: the estimator has one ground-truth noise, so the fix noise is "
                      "given as its mocap noise (sigma_pos_m, sigma_yaw_deg)")
-        notes.append("fixes: calibrate and cramer_rao_bound need 20 ground-truth poses per run "
-                     "today; the bound of two poses per run is the graph's own information "
-                     "(sim.plan.fixes_bound)")
+        notes.append("fixes: the bound is cramer_rao_bound on the runs declared as pose fixes "
+                     "(sim.plan.fixes_bound), what omnical calibrate --fixes / --reference "
+                     "fixes fits")
     if any(r.accel_mps2 != 0.5 for r in plan.runs):
         notes.append("drive the waypoints with the speed-ramp acceleration in their header "
                      "(omnical simulate --waypoints FILE --waypoint-accel MPS2)")

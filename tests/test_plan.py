@@ -18,6 +18,7 @@ import pytest
 
 from calib.errors import EstimateUnreliable, InputError, OmnicalError
 from calib.estimate import calibrate
+from calib.estimate.problem import as_fixes
 from calib.evaluate import ape_rmse, dead_reckon_run
 from calib.io import read_tum
 from calib.robot import Robot
@@ -30,7 +31,6 @@ from sim.plan import (
     PlanNoise,
     baseline_bound,
     ends_only,
-    fit_fixes,
     limits_of,
     motion_peaks,
     parse_target,
@@ -149,12 +149,9 @@ def test_planned_excitation_rmse_matches_the_bound(mocap_case):
 
 
 # --------------------------------------------------------------------------- fixes
-def test_calibrate_refuses_start_and_end_fixes_today(fixes_plan):
-    """Issue 10 item 1 is open: calibrate needs 20 ground-truth poses per run.
-
-    When it accepts two, this test fails: replace it by one that calls calibrate on the fixes
-    (and drop sim.plan.fit_fixes).
-    """
+def test_calibrate_refuses_start_and_end_poses_not_declared_as_fixes(fixes_plan):
+    """Two ground-truth poses a run are mocap that stopped, unless declared as fixes
+    (``as_fixes``, ``--reference fixes``): calibrate still needs 20 such poses per run."""
     rng = np.random.default_rng(3)
     logs = [ends_only(simulate_run(NOMINAL, NOMINAL, r.trajectory, r.duration_s, rng,
                                    NOISE.sensors("fixes", True), name=r.name).log)
@@ -173,7 +170,7 @@ def test_fixes_bound_matches_the_fit_and_beats_the_nominal_robot(fixes_plan):
                                        NOISE.sensors("fixes", True),
                                        SlipSettings(slip_sigma=0.01), name=r.name).log)
                 for r in fixes_plan.runs]
-        sol = fit_fixes(logs, NOMINAL, opts)
+        sol = calibrate([as_fixes(lg) for lg in logs], NOMINAL, opts, "graph").solution
         assert sol.success
         z.append((sol.p[:5] - truth.params("shared")) / fixes_plan.std)
         held = square(direction="both")
