@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.estimate import EstimationOptions, SolverParams, calibrate, graph
+from calib.estimate import EstimationOptions, SolverParams, api, calibrate, graph
 from calib.estimate.api import initial_guess
 from calib.estimate.graph import residual_scale, scaled_noise
 from calib.estimate.lsq import Objective, _Projected, least_squares_pass
@@ -184,7 +184,8 @@ def test_graphs_with_two_poses_per_run_solve_in_metres(monkeypatch) -> None:
             failures.append(1)
             raise
 
-    monkeypatch.setattr(graph, "marginal_covariance", counted)
+    # sim.plan's fixes bound is calibrate's cramer_rao_bound, which calls it from the api.
+    monkeypatch.setattr(api, "marginal_covariance", counted)
     limits = robot_limits(NOMINAL, max_extent_m=1.5)
     plan = plan_fixes(NOMINAL, 6, 20.0, limits, PlanNoise(), np.random.default_rng(3),
                       max_evals=40)
