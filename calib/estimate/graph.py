@@ -246,6 +246,40 @@ def _covariance(lin: _Linear, n_poses: int) -> Array:
     return cov * np.outer(lin.cal_scale, lin.cal_scale)
 
 
+def run_scores(runs: Sequence[RunData], layout: Layout, p: Array, poses: list[Array],
+               beta: Array, options: EstimationOptions) -> tuple[Array, Array]:
+    """Per run, the calibration's information and score at ``p``, that run's poses eliminated.
+
+    The graph's whitened, robustly weighted (``options.robust_k``, ``options.loss``) linear
+    system at ``(p, poses)``, every run at scale 1, split by run.
+
+    Parameters
+    ----------
+    runs : sequence of RunData
+        Runs (or time blocks of runs) taken as independent clusters.
+    layout : Layout
+    p : ndarray, shape (P,)
+        Full estimation vector.
+    poses : list of ndarray, shape (M_k, 3)
+        Base poses of each run at its mocap stamps.
+    beta : ndarray, shape (n,)
+        Nominal drive directions, rad.
+    options : EstimationOptions
+        Noise model and robust loss.
+
+    Returns
+    -------
+    infos : ndarray, shape (R, P, P)
+    scores : ndarray, shape (R, P)
+        At the optimum the scores sum to zero; their spread across runs is what the cluster
+        covariance (:func:`calib.estimate.consistency.cluster_inflation`) uses.
+    """
+    offsets = [int(o) for o in np.cumsum([0] + [r.gt_t.size for r in runs])[:-1]]
+    lin = _linearize(runs, layout, p, poses, beta, options.noise, options.robust_k,
+                     np.ones(len(runs)), offsets, options.loss)
+    return _run_scores(lin, runs)
+
+
 def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     """Per run, the calibration's information and score with that run's poses eliminated.
 

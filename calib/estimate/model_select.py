@@ -32,7 +32,7 @@ from scipy.stats import chi2
 
 from calib._typing import Array, EstimatorName
 from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation
-from calib.estimate.graph import _linearize, _run_scores
+from calib.estimate.graph import run_scores
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.solution import Solution
@@ -256,11 +256,7 @@ def block_inflation(sol: Solution, runs: Sequence[RunData], layout: Layout, beta
     b_runs, b_poses = _blocks(runs, poses)
     if len(b_runs) < 2:
         return np.ones(sol.p.size)
-    offsets = list(np.cumsum([0] + [r.gt_t.size for r in b_runs])[:-1])
-    loss = options.loss
-    lin = _linearize(b_runs, layout, sol.p, b_poses, beta, options.noise, options.robust_k,
-                     np.ones(len(b_runs)), offsets, loss)
-    infos, scores = _run_scores(lin, b_runs)
+    infos, scores = run_scores(b_runs, layout, sol.p, b_poses, beta, options)
     scores = scores - scores.mean(axis=0)
     return cluster_inflation(infos, scores, cov)
 
