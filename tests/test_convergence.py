@@ -110,6 +110,15 @@ def test_scaled_noise_keeps_the_floor_and_scales_all_levels_alike() -> None:
         (0.02, 1e-3, 0.2))
 
 
+def test_scaled_noise_with_a_slip_free_configuration() -> None:
+    # A noise model without slip (a library user's slip-free simulation) scales its mocap
+    # levels; slip stays 0 (the factor came from slip alone: a ZeroDivisionError).
+    floor = NoiseModel(slip_sigma=0.0)
+    up = scaled_noise(floor, floor, 2.0, 10_000)
+    assert (up.slip_sigma, up.sigma_pos_m, up.sigma_yaw_deg) == pytest.approx((0.0, 1e-3, 0.2))
+    assert scaled_noise(up, floor, 0.5, 10_000) == floor
+
+
 def test_noise_below_the_configured_levels_keeps_the_configured_floor() -> None:
     # Simulated slip 0.2 % and mocap 0.2 mm under the configured 1 % and 0.5 mm.
     _, log = _log(0.002, 0.2, seed=21)

@@ -383,7 +383,10 @@ def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int) -
     -------
     NoiseModel
     """
-    factor = noise.slip_sigma / floor.slip_sigma * scale
+    # The factor so far, from any level the configuration does not set to 0 (slip may be).
+    levels = [(getattr(noise, f), getattr(floor, f))
+              for f in ("sigma_pos_m", "sigma_yaw_deg", "slip_sigma")]
+    factor = next((n / f for n, f in levels if f > 0), 1.0) * scale
     if factor**2 <= 1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / max(dof, 1)):
         return floor
     return replace(floor, slip_sigma=floor.slip_sigma * factor,
