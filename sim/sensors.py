@@ -206,7 +206,8 @@ class SimResult:
     true_angle : ndarray, shape (N, n)
         Exact wheel angles at the encoder stamps before quantisation (rad, our sign).
     gyro_true : ndarray, shape (K,)
-        True yaw rate at the gyro stamps, rad/s.
+        True yaw rate at the gyro stamps (the mean of one internal sample per simulation step
+        over one sample period centred on the stamp), rad/s.
     """
 
     log: RunLog
@@ -293,6 +294,23 @@ class _Sampler:
                 self.angle = np.empty((self.q.shape[0], chunk.angle.shape[1]))
             self.angle[lo:hi] = chunk.angle_at(tq)
         self.pos = hi
+
+
+def _gyro_steps(t: Array, rate_hz: float, step_hz: float, n_steps: int) -> tuple[IntArray, Array]:
+    """Simulation steps each gyro sample averages over and their weights, both (K, m).
+
+    Sample ``k`` reads the mean rate over ``(t_k - h/2, t_k + h/2]`` with ``h = 1 / rate_hz``:
+    step ``j`` (``[j, j + 1) / step_hz``) weighs its overlap with that period over ``h``;
+    steps outside the run weigh 0.
+    """
+    h = 1.0 / rate_hz
+    lo, hi = t - 0.5 * h, t + 0.5 * h
+    m = int(np.ceil(h * step_hz)) + 1
+    steps = np.floor(lo * step_hz).astype(np.int64)[:, None] + np.arange(m)[None, :]
+    s0, s1 = steps / step_hz, (steps + 1) / step_hz
+    w = np.clip(np.minimum(s1, hi[:, None]) - np.maximum(s0, lo[:, None]), 0.0, None) / h
+    w[(steps < 0) | (steps >= n_steps)] = 0.0
+    return np.clip(steps, 0, max(n_steps - 1, 0)), w
 
 
 def _check_robots(nominal: Robot, truth: Robot) -> None:
@@ -412,7 +430,15 @@ def simulate_run(nominal: Robot, truth: Robot | Calibration, trajectory: Traject
     s_enc = _Sampler(enc_t, t_end, ("pose", "angle"))
     s_gt = _Sampler(gt_t_all, t_end, ("pose",))  # true base pose at the stamps
     s_meas = _Sampler(gt_t_all - moc.latency_s, t_end, ("pose",))  # what the mocap measures
-    s_gy = _Sampler(gy_t, t_end, ("twist",))
+    # The gyro reads the mean yaw rate over one sample period centred on its stamp (a MEMS
+    # gyro's decimation filter, its group delay taken out of the stamp): the instantaneous rate
+    # of smooth motion, without aliasing the simulator's white per-step slip into its samples.
+    # The true rate is constant within a step: the mean weighs each step by its overlap with
+    # the period (the robot rests before the first step and after the last).
+    gy_steps, gy_weight = _gyro_steps(gy_t, gyr.rate_hz if gyr is not None else 1.0, step_hz,
+                                      n_steps)
+    gy_knots = np.unique(gy_steps)
+    s_gy = _Sampler(np.asarray((gy_knots + 0.5) / step_hz, dtype=np.float64), t_end, ("twist",))
     chunks = iter_motion(source, n_steps, true_robot.n_wheels, step_hz, motion_rng, slip, start,
                          chunk_steps)
     for chunk in chunks:
@@ -447,7 +473,8 @@ def simulate_run(nominal: Robot, truth: Robot | Calibration, trajectory: Traject
     keep = drop_u >= moc.dropout_prob
 
     # gyro
-    gy_true = s_gy.twist[:, 2].copy() if gy_t.size else np.zeros(0)
+    gy_true = (np.sum(s_gy.twist[np.searchsorted(gy_knots, gy_steps), 2] * gy_weight, axis=1)
+               if gy_t.size else np.zeros(0))
     gy_z = np.zeros(0)
     if gyr is not None:
         gy_z = gy_true + gyr.bias_radps + gyr.sigma_radps * gyro_rng.standard_normal(
