@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from calib import kinematics
+from calib import kinematics, se2
 from calib._typing import MODEL_NAMES, Array, EstimatorChoice, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
 from calib.estimate.backends import BACKENDS, ESTIMATORS
@@ -121,7 +121,28 @@ def initial_guess(runs: Sequence[RunData], layout: Layout, robot: Robot,
     alpha, radius, arm = geometry_from_forward(fmat, robot.beta)
     p = np.zeros(layout.size)
     p[: layout.n_model] = layout.model.reduce(alpha, radius, arm)
+    for k, run in enumerate(runs):
+        kb = layout.gyro_bias_index(k)
+        if kb is not None and run.gyro is not None:
+            p[kb] = gyro_bias_start(run)
     return p
+
+
+def gyro_bias_start(run: RunData) -> float:
+    """A run's gyro bias from its fixes: (gyro heading change - fixes') / time, rad/s.
+
+    Over the fixes' span the gyro covers; the fixes' heading change (known modulo a turn) is
+    taken within half a turn of the gyro's. 0 when the gyro covers no span between fixes.
+    """
+    assert run.gyro is not None
+    ta, tb = run.gt_t[:-1], run.gt_t[1:]
+    ok = run.gyro.covers(ta, tb)
+    if not ok.any():
+        return 0.0
+    g = run.gyro.integral(ta[ok], tb[ok])
+    fix = np.diff(run.gt_pose[:, 2])[ok]
+    miss = -se2.wrap_angle(fix - g)  # gyro minus fixes, per span
+    return float(np.sum(miss) / np.sum(tb[ok] - ta[ok]))
 
 
 def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: EstimatorName,
@@ -168,6 +189,8 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: Esti
         fit["outliers"] = sol.extra["outliers"]
     if layout.clock_runs:
         fit["clock_offsets_s"] = {r.name: layout.clock(p, k) for k, r in enumerate(runs)}
+    if layout.has_gyro:
+        fit["gyro"] = gyro_record(layout, p, sol.covariance, runs)
     if selection is not None:
         fit["model_selection"] = selection
         fit["notes"].append(f"model {model.name}: {selection['why']}")
@@ -178,6 +201,31 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: Esti
         if misfit.flagged:
             fit["notes"].append(misfit.sentence())
     return Calibration(fitted, model.name, std, layout.names, cov, ext, fit)
+
+
+def gyro_record(layout: Layout, p: Array, cov: Array, runs: Sequence[RunData]) -> dict[str, Any]:
+    """The ``fit.gyro`` section: the gyro's scale error and each run's bias, with their std.
+
+    ``scale_error`` is ``c`` of true rate = (1 - c) (measured rate - bias) (dimensionless),
+    ``bias_radps`` the bias of each run whose gyro was used (rad/s).
+    """
+    ks = layout.gyro_scale_index
+    assert ks is not None
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    bias, bias_std = {}, {}
+    for k, r in enumerate(runs):
+        kb = layout.gyro_bias_index(k)
+        if kb is not None:
+            bias[r.name], bias_std[r.name] = float(p[kb]), float(std[kb])
+    return {"scale_error": float(p[ks]), "scale_error_std": float(std[ks]),
+            "bias_radps": bias, "bias_std_radps": bias_std,
+            "knot_step_s": None if not runs else _knot_step(runs)}
+
+
+def _knot_step(runs: Sequence[RunData]) -> float | None:
+    """Median spacing of the pose variables of the gyro runs, s (None without knots)."""
+    gaps = [np.diff(r.pose_t) for r in runs if r.knot_t.size]
+    return float(np.median(np.concatenate(gaps))) if gaps else None
 
 
 #: The note of a per-wheel calibration without a marker offset.
@@ -438,7 +486,7 @@ def _choose_model(
         record.update(chosen="per-wheel", why=why)
         return sol_pw, layout_pw, used, record
     layout_sh = Layout(kinematics.ParamModel.shared(robot.n_wheels), options.marker_offset,
-                       layout_pw.clock_runs)
+                       layout_pw.clock_runs, layout_pw.gyro)
     start = shared_start(sol_pw, layout_pw, layout_sh, robot.beta)
     opts_sh = replace(used, model="shared", marker_offset=options.marker_offset,
                       estimate_noise=False)
@@ -503,6 +551,8 @@ def cramer_rao_bound(
     options : EstimationOptions, optional
         Model and noise model; ``truth`` must be expressible in the model.
     true_poses : sequence of ndarray, shape (M_k, 3), optional
+        True base poses at each run's ground-truth stamps (with a gyro, the knots between
+        pose fixes start from the truth robot's dead reckoning off them).
 
     Returns
     -------
@@ -518,6 +568,10 @@ def cramer_rao_bound(
     if true_poses is not None:
         runs = [replace(r, gt_pose=np.asarray(tp, float)) for r, tp in
                 zip(runs, true_poses, strict=True)]
+        # Knots between fixes start from the dead reckoning off the (now true) fixes.
+        runs = [r if r.gyro is None else
+                replace(r, knot_t=np.zeros(0), knot_pose=np.zeros((0, 3))).with_gyro(
+                    r.gyro, options.gyro_step_s) for r in runs]
     p = np.zeros(layout.size)
     p[: layout.n_model] = truth.params(layout.model)
     cov = marginal_covariance(runs, layout, p, truth.beta, options)

@@ -44,6 +44,7 @@ from calib.estimate.terms import (
     base_poses,
     mocap_terms,
     odometry_terms,
+    prior_weights,
     retract,
     right_chart,
 )
@@ -80,6 +81,7 @@ class _Linear:
     moc_norms: list[Array]
     n_down: int
     n_factors: int
+    n_rows: int  # residual rows that carry information (no knot priors, no empty gyro rows)
     # (P,) scale of the calibration variable in the linear system: the columns of oc and mc
     # are the Jacobian's times cal_scale (unit norm), its solution is dc / cal_scale
     cal_scale: Array
@@ -97,9 +99,8 @@ def _linearize(
     noise: NoiseModel, robust_k: float, run_scale: Array, offsets: list[int],
     loss: LossName = "huber",
 ) -> _Linear:
-    sig_inv = 1.0 / noise.mocap_sigmas()
     oa, ob, oc, orhs, ka, kb, ma, mc, mrhs = ([] for _ in range(9))
-    cost, wr2, chi2, n_down, n_f = 0.0, 0.0, [], 0, 0
+    cost, wr2, chi2, n_down, n_f, n_rows = 0.0, 0.0, [], 0, 0, 0
     odo_norms: list[Array] = []
     moc_norms: list[Array] = []
     for k, run in enumerate(runs):
@@ -120,20 +121,23 @@ def _linearize(
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
+        sig_inv = prior_weights(run, noise)  # zero at knots
         rm = e * sig_inv
         mnorm = np.linalg.norm(rm, axis=1)
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
-        ma.append(msw * (sig_inv[None, :, None] * (jx @ chart)))
+        ma.append(msw * (sig_inv[:, :, None] * (jx @ chart)))
         jc = np.zeros((x.shape[0], 3, layout.size))
         if layout.marker:
-            jc[:, :, layout.marker_slice] = sig_inv[None, :, None] * jm
+            jc[:, :, layout.marker_slice] = sig_inv[:, :, None] * jm
         mc.append(msw * jc)
         mrhs.append(-msw[:, :, 0] * rm)
         # Per run: whitened chi^2 per residual over both factor kinds.
-        chi2.append((chi2_odo + float(np.sum(mnorm**2))) / (3.0 * (norm.size + mnorm.size)))
-        n_f += t.e.shape[0] + e.shape[0]
+        rows = t.n_rows + 3 * int(run.prior.sum())
+        chi2.append((chi2_odo + float(np.sum(mnorm**2))) / rows)
+        n_f += t.e.shape[0] + int(run.prior.sum())
+        n_rows += rows
     cat = np.concatenate
     oc_all, mc_all = cat(oc), cat(mc)
     # The calibration variable in units of its own Jacobian column norms: lengths in metres
@@ -144,7 +148,7 @@ def _linearize(
     scale = np.where(norm > 0.0, 1.0 / np.where(norm > 0.0, norm, 1.0), 1.0)
     return _Linear(cat(oa), cat(ob), oc_all * scale, cat(orhs), cat(ka), cat(kb), cat(ma),
                    mc_all * scale, cat(mrhs), cost, wr2, chi2, odo_norms, moc_norms, n_down,
-                   n_f, scale)
+                   n_f, n_rows, scale)
 
 
 def proxy_key(j: int) -> int:
@@ -161,13 +165,13 @@ def _gaussian_graph(lin: _Linear, n_poses: int, damping: float = 0.0) -> gtsam.G
     by a hard (constrained) equality factor; the solution is identical and the cost linear in
     the number of poses.
     """
-    unit3 = gtsam.noiseModel.Unit.Create(3)
+    unit_odo = gtsam.noiseModel.Unit.Create(lin.oa.shape[1])
     gfg = gtsam.GaussianFactorGraph()
     keys = _pose_keys(n_poses)
     add = gfg.add
     for w, (a, b) in enumerate(zip(lin.o_ka.tolist(), lin.o_kb.tolist(), strict=True)):
         add(gtsam.JacobianFactor(keys[a], lin.oa[w], keys[b], lin.ob[w],
-                                 proxy_key(a // SEGMENT), lin.oc[w], lin.orhs[w], unit3))
+                                 proxy_key(a // SEGMENT), lin.oc[w], lin.orhs[w], unit_odo))
     has_cal = bool(np.any(lin.mc))
     size = lin.oc.shape[2]
     tie = gtsam.noiseModel.Constrained.All(size)
@@ -274,7 +278,7 @@ def run_scores(runs: Sequence[RunData], layout: Layout, p: Array, poses: list[Ar
         At the optimum the scores sum to zero; their spread across runs is what the cluster
         covariance (:func:`calib.estimate.consistency.cluster_inflation`) uses.
     """
-    offsets = [int(o) for o in np.cumsum([0] + [r.gt_t.size for r in runs])[:-1]]
+    offsets = [int(o) for o in np.cumsum([0] + [r.n_poses for r in runs])[:-1]]
     lin = _linearize(runs, layout, p, poses, beta, options.noise, options.robust_k,
                      np.ones(len(runs)), offsets, options.loss)
     return _run_scores(lin, runs)
@@ -289,7 +293,7 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     infos, scores = [], []
     o0 = m0 = 0
     for run in runs:
-        m = run.gt_t.size
+        m = run.n_poses
         w = m - 1
         sub = replace(
             lin, oa=lin.oa[o0:o0 + w], ob=lin.ob[o0:o0 + w], oc=lin.oc[o0:o0 + w],
@@ -418,8 +422,8 @@ def solve_graph(
     noise = options.noise
     p = np.asarray(p0, dtype=float).copy()
     poses = [base_poses(r, layout, p)[0] for r in runs]
-    offsets = list(np.cumsum([0] + [r.gt_t.size for r in runs])[:-1])
-    n_poses = sum(r.gt_t.size for r in runs)
+    offsets = list(np.cumsum([0] + [r.n_poses for r in runs])[:-1])
+    n_poses = sum(r.n_poses for r in runs)
     run_scale = np.ones(len(runs))
     lam = sp.initial_damping
     status, message, it = "max-iterations", "iteration limit reached", 0
@@ -444,7 +448,7 @@ def solve_graph(
         return lin.weighted_chi2 / max(dof, 1)
 
     lin = linearize(p, poses)
-    dof = 3 * lin.n_factors - (3 * n_poses + layout.size)
+    dof = lin.n_rows - (3 * n_poses + layout.size)
     checked_runs = False
     sd: Array | None = None  # recomputed after every re-linearisation
     # Eliminate the poses along each run's chain, segment by segment, the calibration last:
@@ -469,7 +473,7 @@ def solve_graph(
             continue
         dc = np.asarray(delta.at(CAL)) * lin.cal_scale
         v_all = np.asarray(delta.vector(pose_keys)).reshape(-1, 3)
-        new_poses = [retract(poses[k], v_all[offsets[k]: offsets[k] + run.gt_t.size])
+        new_poses = [retract(poses[k], v_all[offsets[k]: offsets[k] + run.n_poses])
                      for k, run in enumerate(runs)]
         p_new = p + dc
         t2 = time.perf_counter()
@@ -543,7 +547,7 @@ def solve_graph(
     fit = Fit(
         p=p, information=np.asarray(np.linalg.pinv(cov), dtype=np.float64),
         weighted_chi2=lin.weighted_chi2,
-        dof=3 * lin.n_factors - (3 * n_poses + layout.size), run_chi2=lin.chi2_run,
+        dof=dof, run_chi2=lin.chi2_run,
         run_scale=run_scale, run_scores=lambda: _run_scores(lin, runs), status=status,
         message=message, iterations=it, cost=lin.cost,
         outlier_fraction=lin.n_down / max(lin.n_factors, 1), covariance=cov,
@@ -564,8 +568,8 @@ def marginal_covariance(
     bound has no outliers), no optimisation. Raises RuntimeError when the system is singular.
     """
     poses = [base_poses(r, layout, p)[0] for r in runs]
-    offsets = list(np.cumsum([0] + [r.gt_t.size for r in runs])[:-1])
-    n_poses = sum(r.gt_t.size for r in runs)
+    offsets = list(np.cumsum([0] + [r.n_poses for r in runs])[:-1])
+    n_poses = sum(r.n_poses for r in runs)
     lin = _linearize(runs, layout, p, poses, beta, options.noise, np.inf, np.ones(len(runs)),
                      offsets)
     return _covariance(lin, n_poses)

@@ -31,7 +31,7 @@ from calib.estimate.robust import (
     scipy_loss,
 )
 from calib.estimate.solution import Fit, Solution, finish
-from calib.estimate.terms import base_poses, mocap_terms, odometry_terms
+from calib.estimate.terms import base_poses, mocap_terms, odometry_terms, prior_weights
 
 __all__ = ["Objective", "least_squares_pass", "pass_limit_message", "solve_lsq"]
 
@@ -148,12 +148,17 @@ class Objective:
     def __init__(self, runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
                  options: EstimationOptions) -> None:
         self.runs, self.layout, self.beta, self.options = list(runs), layout, beta, options
-        self.sizes = [r.gt_t.size for r in runs]
+        self.sizes = [r.n_poses for r in runs]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]) * 3 + layout.size
         self.n = layout.size + 3 * int(sum(self.sizes))
-        self.sig_inv = 1.0 / options.noise.mocap_sigmas()
+        self.sig_inv = [prior_weights(r, options.noise) for r in self.runs]  # (M'_k, 3) each
         self.run_scale = np.ones(len(self.runs))
-        self.refresh(self.initial(p0))
+        z0 = self.initial(p0)
+        self.refresh(z0)
+        # Residual rows that are zero by construction (knot priors, gyro rows without a gyro):
+        # not counted in the degrees of freedom.
+        self.n_empty_rows = (self.residuals(z0).size - sum(self.odometry_rows(z0))
+                             - 3 * sum(int(r.prior.sum()) for r in self.runs))
 
     def initial(self, p0: Array) -> Array:
         """Start vector: ``p0`` and the base poses implied by the mocap."""
@@ -183,11 +188,11 @@ class Objective:
             wl = self.whitening[k]
             ro = np.einsum("wab,wb->wa", wl, t.e)
             e, jx, jm = mocap_terms(run, self.layout, p, poses[k])
-            rm = e * self.sig_inv
+            sig = self.sig_inv[k]
+            rm = e * sig
             if jac:
                 out.append((ro, rm, wl @ t.ja, wl @ t.jb, wl @ t.jp, t.ia, t.ib,
-                            self.sig_inv[None, :, None] * jx,
-                            self.sig_inv[None, :, None] * jm))
+                            sig[:, :, None] * jx, sig[:, :, None] * jm))
             else:
                 out.append((ro, rm))
         return out
@@ -204,27 +209,34 @@ class Objective:
                 [np.linalg.norm(rm, axis=1) for _, rm in terms])
 
     def run_chi2(self, z: Array) -> list[float]:
-        """Per run mean squared whitened odometry residual per component."""
-        return [float(np.mean(ro**2)) for ro, _ in self._terms(z, False)]
+        """Per run mean squared whitened odometry residual per informative component."""
+        return [float(np.sum(ro**2)) / max(n, 1)
+                for (ro, _), n in zip(self._terms(z, False), self.odometry_rows(z), strict=True)]
+
+    def odometry_rows(self, z: Array) -> list[int]:
+        """Per run, the odometry residual rows that carry information (no empty gyro rows)."""
+        p, poses = self.split(z)
+        return [odometry_terms(run, k, self.layout, p, poses[k], self.beta,
+                               self.options.noise).n_rows for k, run in enumerate(self.runs)]
 
     def _pattern(self, blocks: list[tuple[Any, ...]]) -> tuple[Array, Array, Array]:
         rows, cols, vals = [], [], []
         r0 = 0
         lay = self.layout
         for k, (ro, rm, ja, jb, jp, ia, ib, jx, jm) in enumerate(blocks):
-            w = ro.shape[0]
+            w, d = ro.shape  # d = 3, or 4 with a gyro row
             base = self.offsets[k]
-            rr = r0 + np.arange(w)[:, None] * 3 + np.arange(3)[None, :]  # (W, 3)
+            rr = r0 + np.arange(w)[:, None] * d + np.arange(d)[None, :]  # (W, d)
             for jblk, idx in ((ja, ia), (jb, ib)):
                 cc = base + idx[:, None] * 3 + np.arange(3)[None, :]  # (W, 3)
                 rows.append(np.repeat(rr[:, :, None], 3, axis=2).ravel())
-                cols.append(np.repeat(cc[:, None, :], 3, axis=1).ravel())
+                cols.append(np.repeat(cc[:, None, :], d, axis=1).ravel())
                 vals.append(jblk.ravel())
             pc = np.arange(lay.size)
             rows.append(np.repeat(rr[:, :, None], lay.size, axis=2).ravel())
-            cols.append(np.broadcast_to(pc, (w, 3, lay.size)).ravel())
+            cols.append(np.broadcast_to(pc, (w, d, lay.size)).ravel())
             vals.append(jp.ravel())
-            r0 += 3 * w
+            r0 += d * w
             m = rm.shape[0]
             rr = r0 + np.arange(m)[:, None] * 3 + np.arange(3)[None, :]
             cc = base + np.arange(m)[:, None] * 3 + np.arange(3)[None, :]
@@ -243,7 +255,7 @@ class Objective:
         """Sparse analytic Jacobian (CSR), shape (residuals, len(z))."""
         blocks = self._terms(z, True)
         rows, cols, vals = self._pattern(blocks)
-        m = int(sum(3 * (b[0].shape[0] + b[1].shape[0]) for b in blocks))
+        m = int(sum(b[0].size + b[1].size for b in blocks))
         return csr_matrix((vals, (rows.astype(np.int64), cols.astype(np.int64))),
                           shape=(m, self.n))
 
@@ -326,7 +338,8 @@ def solve_lsq(
         res, used, status = least_squares_pass(proj.fun, proj.jac, p, proj.loss, options,
                                                sp.max_iterations - iterations,
                                                final=k >= len(phases) - 1,
-                                               n_eliminated=3 * int(sum(obj.sizes)))
+                                               n_eliminated=3 * int(sum(obj.sizes))
+                                               + obj.n_empty_rows)
         iterations += used
         message, cost = str(res.message), float(res.cost)
         p = res.x
@@ -358,8 +371,9 @@ def solve_lsq(
         jr = jw.tocsr()
         row = 0
         infos, scores = [], []
+        d = 4 if layout.has_gyro else 3
         for k, m in enumerate(obj.sizes):
-            n_rows = 3 * (m - 1) + 3 * m
+            n_rows = d * (m - 1) + 3 * m
             c0 = int(obj.offsets[k])
             blk = jr[row: row + n_rows]
             a_p = blk[:, :n_p].toarray()
@@ -373,7 +387,7 @@ def solve_lsq(
 
     fit = Fit(
         p=p, information=0.5 * (info + info.T), weighted_chi2=float(np.sum(wts * r**2)),
-        dof=r.size - z.size, run_chi2=obj.run_chi2(z), run_scale=obj.run_scale,
+        dof=r.size - obj.n_empty_rows - z.size, run_chi2=obj.run_chi2(z), run_scale=obj.run_scale,
         run_scores=run_scores, status=status, message=message, iterations=iterations,
         cost=cost, outlier_fraction=float(np.mean(np.abs(r) > options.robust_k)),
         extra={"poses": obj.split(z)[1],

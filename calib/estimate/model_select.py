@@ -201,6 +201,9 @@ def shared_start(sol: Solution, layout_pw: Layout, layout_sh: Layout, beta: Arra
         i, j = layout_sh.clock_index(k), layout_pw.clock_index(k)
         if i is not None and j is not None:
             p[i] = sol.p[j]
+    tail = layout_pw.n_gyro  # the gyro's scale error and biases close both vectors
+    if tail and layout_sh.n_gyro == tail:
+        p[-tail:] = sol.p[-tail:]
     return p
 
 
@@ -211,6 +214,8 @@ def _blocks(runs: Sequence[RunData], poses: Sequence[Array]
     length = min(BLOCK_S, total / MIN_BLOCKS)
     out_runs, out_poses = [], []
     for run, x in zip(runs, poses, strict=True):
+        if run.knot_t.size:  # pose fixes with a gyro: too few fixes to cut into blocks
+            continue
         idx = np.floor((run.gt_t - run.gt_t[0]) / length).astype(int)
         for j in np.unique(idx):
             sel = idx == j

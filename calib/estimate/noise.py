@@ -57,12 +57,16 @@ class NoiseModel:
         Relative wheel slip per correlation time ``slip_tau_s`` (0.01 = 1 %).
     slip_tau_s : float
         Correlation time of the white slip, s.
+    gyro_sigma_radps : float
+        White noise of a gyro sample, rad/s (used only with a gyro,
+        :attr:`calib.estimate.options.EstimationOptions.gyro`).
     """
 
     sigma_pos_m: float = 0.5e-3
     sigma_yaw_deg: float = 0.1
     slip_sigma: float = 0.01
     slip_tau_s: float = 1e-3
+    gyro_sigma_radps: float = 0.002
 
     def mocap_sigmas(self) -> Array:
         """``(sigma_x, sigma_y, sigma_yaw)`` in m, m, rad, shape (3,)."""

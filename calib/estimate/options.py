@@ -58,7 +58,10 @@ class SolverParams:
         ``windowed`` stops its passes when no parameter moved more than this relative amount
         in a pass (and no run was newly down-weighted).
     pose_iterations : int
-        Gauss-Newton steps of ``lsq``'s pose solve for a fixed calibration (variable projection).
+        Most Gauss-Newton steps of ``lsq``'s pose solve for a fixed calibration (variable
+        projection); it stops earlier at ``pose_tol``, after 2-6 steps on mocap runs, while
+        the knots between pose fixes with a gyro start far from where the gyro puts them and
+        take up to 30 (with 4, ``lsq`` stopped at three times the graph's cost).
     pose_tol : float
         Largest pose update (m, rad) under which that solve stops early.
     """
@@ -75,7 +78,7 @@ class SolverParams:
     run_check_iteration: int = 3
     scipy_tol: float = 1e-12
     pass_step_tol: float = 1e-9
-    pose_iterations: int = 4
+    pose_iterations: int = 30
     pose_tol: float = 1e-10
 
     def __post_init__(self) -> None:
@@ -130,6 +133,15 @@ class EstimationOptions:
         After the fit, estimate slip and mocap noise from the residuals by variance components
         (:mod:`calib.estimate.variance`) into the calibration's ``noise`` section; False when
         the noise levels were given (flags), which then go into that section as given.
+    compare_models : bool
+        See ``model``.
+    gyro : bool
+        Use the runs' yaw-rate gyro (pose fixes only): pose variables at knots about
+        ``gyro_step_s`` apart between the fixes, tied by the gyro's heading change, with one
+        gyro scale error and a gyro bias per run estimated (:mod:`calib.estimate.terms`); its
+        noise is ``noise.gyro_sigma_radps``.
+    gyro_step_s : float
+        Spacing of those knots, s.
 
     Raises
     ------
@@ -148,6 +160,8 @@ class EstimationOptions:
     solver: SolverParams = field(default_factory=SolverParams)
     estimate_noise: bool = True
     compare_models: bool = False
+    gyro: bool = False
+    gyro_step_s: float = 0.25
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_CHOICES:
@@ -160,5 +174,11 @@ class EstimationOptions:
         if not (self.window_s > 0 and np.isfinite(self.window_s)):
             raise InputError(f"window_s must be a positive number of seconds, got "
                              f"{self.window_s}")
+        if not (self.gyro_step_s > 0 and np.isfinite(self.gyro_step_s)):
+            raise InputError(f"gyro_step_s must be a positive number of seconds, got "
+                             f"{self.gyro_step_s}")
+        if not (self.noise.gyro_sigma_radps > 0 and np.isfinite(self.noise.gyro_sigma_radps)):
+            raise InputError(f"the gyro noise must be positive, got "
+                             f"{self.noise.gyro_sigma_radps} rad/s")
         if not self.run_outlier_ratio > 1:
             raise InputError(f"run_outlier_ratio must exceed 1, got {self.run_outlier_ratio}")

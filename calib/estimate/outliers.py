@@ -41,18 +41,21 @@ def outlier_report(
     Parameters
     ----------
     runs : sequence of RunData
-    odometry_norms : sequence of ndarray, shape (M_k - 1,)
-        Whitened norm of each run's odometry factors (one per mocap interval).
-    mocap_norms : sequence of ndarray, shape (M_k,)
-        Whitened norm of each run's mocap factors.
+    odometry_norms : sequence of ndarray, shape (M'_k - 1,)
+        Whitened norm of each run's odometry factors (one per interval between consecutive pose
+        variables, :attr:`RunData.pose_t`).
+    mocap_norms : sequence of ndarray, shape (M'_k,)
+        Whitened norm of each run's prior factors, one per pose variable; only those with a
+        ground-truth prior (:attr:`RunData.prior`) count.
     k : float
         Robust loss threshold in sigmas.
     """
     out: dict[str, dict[str, Any]] = {}
     for run, on, mn in zip(runs, odometry_norms, mocap_norms, strict=True):
         odo = np.asarray(on) > k
-        moc = np.asarray(mn) > k
-        spans = _spans(run.gt_t[:-1], run.gt_t[1:], odo)
+        moc = np.asarray(mn)[run.prior] > k
+        pose_t = run.pose_t
+        spans = _spans(pose_t[:-1], pose_t[1:], odo)
         out[run.name] = {
             "odometry_outliers": int(odo.sum()),
             "odometry_spans_s": spans[:MAX_LISTED],

@@ -17,7 +17,8 @@ linear initialiser, the excitation summary) uses the nominal dead reckoning inst
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -68,6 +69,9 @@ class Layout:
     model: kinematics.ParamModel
     marker: bool
     clock_runs: int  # number of clock-offset entries (0 when not estimated)
+    #: Per run, whether its gyro is used (empty: no gyro). With any, ``p`` ends with the gyro
+    #: scale error and one gyro bias per run that has it (:mod:`calib.estimate.terms`).
+    gyro: tuple[bool, ...] = ()
 
     @property
     def n_model(self) -> int:
@@ -75,9 +79,33 @@ class Layout:
         return self.model.size
 
     @property
+    def has_gyro(self) -> bool:
+        """Whether any run's gyro is used."""
+        return any(self.gyro)
+
+    @property
+    def n_gyro(self) -> int:
+        """Gyro entries of ``p``: the scale error and one bias per gyro run (0 without)."""
+        return 1 + sum(self.gyro) if self.has_gyro else 0
+
+    @property
     def size(self) -> int:
         """Total length of ``p``."""
+        return self.n_model + (2 if self.marker else 0) + self.clock_runs + self.n_gyro
+
+    @property
+    def gyro_scale_index(self) -> int | None:
+        """Index of the gyro scale error, or None without a gyro."""
+        if not self.has_gyro:
+            return None
         return self.n_model + (2 if self.marker else 0) + self.clock_runs
+
+    def gyro_bias_index(self, run: int) -> int | None:
+        """Index of run ``run``'s gyro bias, or None when its gyro is not used."""
+        k = self.gyro_scale_index
+        if k is None or not self.gyro[run]:
+            return None
+        return k + 1 + sum(self.gyro[:run])
 
     @property
     def marker_slice(self) -> slice:
@@ -92,10 +120,13 @@ class Layout:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Entry names: model names, then ``marker_x``, ``marker_y``, ``clock_<k>``."""
+        """Entry names: model names, then ``marker_x``, ``marker_y``, ``clock_<k>``, then
+        ``gyro_scale_error`` and ``gyro_bias_<k>`` (run ``k``, rad/s) with a gyro."""
         extra = ("marker_x", "marker_y") if self.marker else ()
         clocks = tuple(f"clock_{k + 1}" for k in range(self.clock_runs))
-        return (*self.model.names, *extra, *clocks)
+        biases = (f"gyro_bias_{k + 1}" for k, g in enumerate(self.gyro) if g)
+        gyro = ("gyro_scale_error", *biases) if self.has_gyro else ()
+        return (*self.model.names, *extra, *clocks, *gyro)
 
     def marker_xy(self, p: Array) -> Array:
         """``(x_m, y_m)`` from ``p`` (zeros without a marker offset)."""
@@ -119,6 +150,67 @@ class Grid:
 
 
 @dataclass(frozen=True)
+class GyroData:
+    """A run's yaw-rate gyro as the estimators use it: the integral of its rate between stamps.
+
+    The rate is the piecewise-linear interpolant of the samples (as in
+    :mod:`calib.odometry.gyro`); its integral over ``[t_a, t_b]`` is the heading change the gyro
+    measures, with variance ``sigma^2 h (t_b - t_a)`` for white noise ``sigma`` per sample and
+    sample spacing ``h`` (each sample weighs ``h`` in the integral).
+
+    Attributes
+    ----------
+    t : ndarray, shape (K,)
+        Sample stamps, s, strictly increasing (K >= 2).
+    rate : ndarray, shape (K,)
+        Measured yaw rate, rad/s (bias and scale error included).
+    variance_per_s : float
+        Variance of the integral per second of integration, rad^2/s (``sigma^2 h``).
+    """
+
+    t: Array
+    rate: Array
+    variance_per_s: float
+
+    @classmethod
+    def from_samples(cls, t: Array, rate: Array, sigma_radps: float) -> GyroData:
+        """From gyro samples and their white noise per sample (rad/s).
+
+        Raises
+        ------
+        EstimationError
+            With fewer than two samples, or a noise that is not positive.
+        """
+        t, rate = np.asarray(t, dtype=float), np.asarray(rate, dtype=float)
+        if t.size < 2:
+            raise EstimationError(f"a gyro needs at least two samples, got {t.size}")
+        if not (np.isfinite(sigma_radps) and sigma_radps > 0):
+            raise EstimationError(f"the gyro noise must be positive, got {sigma_radps!r} rad/s")
+        h = float(np.median(np.diff(t)))
+        return cls(t, rate, float(sigma_radps) ** 2 * h)
+
+    @cached_property
+    def _cumulative(self) -> Array:
+        return np.concatenate([[0.0], np.cumsum(0.5 * (self.rate[1:] + self.rate[:-1])
+                                                * np.diff(self.t))])
+
+    def _angle(self, t: Array) -> Array:
+        """Integral of the interpolated rate from ``t[0]`` to ``t`` (inside the span), rad."""
+        j = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        u = t - self.t[j]
+        slope = (self.rate[j + 1] - self.rate[j]) / (self.t[j + 1] - self.t[j])
+        return self._cumulative[j] + self.rate[j] * u + 0.5 * slope * u * u
+
+    def covers(self, ta: Array, tb: Array) -> Array:
+        """Whether ``[ta, tb]`` lies inside the gyro's span, bool, shape as ``ta``."""
+        return (np.asarray(ta) >= self.t[0]) & (np.asarray(tb) <= self.t[-1])
+
+    def integral(self, ta: Array, tb: Array) -> Array:
+        """Measured heading change over ``[ta, tb]`` (s, inside :meth:`covers`), rad."""
+        return self._angle(np.asarray(tb, dtype=float)) - self._angle(np.asarray(ta, dtype=float))
+
+
+@dataclass(frozen=True)
 class RunData:
     """A run prepared for estimation.
 
@@ -139,6 +231,17 @@ class RunData:
         Forward matrix of the nominal robot (body displacement per wheel angle increment, m/rad
         and rad/rad): the start of the fit and the dead reckoning of :meth:`nominal_path` when
         the ground truth is too sparse to follow the motion. None when not known.
+    gyro : GyroData or None
+        The run's gyro, when the estimators use it (pose fixes with a gyro).
+    knot_t : ndarray, shape (J,)
+        Stamps of pose variables without a measurement of their own, between the fixes: the
+        gyro's heading integral ties consecutive ones. Empty without a gyro.
+    knot_pose : ndarray, shape (J, 3)
+        Start values of those poses (the nominal dead reckoning between the fixes around each,
+        :meth:`with_gyro`).
+
+    The pose variables of ``graph`` and ``lsq`` sit at :attr:`pose_t`: the ground-truth stamps
+    and the knots, in time order; :attr:`prior` says which of them carry a ground-truth prior.
     """
 
     name: str
@@ -149,6 +252,106 @@ class RunData:
     ticks_per_rev: float
     fixes: bool = False
     nominal_forward: Array | None = None
+    gyro: GyroData | None = None
+    knot_t: Array = field(default_factory=lambda: np.zeros(0))
+    knot_pose: Array = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @cached_property
+    def _pose_order(self) -> IntArray:
+        return np.argsort(np.concatenate([self.gt_t, self.knot_t]), kind="stable")
+
+    @property
+    def pose_t(self) -> Array:
+        """Stamps of the pose variables: ground truth and knots in time order, shape (M',)."""
+        if not self.knot_t.size:
+            return self.gt_t
+        return np.concatenate([self.gt_t, self.knot_t])[self._pose_order]
+
+    @property
+    def n_poses(self) -> int:
+        """Number of pose variables (ground-truth stamps plus knots)."""
+        return self.gt_t.size + self.knot_t.size
+
+    @property
+    def prior(self) -> Array:
+        """Which pose variables carry a ground-truth prior, bool, shape (M',)."""
+        if not self.knot_t.size:
+            return np.ones(self.gt_t.size, bool)
+        return np.concatenate([np.ones(self.gt_t.size, bool),
+                               np.zeros(self.knot_t.size, bool)])[self._pose_order]
+
+    @property
+    def pose_guess(self) -> Array:
+        """Ground-truth poses at the ground-truth stamps, start values at the knots, (M', 3)."""
+        if not self.knot_t.size:
+            return self.gt_pose
+        return np.concatenate([self.gt_pose, self.knot_pose])[self._pose_order]
+
+    def with_gyro(self, gyro: GyroData, step_s: float) -> RunData:
+        """The run with its gyro and knots about ``step_s`` apart between consecutive fixes.
+
+        Spans between two ground-truth stamps that the gyro does not cover get no knots (and
+        no gyro term). Knot poses start at the nominal dead reckoning, forward from the fix
+        before and back from the fix after, blended linearly in time.
+
+        Raises
+        ------
+        EstimationError
+            Without :attr:`nominal_forward`, or for a step that is not positive.
+        """
+        if not (np.isfinite(step_s) and step_s > 0):
+            raise EstimationError(f"the gyro knot step must be a positive time, got {step_s!r}")
+        ta, tb = self.gt_t[:-1], self.gt_t[1:]
+        cover = gyro.covers(ta, tb)
+        knots, owner = [], []
+        for i in np.flatnonzero(cover):
+            n = max(1, round(float(tb[i] - ta[i]) / step_s))
+            knots.append(ta[i] + (tb[i] - ta[i]) * np.arange(1, n) / n)
+            owner.append(np.full(n - 1, i))
+        knot_t = np.concatenate(knots) if knots else np.zeros(0)
+        owner_i = np.concatenate(owner).astype(int) if owner else np.zeros(0, int)
+        if not knot_t.size:
+            return replace(self, gyro=gyro)
+        reckon = self.nominal_poses(np.concatenate([self.gt_t, knot_t]))
+        at_fix, at_knot = reckon[: self.gt_t.size], reckon[self.gt_t.size:]
+        # Dead-reckoned forward from the fix before and back from the fix after, blended
+        # linearly in time: the nominal robot's misclosure spread over the span.
+        ends = []
+        for j in (owner_i, owner_i + 1):
+            pose = se2.compose(self.gt_pose[j], se2.between(at_fix[j], at_knot))
+            pose[:, 2] = self.gt_pose[j, 2] + (at_knot[:, 2] - at_fix[j, 2])
+            ends.append(pose)
+        # The fixes' headings are known modulo a turn: the backward heading is taken within
+        # half a turn of the forward one.
+        ends[1][:, 2] = ends[0][:, 2] + se2.wrap_angle(ends[1][:, 2] - ends[0][:, 2])
+        share = ((knot_t - self.gt_t[owner_i])
+                 / (self.gt_t[owner_i + 1] - self.gt_t[owner_i]))[:, None]
+        knot_pose = (1.0 - share) * ends[0] + share * ends[1]
+        return replace(self, gyro=gyro, knot_t=knot_t, knot_pose=knot_pose)
+
+    def nominal_poses(self, t: Array) -> Array:
+        """Nominal dead reckoning from the first ground-truth pose at stamps ``t``, (K, 3).
+
+        Exact SE(2) arcs of :attr:`nominal_forward` over the encoder increments, heading
+        continuous; ``t`` inside the ground-truth span, any order.
+
+        Raises
+        ------
+        EstimationError
+            Without :attr:`nominal_forward`.
+        """
+        if self.nominal_forward is None:
+            raise EstimationError(f"run {self.name!r}: no nominal robot to dead-reckon with")
+        t = np.asarray(t, dtype=float)
+        lo, hi = float(self.gt_t[0]), float(self.gt_t[-1])
+        inner = self.enc_t[(self.enc_t > lo) & (self.enc_t < hi)]
+        knots = np.unique(np.concatenate([[lo, hi], inner, np.clip(t, lo, hi)]))
+        phi = np.stack([np.interp(knots, self.enc_t, self.enc_phi[:, j])
+                        for j in range(self.enc_phi.shape[1])], axis=1)
+        inc = np.diff(phi, axis=0) @ self.nominal_forward.T
+        poses = se2.integrate(self.gt_pose[0], inc)
+        poses[:, 2] = self.gt_pose[0, 2] + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
+        return poses[np.searchsorted(knots, np.clip(t, lo, hi))]
 
     @classmethod
     def from_log(cls, run: RunLog, robot: Robot, max_clock_offset_s: float = 0.0,
@@ -212,45 +415,39 @@ class RunData:
     def nominal_path(self, step_s: float = 0.5) -> Array:
         """Nominal dead reckoning from the first ground-truth pose, about every ``step_s``.
 
-        Integrates the encoder increments inside the ground-truth span with
-        :attr:`nominal_forward` (exact SE(2) arcs), heading continuous.
+        :meth:`nominal_poses` at equally spaced stamps from the first to the last ground-truth
+        stamp.
 
         Returns
         -------
         ndarray, shape (K, 3)
-            Poses ``(x, y, theta)`` in m, m, rad at about ``step_s`` apart (K >= 2), from the
-            first to the last ground-truth stamp.
+            Poses ``(x, y, theta)`` in m, m, rad (K >= 2).
 
         Raises
         ------
         EstimationError
             Without :attr:`nominal_forward`.
         """
-        if self.nominal_forward is None:
-            raise EstimationError(f"run {self.name!r}: no nominal robot to dead-reckon with")
         lo, hi = float(self.gt_t[0]), float(self.gt_t[-1])
-        inner = self.enc_t[(self.enc_t > lo) & (self.enc_t < hi)]
-        t = np.concatenate([[lo], inner, [hi]])
-        phi = np.stack([np.interp(t, self.enc_t, self.enc_phi[:, j])
-                        for j in range(self.enc_phi.shape[1])], axis=1)
-        inc = np.diff(phi, axis=0) @ self.nominal_forward.T
-        poses = se2.integrate(self.gt_pose[0], inc)
-        poses[:, 2] = self.gt_pose[0, 2] + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
         n_steps = max(1, round((hi - lo) / step_s))
-        idx = np.searchsorted(t, np.linspace(lo, hi, n_steps + 1))
-        return poses[np.clip(idx, 0, t.size - 1)]
+        return self.nominal_poses(np.linspace(lo, hi, n_steps + 1))
 
     @property
     def n_windows(self) -> int:
-        """Number of mocap intervals."""
-        return self.gt_t.size - 1
+        """Number of intervals between consecutive pose variables (:attr:`pose_t`)."""
+        return self.n_poses - 1
 
     def grid(self, delta: float = 0.0) -> Grid:
-        """Increments on the union of mocap stamps and (shifted) encoder stamps."""
+        """Increments on the union of the pose stamps and the (shifted) encoder stamps.
+
+        The pose stamps are :attr:`pose_t` (the mocap stamps, plus the knots with a gyro);
+        ``win`` indexes the interval between consecutive pose stamps.
+        """
+        pose_t = self.pose_t
         te = self.enc_t - delta
-        inside = (te > self.gt_t[0]) & (te < self.gt_t[-1])
-        t_all = np.concatenate([self.gt_t, te[inside]])
-        is_gt = np.concatenate([np.ones(self.gt_t.size, bool), np.zeros(int(inside.sum()), bool)])
+        inside = (te > pose_t[0]) & (te < pose_t[-1])
+        t_all = np.concatenate([pose_t, te[inside]])
+        is_gt = np.concatenate([np.ones(pose_t.size, bool), np.zeros(int(inside.sum()), bool)])
         order = np.argsort(t_all, kind="stable")
         t_all, is_gt = t_all[order], is_gt[order]
         # Encoder stamps that coincide with a mocap stamp add nothing.
@@ -262,7 +459,7 @@ class RunData:
         phi = self.enc_phi[seg] + frac[:, None] * (self.enc_phi[seg + 1] - self.enc_phi[seg])
         # d phi(t + delta) / d delta is the slope at mocap stamps; encoder knots move with delta.
         slope = np.where(is_gt[:, None], slope, 0.0)
-        win = np.searchsorted(self.gt_t, t_all[:-1], side="right") - 1
+        win = np.searchsorted(pose_t, t_all[:-1], side="right") - 1
         return Grid(np.diff(phi, axis=0), np.diff(t_all), np.diff(slope, axis=0), win,
                     self.n_windows)
 
@@ -278,12 +475,42 @@ def prepare_runs(
         raise EstimationError("a clock offset cannot be estimated from pose fixes (the robot "
                               "stands still at each fix): drop the clock offset")
     data = [RunData.from_log(r, robot, margin) for r in runs]
+    gyro: tuple[bool, ...] = ()
+    if options.gyro:
+        data, gyro = _with_gyros(runs, data, options)
     layout = Layout(
         kinematics.ParamModel.named(options.model, robot.n_wheels),
         options.marker_offset,
         len(data) if options.clock_offset else 0,
+        gyro,
     )
     return data, layout
+
+
+def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: EstimationOptions,
+                ) -> tuple[list[RunData], tuple[bool, ...]]:
+    """The prepared runs with their gyros (:meth:`RunData.with_gyro`), and which have one."""
+    mocap = [r.name for r, d in zip(runs, data, strict=True) if not d.fixes]
+    if mocap:
+        raise EstimationError(
+            f"the gyro is used with pose fixes only (run {mocap[0]!r} has motion capture, "
+            "which measures the heading already): declare the ground truth as fixes or drop "
+            "the gyro")
+    out, used = [], []
+    for r, d in zip(runs, data, strict=True):
+        g = None
+        if r.gyro_t.size >= 2:
+            g = GyroData.from_samples(r.gyro_t, r.gyro_z, options.noise.gyro_sigma_radps)
+        if g is None or not np.any(g.covers(d.gt_t[:-1], d.gt_t[1:])):
+            out.append(d)
+            used.append(False)
+            continue
+        out.append(d.with_gyro(g, options.gyro_step_s))
+        used.append(True)
+    if not any(used):
+        raise EstimationError("the gyro was asked for, but no run has gyro samples spanning "
+                              "two of its pose fixes")
+    return out, tuple(used)
 
 
 def window_group(run: RunData, window_s: float) -> int:

@@ -13,6 +13,18 @@ from :mod:`calib.estimate.noise`.
 
 *Mocap.* A prior per mocap pose: ``X * M - Z`` (:func:`mocap_terms`).
 
+*Gyro.* With pose fixes and a gyro (:attr:`calib.estimate.problem.Layout.gyro`), pose variables
+also sit at knots between the fixes (:attr:`calib.estimate.problem.RunData.pose_t`, no prior of
+their own), and each odometry factor gets a fourth row: the heading change of its window against
+the gyro's, ``e_g = (theta_b - theta_a) - (1 - c) (G - b dt)`` with ``G`` the integral of the
+measured rate over the window, ``dt`` its length, ``b`` the run's gyro bias (rad/s) and ``c`` the
+gyro's scale error (one for all runs; true rate = (1 - c) (measured rate - b), so measured =
+(1 + c) true + b to first order; linear in ``c``, unlike ``1 / (1 + c)``, whose pole a
+Levenberg-Marquardt step from a poor start can reach). Its variance is
+the gyro's white noise integrated over the window (:class:`calib.estimate.problem.GyroData`),
+independent of the wheels'. A run without a gyro, or a window the gyro does not cover, gets a
+zero fourth row (zero residual and Jacobian), so every run's factors have the same rows.
+
 :func:`odometry_terms` evaluates all windows of one run. ``graph`` and ``lsq`` use windows of one
 mocap interval with the poses ``X`` as variables; ``windowed`` uses longer windows with ``X``
 fixed to the mocap poses.
@@ -155,7 +167,12 @@ class OdometryTerms:
     cov : ndarray, shape (W, 3, 3)
         Covariance of ``D`` from the wheel increment noise.
     ia, ib : ndarray of int, shape (W,)
-        Mocap indices of each window's start and end pose.
+        Pose indices (into :attr:`RunData.pose_t`) of each window's start and end pose.
+    n_gyro : int
+        Windows with a gyro row (the fourth row of ``e``, ``ja``, ``jb``, ``jp`` and ``cov``
+        when the layout has a gyro; zero rows elsewhere).
+
+    With a gyro in the layout every array has 4 rows instead of 3 (module docstring).
     """
 
     e: Array
@@ -165,20 +182,27 @@ class OdometryTerms:
     cov: Array
     ia: IntArray
     ib: IntArray
+    n_gyro: int = 0
+
+    @property
+    def n_rows(self) -> int:
+        """Residual rows that carry information: 3 per window plus the gyro rows."""
+        return 3 * self.e.shape[0] + self.n_gyro
 
 
 def base_poses(run: RunData, layout: Layout, p: Array) -> tuple[Array, Array]:
     """Base poses implied by the mocap poses and the marker offset, and d/d(marker).
 
-    The mocap body sits at ``M = (x_m, y_m, 0)`` in the base frame, so ``base = Z * M^-1``.
+    The mocap body sits at ``M = (x_m, y_m, 0)`` in the base frame, so ``base = Z * M^-1``;
+    at knots (:attr:`RunData.pose_t`) ``Z`` is the knot's start value.
 
     Returns
     -------
-    poses : ndarray, shape (M, 3)
-    dposes_dm : ndarray, shape (M, 3, 2)
+    poses : ndarray, shape (M', 3)
+    dposes_dm : ndarray, shape (M', 3, 2)
     """
     m = layout.marker_xy(p)
-    z = run.gt_pose
+    z = run.pose_guess
     c, s = np.cos(z[:, 2]), np.sin(z[:, 2])
     poses = z.copy()
     poses[:, 0] -= c * m[0] - s * m[1]
@@ -222,24 +246,78 @@ def odometry_terms(
     n_win = int(win[-1]) + 1
     d, dd, jj = window_prediction(xi, dxi, win, n_win)
     ia = np.arange(n_win) * group
-    ib = np.minimum(ia + group, run.gt_t.size - 1)
+    ib = np.minimum(ia + group, run.n_poses - 1)
     e, ja, jb = odometry_error(poses[ia], poses[ib], d)
     var = increment_variances(g.phi, g.dt, run.ticks_per_rev, noise)
     cov = window_covariance(jj, fmat, var, win, n_win)
-    return OdometryTerms(e, ja, jb, -dd, cov, ia, ib)
+    terms = OdometryTerms(e, ja, jb, -dd, cov, ia, ib)
+    return with_gyro_rows(terms, run, k_run, layout, p, poses) if layout.has_gyro else terms
+
+
+def with_gyro_rows(terms: OdometryTerms, run: RunData, k_run: int, layout: Layout, p: Array,
+                   poses: Array) -> OdometryTerms:
+    """The odometry terms with the gyro's fourth row (module docstring).
+
+    Parameters
+    ----------
+    terms : OdometryTerms
+        Three-row terms of run ``k_run``.
+    run : RunData
+    k_run : int
+    layout : Layout
+        With a gyro (:attr:`Layout.has_gyro`).
+    p : ndarray, shape (P,)
+    poses : ndarray, shape (M', 3)
+        The run's pose variables (plain coordinates).
+    """
+    w = terms.e.shape[0]
+    t = run.pose_t
+    ta, tb = t[terms.ia], t[terms.ib]
+    ks, kb = layout.gyro_scale_index, layout.gyro_bias_index(k_run)
+    ok = np.zeros(w, bool)
+    g = np.zeros(w)
+    if ks is not None and kb is not None and run.gyro is not None:
+        ok = run.gyro.covers(ta, tb)
+        g[ok] = run.gyro.integral(ta[ok], tb[ok])
+    dt = tb - ta
+    eg = np.zeros(w)
+    jg = np.zeros((w, layout.size))
+    var = np.ones(w)
+    if ok.any():
+        assert ks is not None and kb is not None and run.gyro is not None
+        c, b = float(p[ks]), float(p[kb])
+        net = g - b * dt  # heading change the gyro measures, bias removed (scale c not yet)
+        eg = np.where(ok, se2.wrap_angle(poses[terms.ib, 2] - poses[terms.ia, 2]
+                                         - (1.0 - c) * net), 0.0)
+        jg[:, ks] = np.where(ok, net, 0.0)
+        jg[:, kb] = np.where(ok, (1.0 - c) * dt, 0.0)
+        var = np.where(ok, run.gyro.variance_per_s * dt * (1.0 - c) ** 2, 1.0)
+    row = np.zeros((w, 1, 3))
+    row[:, 0, 2] = ok.astype(float)
+    cov = np.zeros((w, 4, 4))
+    cov[:, :3, :3] = terms.cov
+    cov[:, 3, 3] = var
+    return OdometryTerms(
+        np.concatenate([terms.e, eg[:, None]], axis=1),
+        np.concatenate([terms.ja, -row], axis=1), np.concatenate([terms.jb, row], axis=1),
+        np.concatenate([terms.jp, jg[:, None, :]], axis=1), cov, terms.ia, terms.ib,
+        int(ok.sum()))
 
 
 def mocap_terms(
     run: RunData, layout: Layout, p: Array, poses: Array
 ) -> tuple[Array, Array, Array]:
-    """Mocap prior residuals ``X * M - Z`` (angle wrapped) with partials.
+    """Mocap prior residuals ``X * M - Z`` (angle wrapped) with partials, at every pose variable.
+
+    At knots (no prior, :attr:`RunData.prior`) ``Z`` is the knot's start value; the back ends
+    weigh those rows by zero.
 
     Returns
     -------
-    e : ndarray, shape (M, 3)
-    jx : ndarray, shape (M, 3, 3)
+    e : ndarray, shape (M', 3)
+    jx : ndarray, shape (M', 3, 3)
         Partials with respect to the plain pose coordinates.
-    jm : ndarray, shape (M, 3, 2)
+    jm : ndarray, shape (M', 3, 2)
         Partials with respect to the marker position.
     """
     m = layout.marker_xy(p)
@@ -247,7 +325,7 @@ def mocap_terms(
     pred = poses.copy()
     pred[:, 0] += c * m[0] - s * m[1]
     pred[:, 1] += s * m[0] + c * m[1]
-    e = pred - run.gt_pose
+    e = pred - run.pose_guess
     e[:, 2] = se2.wrap_angle(e[:, 2])
     jx = np.broadcast_to(np.eye(3), (poses.shape[0], 3, 3)).copy()
     jx[:, 0, 2] = -s * m[0] - c * m[1]
@@ -274,3 +352,8 @@ def retract(poses: Array, v: Array) -> Array:
     out[:, 1] += s * v[:, 0] + c * v[:, 1]
     out[:, 2] += v[:, 2]
     return out
+
+
+def prior_weights(run: RunData, noise: NoiseModel) -> Array:
+    """Whitening of each pose variable's prior: ``1 / sigma`` with a prior, 0 at knots, (M', 3)."""
+    return (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None]

@@ -229,6 +229,8 @@ def estimate_noise(
     if min(noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg) <= 0:
         raise EstimationError("variance components need positive start noise levels, got "
                               f"{noise}")
+    if layout.has_gyro or any(r.knot_t.size for r in runs):
+        raise EstimationError("variance components do not model the gyro")
     systems = []
     poses = []
     for k, r in enumerate(runs):

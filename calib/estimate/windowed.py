@@ -26,6 +26,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from calib._typing import Array
+from calib.errors import EstimationError
 from calib.estimate.consistency import run_scales
 from calib.estimate.lsq import least_squares_pass
 from calib.estimate.noise import whiten
@@ -47,6 +48,9 @@ def solve_windowed(
     The passes stop once a pass after the first, in the final loss, moved no parameter by more
     than ``options.solver.pass_step_tol`` (relative) and down-weighted no further run.
     """
+    if layout.has_gyro:
+        raise EstimationError("the gyro needs pose variables between the fixes, which the "
+                              "windowed estimator does not have: use --estimator graph or lsq")
     t_start = time.perf_counter()
     sp = options.solver
     noise = options.noise
