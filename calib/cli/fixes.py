@@ -12,8 +12,14 @@ The fixes have their own noise (``--fix-sigma-mm``, ``--fix-sigma-deg``; default
 :data:`DEFAULT_FIX_SIGMA_MM` and :data:`DEFAULT_FIX_SIGMA_DEG`), which replaces the mocap noise
 of the estimation options; the noise levels are kept as given (variance components cannot
 estimate them from two poses a run). A clock offset cannot be estimated from fixes (the robot
-stands still on its marks). The runs' gyro, if any, is not used: the estimators fit encoders to
-ground-truth poses only.
+stands still on its marks).
+
+With ``--gyro`` the runs' yaw-rate gyro (``/imu`` of an MCAP log, ``imu.csv`` beside a CSV run)
+ties the heading between the fixes: pose variables at knots ``--gyro-step`` seconds apart, the
+gyro's heading change between consecutive ones, one gyro scale error and a gyro bias per run
+estimated with the calibration (:mod:`calib.estimate.terms`); ``--gyro-noise`` is its white
+noise per sample. The gyro's samples are read as the rate at their stamps, on the encoders'
+clock. Without ``--gyro`` a gyro in the logs is not used (a line in the log says so).
 
 Without ``--estimator`` the back end for fixes is ``graph`` (:data:`FIXES_ESTIMATOR`), not
 the ``auto`` choice: its refit with ``windowed`` takes each span between two fixes as one window
@@ -36,13 +42,14 @@ from dataclasses import replace
 
 from calib.cli.common import check_outputs, command_inputs, positive_float
 from calib.errors import InputError
-from calib.estimate import EstimationOptions
+from calib.estimate import EstimationOptions, NoiseModel
 from calib.estimate.problem import as_fixes
 from calib.io.fixes import apply_fixes, read_fixes
 from calib.runlog import RunLog
 
-__all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "FIXES_ESTIMATOR", "REFERENCES",
-           "add_fix_arguments", "fix_ground_truth"]
+__all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "DEFAULT_GYRO_NOISE_RADPS",
+           "DEFAULT_GYRO_STEP_S", "FIXES_ESTIMATOR", "REFERENCES", "add_fix_arguments",
+           "fix_ground_truth"]
 
 #: Kinds of ground truth ``--reference`` accepts (as ``omnical plan --reference``).
 REFERENCES = ("mocap", "fixes")
@@ -51,6 +58,9 @@ DEFAULT_FIX_SIGMA_MM = 2.0
 DEFAULT_FIX_SIGMA_DEG = 0.5
 #: The back end for fixes when ``--estimator`` is not given (see the module docstring).
 FIXES_ESTIMATOR = "graph"
+#: Defaults of ``--gyro-noise`` (rad/s per sample) and ``--gyro-step`` (s).
+DEFAULT_GYRO_NOISE_RADPS = NoiseModel().gyro_sigma_radps
+DEFAULT_GYRO_STEP_S = EstimationOptions().gyro_step_s
 
 
 class _DefaultName(str):
@@ -81,6 +91,15 @@ def add_fix_arguments(p: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_FIX_SIGMA_MM:g}")
     g.add_argument("--fix-sigma-deg", type=positive_float("--fix-sigma-deg", 1e3),
                    help=f"heading noise std of a fix (deg), default {DEFAULT_FIX_SIGMA_DEG:g}")
+    g.add_argument("--gyro", action="store_true",
+                   help="also use the runs' yaw-rate gyro between the fixes (its scale error and "
+                        "a bias per run are estimated too)")
+    g.add_argument("--gyro-noise", type=positive_float("--gyro-noise", 1e3), metavar="RADPS",
+                   help=f"white noise std of a gyro sample, rad/s, default "
+                        f"{DEFAULT_GYRO_NOISE_RADPS:g}")
+    g.add_argument("--gyro-step", type=positive_float("--gyro-step", 1e3), metavar="S",
+                   help=f"spacing of the pose variables the gyro ties between the fixes, s, "
+                        f"default {DEFAULT_GYRO_STEP_S:g}")
     default = p.get_default("estimator")
     if isinstance(default, str):
         p.set_defaults(estimator=_DefaultName(default))
@@ -133,6 +152,8 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
     estimator = getattr(args, "estimator", None)
     ref = _reference(args)
     sigma_mm, sigma_deg = getattr(args, "fix_sigma_mm", None), getattr(args, "fix_sigma_deg", None)
+    gyro = bool(getattr(args, "gyro", False))
+    gyro_noise, gyro_step = getattr(args, "gyro_noise", None), getattr(args, "gyro_step", None)
     if ref == "mocap":
         if isinstance(estimator, str):
             args.estimator = str(estimator)
@@ -141,7 +162,15 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
         if given:
             raise InputError(f"{given[0]} is the noise of pose fixes: give it with --fixes "
                              "FIXES.csv or --reference fixes")
+        if gyro:
+            raise InputError("--gyro is used between pose fixes (give --fixes FIXES.csv or "
+                             "--reference fixes): motion capture measures the heading already")
         return list(runs), options
+    if not gyro:
+        given = [f for f, v in (("--gyro-noise", gyro_noise), ("--gyro-step", gyro_step))
+                 if v is not None]
+        if given:
+            raise InputError(f"{given[0]} is a setting of the gyro: give it with --gyro")
     if isinstance(estimator, _DefaultName):
         args.estimator = FIXES_ESTIMATOR
     elif isinstance(estimator, str):
@@ -168,7 +197,22 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
     log(f"calibrate: ground truth as pose fixes at {mm:g} mm / {deg:g} deg; noise levels "
         f"kept as given (slip {noise.slip_sigma:g} per {noise.slip_tau_s * 1e3:g} ms), "
         f"estimator {args.estimator}")
-    if any(r.gyro_t.size for r in out):
-        log("calibrate: the runs carry a gyro; the estimators do not use it (encoders and "
-            "pose fixes only)")
+    if gyro:
+        with_gyro = [r.name for r in out if r.gyro_t.size >= 2]
+        if not with_gyro:
+            raise InputError("--gyro: none of the runs has a gyro (an /imu topic in MCAP, "
+                             "imu.csv beside a CSV run)")
+        if args.estimator == "windowed":
+            raise InputError("--gyro needs pose variables between the fixes: use --estimator "
+                             "graph or lsq, not windowed")
+        sigma = DEFAULT_GYRO_NOISE_RADPS if gyro_noise is None else float(gyro_noise)
+        step = DEFAULT_GYRO_STEP_S if gyro_step is None else float(gyro_step)
+        options = replace(options, noise=replace(options.noise, gyro_sigma_radps=sigma),
+                          gyro=True, gyro_step_s=step)
+        log(f"calibrate: gyro of {len(with_gyro)} of {len(out)} runs between the fixes "
+            f"({sigma:g} rad/s per sample, pose variables every {step:g} s; its scale error "
+            "and a bias per run estimated)")
+    elif any(r.gyro_t.size for r in out):
+        log("calibrate: the runs carry a gyro; not used without --gyro (encoders and pose "
+            "fixes only)")
     return out, options
