@@ -12,7 +12,7 @@ robots calibrated with their 200 Hz gyro as well (``--gyro``: 0.002 rad/s per sa
 with the gyro, and the ratio of the reported std with the gyro to that without. Two worker
 processes.
 
-    python benchmarks/bench_fixes.py [--robots 120] [--seed 30000]
+    python benchmarks/bench_fixes.py [--robots 120] [--seed 30000] [--fix-mm 2 --fix-deg 0.5]
 """
 
 from __future__ import annotations
@@ -34,10 +34,18 @@ from sim.sensors import GyroSettings, simulate_run
 from sim.validation import shared_truth
 
 NOMINAL = Robot.nominal_omr4()
-NOISE = PlanNoise()  # fixes at 2 mm / 0.5 deg, 1 % slip
-OPTIONS = EstimationOptions(noise=NoiseModel(NOISE.fix_sigma_pos_m, NOISE.fix_sigma_yaw_deg,
-                                             NOISE.slip_sigma), estimate_noise=False)
-GYRO_OPTIONS = replace(OPTIONS, gyro=True)
+
+
+def scenario(fix_mm: float = 2.0, fix_deg: float = 0.5
+             ) -> tuple[PlanNoise, EstimationOptions, EstimationOptions]:
+    """Simulator noise (fixes at ``fix_mm`` / ``fix_deg``, 1 % slip), options without and with
+    the gyro."""
+    noise = PlanNoise(fix_sigma_pos_m=fix_mm * 1e-3, fix_sigma_yaw_deg=fix_deg)
+    options = EstimationOptions(noise=NoiseModel(noise.fix_sigma_pos_m, noise.fix_sigma_yaw_deg,
+                                                 noise.slip_sigma), estimate_noise=False)
+    return noise, options, replace(options, gyro=True)
+
+
 GYRO = GyroSettings(bias_radps=0.005)  # the sensor streams are independent: the encoders and
 # fixes are those of a run without the gyro
 NAMES = ("skew_1", "skew_2", "skew_3", "radius", "arm")
@@ -45,20 +53,22 @@ NAMES = ("skew_1", "skew_2", "skew_3", "radius", "arm")
 Row = tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-def one_robot(seed: int) -> tuple[Row, Row]:
+def one_robot(job: tuple[int, float, float]) -> tuple[Row, Row]:
     """Per mode (fixes, fixes + gyro): reliable flag, error, reported std, bound std and
-    inflation of one robot, each shape (5,)."""
+    inflation of one robot (seed, fix noise in mm and deg), each shape (5,)."""
+    seed, fix_mm, fix_deg = job
+    noise, plain, gyro = scenario(fix_mm, fix_deg)
     rng = np.random.default_rng(seed)
     truth = shared_truth(NOMINAL, rng)
     logs, ends = [], []
-    sensors = replace(NOISE.sensors("fixes", True), gyro=GYRO)
+    sensors = replace(noise.sensors("fixes", True), gyro=GYRO)
     for r in open_line_runs(NOMINAL):
         res = simulate_run(NOMINAL, truth, r.trajectory, r.duration_s, rng, sensors,
-                           SlipSettings(slip_sigma=NOISE.slip_sigma), name=r.name)
+                           SlipSettings(slip_sigma=noise.slip_sigma), name=r.name)
         logs.append(as_fixes(ends_only(res.log)))
         ends.append(res.truth_pose[[0, -1]])
     rows = []
-    for options in (OPTIONS, GYRO_OPTIONS):
+    for options in (plain, gyro):
         result = calibrate(logs, NOMINAL, options, "graph")
         bound, _ = cramer_rao_bound(logs, truth, options, ends)
         err = result.solution.p[:5] - truth.params("shared")
@@ -93,13 +103,16 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", type=int, default=120)
     ap.add_argument("--seed", type=int, default=30000)
+    ap.add_argument("--fix-mm", type=float, default=2.0, help="fix position std, mm (2)")
+    ap.add_argument("--fix-deg", type=float, default=0.5, help="fix heading std, deg (0.5)")
     args, _ = ap.parse_known_args()
     t0 = time.perf_counter()
+    jobs = [(s, args.fix_mm, args.fix_deg) for s in range(args.seed, args.seed + args.robots)]
     with Pool(2) as pool:
-        pairs = pool.map(one_robot, range(args.seed, args.seed + args.robots))
+        pairs = pool.map(one_robot, jobs)
     wall = time.perf_counter() - t0
-    print(f"pose fixes: {args.robots} robots x 8 open runs, start/end at 2 mm / 0.5 deg; "
-          f"{wall:.1f} s wall on 2 workers")
+    print(f"pose fixes: {args.robots} robots x 8 open runs, start/end at {args.fix_mm:g} mm / "
+          f"{args.fix_deg:g} deg; {wall:.1f} s wall on 2 workers")
     good, std_plain = table([p[0] for p in pairs], "fixes")
     good_gyro, std_gyro = table([p[1] for p in pairs], "fixes + gyro (200 Hz, 0.002 rad/s, "
                                 "bias 0.005 rad/s per run)")

@@ -55,13 +55,14 @@ class Identifiability:
 
 def natural_scale(layout: Layout, p: Array) -> Array:
     """Size of one natural unit of every entry of ``p``, shape (P,)."""
-    # 0.01 rad, 1 %, 1 cm and 10 ms are all 0.01 in internal units; lengths are relative.
+    # 0.01 rad, 1 %, 1 cm, 10 ms, a 1 % gyro scale error and a 0.01 rad/s gyro bias are all
+    # 0.01 in internal units; lengths are relative.
     return np.array([0.01 * abs(v) if name.startswith(("radius", "arm")) else 0.01
                      for name, v in zip(layout.names, p, strict=True)])
 
 
 def _group(name: str) -> str:
-    for g in ("skew", "radius", "arm", "marker", "clock"):
+    for g in ("skew", "radius", "arm", "marker", "clock", "gyro"):
         if name.startswith(g):
             return g
     return name
