@@ -9,31 +9,40 @@ filter, its frozen :class:`OdometryConfig` and :func:`make_filter`), :mod:`calib
 (the gyro's interval rate), :mod:`calib.odometry.node` (the streaming :class:`OdometryNode` and
 :func:`run_odometry` over a log), :mod:`calib.odometry.batch` (:func:`run_batch`, many runs at
 once) and :mod:`calib.odometry.runs` (inputs and results of a filtered run).
+
+The names below are imported on first use (PEP 562), so that ``calib.io``, which needs only
+:mod:`calib.odometry.track`, does not load the filter and filterpy with it.
 """
 
-from calib.odometry.batch import BatchResult, filter_batch, run_batch
-from calib.odometry.ekf import (
-    GyroNoise,
-    OdometryConfig,
-    OdometryEKF,
-    StepInfo,
-    config_summary,
-    make_filter,
-)
-from calib.odometry.node import EncoderSample, GyroSample, Odometry, OdometryNode, run_odometry
-from calib.odometry.runs import (
-    Intervals,
-    OdometryRun,
-    OdometrySummary,
-    SlipEvent,
-    prepare_intervals,
-)
-from calib.odometry.track import (
-    UNUSED_VARIANCE,
-    OdometryTrack,
-    covariance_3x3,
-    covariance_6x6,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from calib.odometry.batch import BatchResult, filter_batch, run_batch
+    from calib.odometry.ekf import (
+        GyroNoise,
+        OdometryConfig,
+        OdometryEKF,
+        StepInfo,
+        config_summary,
+        make_filter,
+    )
+    from calib.odometry.node import EncoderSample, GyroSample, Odometry, OdometryNode, run_odometry
+    from calib.odometry.runs import (
+        Intervals,
+        OdometryRun,
+        OdometrySummary,
+        SlipEvent,
+        prepare_intervals,
+    )
+    from calib.odometry.track import (
+        UNUSED_VARIANCE,
+        OdometryTrack,
+        covariance_3x3,
+        covariance_6x6,
+    )
 
 __all__ = [
     "UNUSED_VARIANCE",
@@ -60,3 +69,29 @@ __all__ = [
     "run_batch",
     "run_odometry",
 ]
+
+#: Where each public name lives.
+_HOME = {
+    **dict.fromkeys(("BatchResult", "filter_batch", "run_batch"), "batch"),
+    **dict.fromkeys(("GyroNoise", "OdometryConfig", "OdometryEKF", "StepInfo", "config_summary",
+                     "make_filter"), "ekf"),
+    **dict.fromkeys(("EncoderSample", "GyroSample", "Odometry", "OdometryNode", "run_odometry"),
+                    "node"),
+    **dict.fromkeys(("Intervals", "OdometryRun", "OdometrySummary", "SlipEvent",
+                     "prepare_intervals"), "runs"),
+    **dict.fromkeys(("UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3", "covariance_6x6"),
+                    "track"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module 'calib.odometry' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"calib.odometry.{home}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
