@@ -64,7 +64,10 @@ def test_gyro_integral_is_that_of_the_interpolated_rate():
     assert g.integral(np.array([0.0]), np.array([0.4]))[0] == pytest.approx(0.15 + 0.2 - 0.05)
     assert g.integral(np.array([0.05]), np.array([0.1]))[0] == pytest.approx(0.05 * 1.75)
     assert g.variance_per_s == pytest.approx(0.01**2 * 0.1)
-    assert g.covers(np.array([0.0, -0.1]), np.array([0.4, 0.2])).tolist() == [True, False]
+    # Up to 10 sample spacings beyond the samples count, the rate held at the end samples.
+    assert g.covers(np.array([0.0, -0.5, -2.0]), np.array([0.4, 1.4, 0.2])).tolist() == [
+        True, True, False]
+    assert g.integral(np.array([-0.5]), np.array([1.4]))[0] == pytest.approx(0.5 + 0.3 - 1.0)
     with pytest.raises(EstimationError):
         GyroData.from_samples(t[:1], rate[:1], 0.01)
 
@@ -90,12 +93,14 @@ def test_simulated_gyro_integrates_to_the_true_heading(scenario):
 def test_gyro_rows_jacobian_matches_finite_differences(scenario):
     _, logs, _ = scenario
     runs, layout = prepare_runs(logs[:2], NOMINAL, GYRO)
-    assert layout.names[-3:] == ("gyro_scale_error", "gyro_bias_1", "gyro_bias_2")
+    assert layout.names[-4:] == ("gyro_scale_error", "gyro_delay_s", "gyro_bias_1",
+                                 "gyro_bias_2")
     run = runs[1]
     assert run.knot_t.size > 0 and run.prior.sum() == 2
     p = np.zeros(layout.size)
     p[: layout.n_model] = NOMINAL.params(layout.model) + 1e-3
     p[layout.gyro_scale_index] = 0.01
+    p[layout.gyro_delay_index] = 0.003
     p[layout.gyro_bias_index(1)] = 0.004
     poses = run.pose_guess + 1e-3
     t = odometry_terms(run, 1, layout, p, poses, NOMINAL.beta, GYRO.noise)
@@ -170,6 +175,20 @@ def test_gyro_shrinks_the_std_and_graph_and_lsq_agree(scenario):
     assert np.all(np.diag(b_gyro)[:5] < np.diag(b_plain)[:5])
 
 
+def test_a_late_gyro_is_taken_in(scenario):
+    """Gyro stamps 20 ms late on the encoders': the delay is estimated, and the calibration
+    is that of the gyro on time to well within its std."""
+    truth, logs, _ = scenario
+    late = [replace(lg, gyro_t=lg.gyro_t + 0.02) for lg in logs]
+    on_time = calibrate(logs, NOMINAL, GYRO, "graph")
+    res = calibrate(late, NOMINAL, GYRO, "graph")
+    rec = res.calibration.fit["gyro"]
+    assert abs(rec["delay_s"] - 0.02) < 3 * rec["delay_std_s"] and rec["delay_std_s"] < 2e-3
+    sd = np.sqrt(np.diag(on_time.solution.covariance))[:5]
+    assert np.all(np.abs(res.solution.p[:5] - on_time.solution.p[:5]) < 0.3 * sd)
+    assert res.solution.variance_factor < 1.3
+
+
 def test_gyro_fixes_stay_honest_over_robots():
     """24 robots: the NEES of the five parameters under the reported covariance is within
     the chi^2 interval, and each 95 % interval covers at least 80 % of the robots."""
@@ -200,7 +219,7 @@ def test_gyro_needs_fixes_and_a_gyro(scenario):
     # A run without a gyro among runs with one: no bias of its own, no gyro rows.
     runs, layout = prepare_runs([bare[0], *logs[1:3]], NOMINAL, GYRO)
     assert layout.gyro == (False, True, True) and runs[0].knot_t.size == 0
-    t = odometry_terms(runs[0], 0, layout, np.r_[NOMINAL.params(layout.model), 0, 0, 0],
+    t = odometry_terms(runs[0], 0, layout, np.r_[NOMINAL.params(layout.model), 0, 0, 0, 0],
                        runs[0].pose_guess, NOMINAL.beta, GYRO.noise)
     assert t.n_gyro == 0 and np.all(t.e[:, 3] == 0) and np.all(t.jp[:, 3] == 0)
     assert kinematics.ParamModel.named("shared", 3).size == layout.n_model

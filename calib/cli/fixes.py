@@ -16,10 +16,11 @@ stands still on its marks).
 
 With ``--gyro`` the runs' yaw-rate gyro (``/imu`` of an MCAP log, ``imu.csv`` beside a CSV run)
 ties the heading between the fixes: pose variables at knots ``--gyro-step`` seconds apart, the
-gyro's heading change between consecutive ones, one gyro scale error and a gyro bias per run
-estimated with the calibration (:mod:`calib.estimate.terms`); ``--gyro-noise`` is its white
-noise per sample. The gyro's samples are read as the rate at their stamps, on the encoders'
-clock. Without ``--gyro`` a gyro in the logs is not used (a line in the log says so).
+gyro's heading change between consecutive ones, the gyro's scale error and delay (how late its
+stamps are on the encoders' clock) and a gyro bias per run estimated with the calibration
+(:mod:`calib.estimate.terms`); ``--gyro-noise`` is its white noise per sample. The gyro's
+samples are read as the rate at their stamps. Without ``--gyro`` a gyro in the logs is not used
+(a line in the log says so).
 
 Without ``--estimator`` the back end for fixes is ``graph`` (:data:`FIXES_ESTIMATOR`), not
 the ``auto`` choice: its refit with ``windowed`` takes each span between two fixes as one window
@@ -92,8 +93,8 @@ def add_fix_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--fix-sigma-deg", type=positive_float("--fix-sigma-deg", 1e3),
                    help=f"heading noise std of a fix (deg), default {DEFAULT_FIX_SIGMA_DEG:g}")
     g.add_argument("--gyro", action="store_true",
-                   help="also use the runs' yaw-rate gyro between the fixes (its scale error and "
-                        "a bias per run are estimated too)")
+                   help="also use the runs' yaw-rate gyro between the fixes (its scale error, "
+                        "delay and a bias per run are estimated too)")
     g.add_argument("--gyro-noise", type=positive_float("--gyro-noise", 1e3), metavar="RADPS",
                    help=f"white noise std of a gyro sample, rad/s, default "
                         f"{DEFAULT_GYRO_NOISE_RADPS:g}")
@@ -210,8 +211,8 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
         options = replace(options, noise=replace(options.noise, gyro_sigma_radps=sigma),
                           gyro=True, gyro_step_s=step)
         log(f"calibrate: gyro of {len(with_gyro)} of {len(out)} runs between the fixes "
-            f"({sigma:g} rad/s per sample, pose variables every {step:g} s; its scale error "
-            "and a bias per run estimated)")
+            f"({sigma:g} rad/s per sample, pose variables every {step:g} s; its scale error, "
+            "delay and a bias per run estimated)")
     elif any(r.gyro_t.size for r in out):
         log("calibrate: the runs carry a gyro; not used without --gyro (encoders and pose "
             "fixes only)")

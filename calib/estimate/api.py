@@ -204,13 +204,14 @@ def _to_calibration(robot: Robot, layout: Layout, sol: Solution, estimator: Esti
 
 
 def gyro_record(layout: Layout, p: Array, cov: Array, runs: Sequence[RunData]) -> dict[str, Any]:
-    """The ``fit.gyro`` section: the gyro's scale error and each run's bias, with their std.
+    """The ``fit.gyro`` section: the gyro's scale error, delay and each run's bias, with std.
 
     ``scale_error`` is ``c`` of true rate = (1 - c) (measured rate - bias) (dimensionless),
-    ``bias_radps`` the bias of each run whose gyro was used (rad/s).
+    ``delay_s`` how late the gyro's stamps are on the encoders' (s), ``bias_radps`` the bias of
+    each run whose gyro was used (rad/s).
     """
-    ks = layout.gyro_scale_index
-    assert ks is not None
+    ks, kd = layout.gyro_scale_index, layout.gyro_delay_index
+    assert ks is not None and kd is not None
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     bias, bias_std = {}, {}
     for k, r in enumerate(runs):
@@ -218,8 +219,8 @@ def gyro_record(layout: Layout, p: Array, cov: Array, runs: Sequence[RunData]) -
         if kb is not None:
             bias[r.name], bias_std[r.name] = float(p[kb]), float(std[kb])
     return {"scale_error": float(p[ks]), "scale_error_std": float(std[ks]),
-            "bias_radps": bias, "bias_std_radps": bias_std,
-            "knot_step_s": None if not runs else _knot_step(runs)}
+            "delay_s": float(p[kd]), "delay_std_s": float(std[kd]), "bias_radps": bias,
+            "bias_std_radps": bias_std, "knot_step_s": None if not runs else _knot_step(runs)}
 
 
 def _knot_step(runs: Sequence[RunData]) -> float | None:

@@ -70,7 +70,8 @@ class Layout:
     marker: bool
     clock_runs: int  # number of clock-offset entries (0 when not estimated)
     #: Per run, whether its gyro is used (empty: no gyro). With any, ``p`` ends with the gyro
-    #: scale error and one gyro bias per run that has it (:mod:`calib.estimate.terms`).
+    #: scale error, the gyro's delay and one gyro bias per run that has it
+    #: (:mod:`calib.estimate.terms`).
     gyro: tuple[bool, ...] = ()
 
     @property
@@ -85,8 +86,8 @@ class Layout:
 
     @property
     def n_gyro(self) -> int:
-        """Gyro entries of ``p``: the scale error and one bias per gyro run (0 without)."""
-        return 1 + sum(self.gyro) if self.has_gyro else 0
+        """Gyro entries of ``p``: scale error, delay and one bias per gyro run (0 without)."""
+        return 2 + sum(self.gyro) if self.has_gyro else 0
 
     @property
     def size(self) -> int:
@@ -100,12 +101,18 @@ class Layout:
             return None
         return self.n_model + (2 if self.marker else 0) + self.clock_runs
 
+    @property
+    def gyro_delay_index(self) -> int | None:
+        """Index of the gyro's delay (s, its stamps late on the encoders'), or None."""
+        k = self.gyro_scale_index
+        return None if k is None else k + 1
+
     def gyro_bias_index(self, run: int) -> int | None:
         """Index of run ``run``'s gyro bias, or None when its gyro is not used."""
         k = self.gyro_scale_index
         if k is None or not self.gyro[run]:
             return None
-        return k + 1 + sum(self.gyro[:run])
+        return k + 2 + sum(self.gyro[:run])
 
     @property
     def marker_slice(self) -> slice:
@@ -121,11 +128,12 @@ class Layout:
     @property
     def names(self) -> tuple[str, ...]:
         """Entry names: model names, then ``marker_x``, ``marker_y``, ``clock_<k>``, then
-        ``gyro_scale_error`` and ``gyro_bias_<k>`` (run ``k``, rad/s) with a gyro."""
+        ``gyro_scale_error``, ``gyro_delay_s`` and ``gyro_bias_<k>`` (run ``k``, rad/s) with a
+        gyro."""
         extra = ("marker_x", "marker_y") if self.marker else ()
         clocks = tuple(f"clock_{k + 1}" for k in range(self.clock_runs))
         biases = (f"gyro_bias_{k + 1}" for k, g in enumerate(self.gyro) if g)
-        gyro = ("gyro_scale_error", *biases) if self.has_gyro else ()
+        gyro = ("gyro_scale_error", "gyro_delay_s", *biases) if self.has_gyro else ()
         return (*self.model.names, *extra, *clocks, *gyro)
 
     def marker_xy(self, p: Array) -> Array:
@@ -149,14 +157,22 @@ class Grid:
     n_windows: int
 
 
+#: A window between pose variables counts as covered by the gyro when it reaches at most this
+#: many sample spacings beyond the gyro's first or last sample (:class:`GyroData`).
+GYRO_END_SAMPLES = 10
+
+
 @dataclass(frozen=True)
 class GyroData:
     """A run's yaw-rate gyro as the estimators use it: the integral of its rate between stamps.
 
-    The rate is the piecewise-linear interpolant of the samples (as in
-    :mod:`calib.odometry.gyro`); its integral over ``[t_a, t_b]`` is the heading change the gyro
-    measures, with variance ``sigma^2 h (t_b - t_a)`` for white noise ``sigma`` per sample and
-    sample spacing ``h`` (each sample weighs ``h`` in the integral).
+    The rate is the piecewise-linear interpolant of the samples, held constant beyond the first
+    and the last (as in :mod:`calib.odometry.gyro`); its integral over ``[t_a, t_b]`` is the
+    heading change the gyro measures, with variance ``sigma^2 h (t_b - t_a)`` for white noise
+    ``sigma`` per sample and sample spacing ``h`` (each sample weighs ``h`` in the integral).
+    A window counts as covered when it reaches at most :data:`GYRO_END_SAMPLES` sample
+    spacings beyond the samples (a gyro log that starts or ends a little after or before the
+    encoders; the robot stands still on its fixes).
 
     Attributes
     ----------
@@ -186,6 +202,8 @@ class GyroData:
             raise EstimationError(f"a gyro needs at least two samples, got {t.size}")
         if not (np.isfinite(sigma_radps) and sigma_radps > 0):
             raise EstimationError(f"the gyro noise must be positive, got {sigma_radps!r} rad/s")
+        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+            raise EstimationError("gyro stamps must be finite and strictly increasing")
         h = float(np.median(np.diff(t)))
         return cls(t, rate, float(sigma_radps) ** 2 * h)
 
@@ -195,18 +213,33 @@ class GyroData:
                                                 * np.diff(self.t))])
 
     def _angle(self, t: Array) -> Array:
-        """Integral of the interpolated rate from ``t[0]`` to ``t`` (inside the span), rad."""
-        j = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
-        u = t - self.t[j]
+        """Integral of the interpolated rate from ``t[0]`` to ``t``, rad (held beyond)."""
+        before, after = t < self.t[0], t > self.t[-1]
+        tc = np.clip(t, self.t[0], self.t[-1])
+        j = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
+        u = tc - self.t[j]
         slope = (self.rate[j + 1] - self.rate[j]) / (self.t[j + 1] - self.t[j])
-        return self._cumulative[j] + self.rate[j] * u + 0.5 * slope * u * u
+        inside = self._cumulative[j] + self.rate[j] * u + 0.5 * slope * u * u
+        return (inside + np.where(before, (t - self.t[0]) * self.rate[0], 0.0)
+                + np.where(after, (t - self.t[-1]) * self.rate[-1], 0.0))
+
+    @property
+    def spacing(self) -> float:
+        """Median sample spacing, s."""
+        return float(np.median(np.diff(self.t)))
 
     def covers(self, ta: Array, tb: Array) -> Array:
-        """Whether ``[ta, tb]`` lies inside the gyro's span, bool, shape as ``ta``."""
-        return (np.asarray(ta) >= self.t[0]) & (np.asarray(tb) <= self.t[-1])
+        """Whether ``[ta, tb]`` lies inside the gyro's span, up to :data:`GYRO_END_SAMPLES`
+        spacings beyond its ends, bool, shape as ``ta``."""
+        tol = GYRO_END_SAMPLES * self.spacing
+        return (np.asarray(ta) >= self.t[0] - tol) & (np.asarray(tb) <= self.t[-1] + tol)
+
+    def rate_at(self, t: Array) -> Array:
+        """The interpolated rate at ``t`` (held beyond the samples), rad/s."""
+        return np.interp(np.asarray(t, dtype=float), self.t, self.rate)
 
     def integral(self, ta: Array, tb: Array) -> Array:
-        """Measured heading change over ``[ta, tb]`` (s, inside :meth:`covers`), rad."""
+        """Measured heading change over ``[ta, tb]`` (s, within :meth:`covers`), rad."""
         return self._angle(np.asarray(tb, dtype=float)) - self._angle(np.asarray(ta, dtype=float))
 
 

@@ -17,10 +17,12 @@ from :mod:`calib.estimate.noise`.
 also sit at knots between the fixes (:attr:`calib.estimate.problem.RunData.pose_t`, no prior of
 their own), and each odometry factor gets a fourth row: the heading change of its window against
 the gyro's, ``e_g = (theta_b - theta_a) - (1 - c) (G - b dt)`` with ``G`` the integral of the
-measured rate over the window, ``dt`` its length, ``b`` the run's gyro bias (rad/s) and ``c`` the
-gyro's scale error (one for all runs; true rate = (1 - c) (measured rate - b), so measured =
-(1 + c) true + b to first order; linear in ``c``, unlike ``1 / (1 + c)``, whose pole a
-Levenberg-Marquardt step from a poor start can reach). Its variance is
+measured rate over the window shifted by the gyro's delay ``tau`` (``[t_a + tau, t_b + tau]`` on
+the gyro's stamps: a gyro stamped ``tau`` late), ``dt`` its length, ``b`` the run's gyro bias
+(rad/s) and ``c`` the gyro's scale error (``c`` and ``tau`` one for all runs; true rate =
+(1 - c) (measured rate - b), so measured = (1 + c) true + b to first order; linear in ``c``,
+unlike ``1 / (1 + c)``, whose pole a Levenberg-Marquardt step from a poor start can reach).
+``d G / d tau`` is the rate at the window's end minus that at its start. Its variance is
 the gyro's white noise integrated over the window (:class:`calib.estimate.problem.GyroData`),
 independent of the wheels'. A run without a gyro, or a window the gyro does not cover, gets a
 zero fourth row (zero residual and Jacobian), so every run's factors have the same rows.
@@ -273,23 +275,28 @@ def with_gyro_rows(terms: OdometryTerms, run: RunData, k_run: int, layout: Layou
     w = terms.e.shape[0]
     t = run.pose_t
     ta, tb = t[terms.ia], t[terms.ib]
-    ks, kb = layout.gyro_scale_index, layout.gyro_bias_index(k_run)
+    ks, kd = layout.gyro_scale_index, layout.gyro_delay_index
+    kb = layout.gyro_bias_index(k_run)
     ok = np.zeros(w, bool)
     g = np.zeros(w)
-    if ks is not None and kb is not None and run.gyro is not None:
-        ok = run.gyro.covers(ta, tb)
-        g[ok] = run.gyro.integral(ta[ok], tb[ok])
+    dg = np.zeros(w)  # d g / d tau
+    if ks is not None and kd is not None and kb is not None and run.gyro is not None:
+        tau = float(p[kd])
+        ok = run.gyro.covers(ta + tau, tb + tau)
+        g[ok] = run.gyro.integral(ta[ok] + tau, tb[ok] + tau)
+        dg[ok] = run.gyro.rate_at(tb[ok] + tau) - run.gyro.rate_at(ta[ok] + tau)
     dt = tb - ta
     eg = np.zeros(w)
     jg = np.zeros((w, layout.size))
     var = np.ones(w)
     if ok.any():
-        assert ks is not None and kb is not None and run.gyro is not None
+        assert ks is not None and kd is not None and kb is not None and run.gyro is not None
         c, b = float(p[ks]), float(p[kb])
         net = g - b * dt  # heading change the gyro measures, bias removed (scale c not yet)
         eg = np.where(ok, se2.wrap_angle(poses[terms.ib, 2] - poses[terms.ia, 2]
                                          - (1.0 - c) * net), 0.0)
         jg[:, ks] = np.where(ok, net, 0.0)
+        jg[:, kd] = np.where(ok, -(1.0 - c) * dg, 0.0)
         jg[:, kb] = np.where(ok, (1.0 - c) * dt, 0.0)
         var = np.where(ok, run.gyro.variance_per_s * dt * (1.0 - c) ** 2, 1.0)
     row = np.zeros((w, 1, 3))
