@@ -24,6 +24,19 @@ The bound is that of the factor graph at the nominal robot, from noise-free logs
 motion (:func:`noise_free_run`): :func:`calib.estimate.cramer_rao_bound`, for fixes on the runs
 declared as pose fixes (:func:`fixes_bound`), as ``calibrate`` fits them.
 
+A fixes plan may assume a yaw-rate gyro (:attr:`PlanNoise.gyro_sigma_radps`; ``calibrate
+--reference fixes --gyro``): its runs are then optimised for the bound with the gyro, whose scale
+error and per-run biases are estimated too. Those nuisance entries never enter the objective
+or a predicted std: both use the model parameters' block of the bound (:func:`model_block`).
+To show what the gyro buys, the plan is compared with the plan optimised without it (same
+budget and seed; what ``omnical plan`` without ``--gyro`` gives) and with its own runs bounded
+without the gyro (:func:`gyro_comparison`). The two differ a lot: with the gyro the optimiser
+turns every run as fast as it may, which without the gyro bounds the skews about 3x worse
+than the plan made for no gyro, while against that plan the gyro's gain is some 5 % on the
+skews, 17 % on the arm and none on the radius (8 runs, 4 m, 300 bounds, 2 mm / 0.5 deg fixes,
+0.002 rad/s at 200 Hz). A bound with the gyro costs about 1.6x one without (44 ms against 27
+ms for those 8 runs); the knot spacing hardly matters (0.1 to 1 s: within 1 %).
+
 Limits (:class:`PlanLimits`): the peak wheel speed ``max_i |w_i|`` (rad/s, nominal wheel matrix)
 and the acceleration, taken as the larger of the world linear acceleration of the centre and the
 tangential rim acceleration ``L |d omega / dt|`` of the rotation (m/s^2). For OMR IV they come from
@@ -37,6 +50,7 @@ command line is :mod:`sim.cli.plan`.
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -57,7 +71,13 @@ from sim.dynamic import DynamicParams
 from sim.kinematic import SlipSettings
 from sim.motor import RPM
 from sim.power import max_admissible_accel
-from sim.sensors import EncoderSettings, MocapSettings, SensorSettings, simulate_run
+from sim.sensors import (
+    EncoderSettings,
+    GyroSettings,
+    MocapSettings,
+    SensorSettings,
+    simulate_run,
+)
 from sim.trajectories import Trajectory, exciting, waypoints
 
 #: Ground-truth references ``omnical plan --reference`` accepts.
@@ -239,6 +259,18 @@ class PlanNoise:
         Noise of a hand-measured pose fix (reference ``fixes``).
     encoder_rate_hz, mocap_rate_hz : float
         Sample rates of the logs.
+    gyro_sigma_radps : float or None
+        White noise of a yaw-rate gyro sample, rad/s; None: no gyro. A gyro goes with the
+        reference ``fixes`` only (it ties the heading between the fixes, as ``omnical
+        calibrate --reference fixes --gyro`` uses it); its scale error and a bias per run are
+        estimated with the calibration, so the bound carries them as nuisance parameters.
+    gyro_rate_hz : float
+        Sample rate of the gyro, Hz (used only with ``gyro_sigma_radps``).
+
+    Raises
+    ------
+    InputError
+        For a noise or rate that is not positive and finite (slip: not >= 0).
     """
 
     slip_sigma: float = 0.01
@@ -248,39 +280,79 @@ class PlanNoise:
     fix_sigma_yaw_deg: float = 0.5
     encoder_rate_hz: float = 100.0
     mocap_rate_hz: float = 100.0
+    gyro_sigma_radps: float | None = None
+    gyro_rate_hz: float = 200.0
 
     def __post_init__(self) -> None:
-        for key in ("mocap_sigma_pos_m", "mocap_sigma_yaw_deg", "fix_sigma_pos_m",
-                    "fix_sigma_yaw_deg", "encoder_rate_hz", "mocap_rate_hz"):
+        keys = ["mocap_sigma_pos_m", "mocap_sigma_yaw_deg", "fix_sigma_pos_m",
+                "fix_sigma_yaw_deg", "encoder_rate_hz", "mocap_rate_hz", "gyro_rate_hz"]
+        if self.gyro_sigma_radps is not None:
+            keys.append("gyro_sigma_radps")
+        for key in keys:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{key} must be positive and finite, got {v!r}")
         if not (math.isfinite(self.slip_sigma) and self.slip_sigma >= 0):
             raise InputError(f"slip_sigma must be >= 0, got {self.slip_sigma!r}")
 
+    @property
+    def gyro(self) -> bool:
+        """Whether the scenario has a yaw-rate gyro."""
+        return self.gyro_sigma_radps is not None
+
+    def without_gyro(self) -> PlanNoise:
+        """The same scenario without the gyro."""
+        return replace(self, gyro_sigma_radps=None)
+
     def options(self, reference: str) -> EstimationOptions:
         """Estimation options of the shared model for ``reference``.
 
         The estimator has one ground-truth noise for all poses, so for fixes its mocap fields
-        carry the fix noise.
+        carry the fix noise. With a gyro (fixes only) the options use it
+        (``EstimationOptions.gyro``, knots at its default ``gyro_step_s``) at this noise.
+
+        Raises
+        ------
+        InputError
+            For an unknown reference, or a gyro with the reference ``mocap``.
         """
         check_reference(reference)
+        check_gyro(reference, self)
         if reference == "mocap":
             nm = NoiseModel(self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg, self.slip_sigma)
-        else:
-            nm = NoiseModel(self.fix_sigma_pos_m, self.fix_sigma_yaw_deg, self.slip_sigma)
-        return EstimationOptions(model="shared", noise=nm)
+            return EstimationOptions(model="shared", noise=nm)
+        nm = NoiseModel(self.fix_sigma_pos_m, self.fix_sigma_yaw_deg, self.slip_sigma)
+        if self.gyro_sigma_radps is None:
+            return EstimationOptions(model="shared", noise=nm)
+        return EstimationOptions(model="shared", gyro=True,
+                                 noise=replace(nm, gyro_sigma_radps=self.gyro_sigma_radps))
 
     def sensors(self, reference: str, noisy: bool) -> SensorSettings:
-        """Simulator sensor settings (noise-free for the bound, else at this noise)."""
+        """Simulator sensor settings (noise-free for the bound, else at this noise).
+
+        With a gyro it is sampled at ``gyro_rate_hz``, without bias (noise-free: no white
+        noise either).
+        """
         check_reference(reference)
         pos, yaw = ((self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg) if reference == "mocap"
                     else (self.fix_sigma_pos_m, self.fix_sigma_yaw_deg))
         if not noisy:
             pos, yaw = 0.0, 0.0
+        gyro = None
+        if self.gyro_sigma_radps is not None:
+            gyro = GyroSettings(rate_hz=self.gyro_rate_hz,
+                                sigma_radps=self.gyro_sigma_radps if noisy else 0.0,
+                                bias_radps=0.0)
         return SensorSettings(encoder=EncoderSettings(rate_hz=self.encoder_rate_hz),
                               mocap=MocapSettings(rate_hz=self.mocap_rate_hz, sigma_pos_m=pos,
-                                                  sigma_yaw_deg=yaw))
+                                                  sigma_yaw_deg=yaw), gyro=gyro)
+
+
+def check_gyro(reference: str, noise: PlanNoise) -> None:
+    """Raise :class:`InputError` if ``noise`` has a gyro and ``reference`` is not ``fixes``."""
+    if noise.gyro and reference != "fixes":
+        raise InputError("--gyro is used between pose fixes (--reference fixes): motion "
+                         "capture measures the heading already")
 
 
 def check_reference(reference: str) -> None:
@@ -569,7 +641,10 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     :func:`calib.estimate.cramer_rao_bound` on the runs declared as pose fixes
     (:func:`calib.estimate.problem.as_fixes`): with two poses per run the graph has one odometry
     factor over the whole run (its noise propagated over every encoder increment) and two pose
-    priors at the fix noise (``options.noise``'s mocap fields).
+    priors at the fix noise (``options.noise``'s mocap fields). With ``options.gyro`` (and
+    gyro samples in the logs) it has pose variables at knots between the fixes, tied by the
+    gyro's heading change, and the gyro's scale error and one bias per run after the model
+    parameters.
 
     Returns
     -------
@@ -590,18 +665,100 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
 
 
 def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,
-               step_hz: float = 200.0) -> tuple[Array, tuple[str, ...]]:
+               step_hz: float = 200.0, *, model_only: bool = True
+               ) -> tuple[Array, tuple[str, ...]]:
     """Cramer-Rao bound (covariance, rad and m) of a plan's runs at the nominal robot.
 
     ``step_hz`` is the simulator's integration rate for the noise-free logs; without slip the
     motion is exact arcs of a smooth command, and 200 Hz gives the bound of 1 kHz to 1e-6.
+
+    With a gyro (``noise.gyro_sigma_radps``, fixes only) the bound also has the gyro's scale
+    error and a bias per run, which the calibration estimates as well: ``model_only`` (the
+    default) returns the block of the model parameters (the bound with those nuisance
+    parameters unknown, i.e. marginalised), else the full bound.
+
+    Returns
+    -------
+    covariance : ndarray, shape (P, P)
+        ``P`` = 5 model parameters (shared model), or with ``model_only=False`` those and the
+        nuisance entries after them (:func:`calib.estimate.cramer_rao_bound`'s order).
+    names : tuple of str
     """
+    check_gyro(reference, noise)
     pairs = [noise_free_run(robot, r, noise, reference, step_hz) for r in runs]
     logs, poses = [p[0] for p in pairs], [p[1] for p in pairs]
     options = noise.options(reference)
     if reference == "mocap":
-        return cramer_rao_bound(logs, robot, options, poses)
-    return fixes_bound(logs, robot, options, poses)
+        cov, names = cramer_rao_bound(logs, robot, options, poses)
+    else:
+        cov, names = fixes_bound(logs, robot, options, poses)
+    return model_block(cov, names) if model_only else (cov, names)
+
+
+#: Name prefixes of the bound's entries that are not calibration parameters.
+_NUISANCE_PREFIXES = ("marker_", "clock_", "gyro_")
+
+
+def is_model_parameter(name: str) -> bool:
+    """Whether a bound entry is a calibration parameter (not a gyro, clock or marker entry)."""
+    return not name.startswith(_NUISANCE_PREFIXES)
+
+
+def model_block(cov: Array, names: Sequence[str]) -> tuple[Array, tuple[str, ...]]:
+    """The model parameters' block of a bound (their bound with the other entries unknown).
+
+    Parameters
+    ----------
+    cov : ndarray, shape (P, P)
+    names : sequence of str, length P
+
+    Returns
+    -------
+    covariance : ndarray, shape (M, M)
+        Rows and columns of the ``M`` model parameters (:func:`is_model_parameter`).
+    names : tuple of str
+    """
+    idx = [i for i, n in enumerate(names) if is_model_parameter(n)]
+    c = np.asarray(cov, dtype=float)
+    return c[np.ix_(idx, idx)], tuple(names[i] for i in idx)
+
+
+def gyro_comparison(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise,
+                    reference: str, step_hz: float = 200.0
+                    ) -> tuple[Array, tuple[str, ...], dict[str, Any]]:
+    """The bound of a plan's runs and, with a gyro, what the gyro buys.
+
+    Parameters
+    ----------
+    robot : Robot
+    runs : sequence of PlannedRun
+    noise : PlanNoise
+    reference : {"mocap", "fixes"}
+    step_hz : float
+        See :func:`plan_bound`.
+
+    Returns
+    -------
+    covariance : ndarray, shape (5, 5)
+        The bound of the model parameters (with the gyro if ``noise`` has one), rad and m.
+    names : tuple of str
+    gyro : dict
+        Empty without a gyro; else ``std_same_runs`` (list, the same runs' bound without the
+        gyro, rad and m, in ``names``' order: one more bound) and ``nuisance_std`` (name ->
+        std of each of the gyro's own entries in its unit: the scale error dimensionless, each
+        run's bias rad/s).
+    """
+    cov, names = plan_bound(robot, runs, noise, reference, step_hz, model_only=False)
+    mcov, mnames = model_block(cov, names)
+    if not noise.gyro:
+        return mcov, mnames, {}
+    c0, n0 = plan_bound(robot, runs, noise.without_gyro(), reference, step_hz)
+    assert n0 == mnames
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    info = {"std_same_runs": np.sqrt(np.maximum(np.diag(c0), 0.0)).tolist(),
+            "nuisance_std": {n: float(v) for n, v in zip(names, std, strict=True)
+                             if not is_model_parameter(n)}}
+    return mcov, mnames, info
 
 
 def report_std(cov: Array, names: Sequence[str]) -> dict[str, float]:
@@ -629,7 +786,8 @@ class Plan:
     limits : PlanLimits
     noise : PlanNoise
     covariance : ndarray, shape (P, P)
-        Cramer-Rao bound at the nominal robot (rad, m).
+        Cramer-Rao bound of the ``P`` = 5 model parameters at the nominal robot (rad, m); with
+        a gyro, with its scale error and biases unknown (:func:`model_block`).
     names : tuple of str
     pattern : ndarray
         The optimised search vector (mocap: ``[rotation_rad, step_rad, turns, ...]`` of
@@ -640,6 +798,14 @@ class Plan:
         ``exciting`` at the same duration), or empty.
     evaluations : int
         Bounds computed by the optimiser.
+    gyro : dict
+        Empty without a gyro; else what :func:`gyro_comparison` returns: ``std_same_runs``,
+        the same runs' bound without the gyro (rad and m, in ``names``' order), and
+        ``nuisance_std``, the std of the gyro's own entries (scale error, each run's bias in
+        rad/s, ...).
+    without_gyro : Plan or None
+        With a gyro, the plan optimised without it (same budget and seed), for
+        :meth:`ratio_to_no_gyro`; None without a gyro or when not compared.
     """
 
     reference: str
@@ -652,6 +818,8 @@ class Plan:
     pattern: Array
     baseline: Mapping[str, Any] = field(default_factory=dict)
     evaluations: int = 0
+    gyro: Mapping[str, Any] = field(default_factory=dict)
+    without_gyro: Plan | None = None
 
     @property
     def duration_s(self) -> float:
@@ -674,9 +842,42 @@ class Plan:
         base = np.asarray(self.baseline["std"], dtype=float)
         return dict(zip(self.names, map(float, self.std / base), strict=True))
 
+    def std_same_runs_without_gyro(self) -> Array | None:
+        """These runs' predicted std without the gyro (rad, m), shape (P,); None without one."""
+        if "std_same_runs" not in self.gyro:
+            return None
+        return np.asarray(self.gyro["std_same_runs"], dtype=float)
 
-def objective(cov: Array) -> float:
-    """Mean log standard deviation: log of the geometric mean of the parameter std."""
+    def ratio_to_no_gyro(self) -> dict[str, float]:
+        """Predicted std over that of the plan made without the gyro: what the gyro buys.
+
+        Per parameter; empty without a gyro (or without that plan).
+        """
+        if self.without_gyro is None:
+            return {}
+        return dict(zip(self.names, map(float, self.std / self.without_gyro.std), strict=True))
+
+    def ratio_to_same_runs_without_gyro(self) -> dict[str, float]:
+        """Predicted std over that of these runs without the gyro (how much they rely on it)."""
+        base = self.std_same_runs_without_gyro()
+        if base is None:
+            return {}
+        return dict(zip(self.names, map(float, self.std / base), strict=True))
+
+
+def objective(cov: Array, names: Sequence[str] | None = None) -> float:
+    """Mean log standard deviation: log of the geometric mean of the parameter std.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (P, P)
+        A bound (rad, m).
+    names : sequence of str, optional
+        Its entry names: then only the model parameters count (:func:`model_block`), not a
+        gyro's nuisance entries. Without names every entry counts.
+    """
+    if names is not None:
+        cov = model_block(cov, names)[0]
     d = np.diag(cov)
     if not np.all(np.isfinite(d)) or np.any(d <= 0):
         return float("inf")
@@ -787,6 +988,7 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
     Plan
     """
     noise = noise or PlanNoise()
+    check_gyro("mocap", noise)
     rng = rng or np.random.default_rng(0)
     d = _positive_duration(duration_s)
     d_search = min(d, 60.0) if search_duration_s is None else _positive_duration(
@@ -799,10 +1001,10 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
 
     def fun(x: Array) -> float:
         try:
-            cov, _ = plan_bound(robot, runs_for(x, d_search), noise, "mocap")
+            cov, names = plan_bound(robot, runs_for(x, d_search), noise, "mocap")
         except (InputError, EstimateUnreliable, RuntimeError):
             return float("inf")
-        return objective(cov)
+        return objective(cov, names)
 
     starts = [_mocap_start(robot, m) for m in _MOCAP_STARTS]
     scores = [fun(x) for x in starts]
@@ -831,7 +1033,7 @@ def baseline_bound(robot: Robot, trajectory: Trajectory, duration_s: float,
 
 def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
                noise: PlanNoise | None = None, rng: np.random.Generator | None = None, *,
-               max_evals: int = 300, restarts: int = 1,
+               max_evals: int = 300, restarts: int = 1, compare_without_gyro: bool = True,
                log: Callable[[str], None] = lambda m: None) -> Plan:
     """Plan ``n_runs`` open runs between pose fixes that minimise the bound within the limits.
 
@@ -848,18 +1050,27 @@ def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
     rng : numpy.random.Generator, optional
     max_evals, restarts : int
         Optimiser budget (see :func:`plan_mocap`).
+    compare_without_gyro : bool
+        With a gyro, also plan without it (the same budget, from the same state of ``rng``:
+        the plan ``noise.without_gyro()`` gives), for :meth:`Plan.ratio_to_no_gyro`. With
+        it the plan takes about twice as long (a bound with the gyro costs about 1.6x one
+        without).
     log : callable
 
     Returns
     -------
     Plan
-        Its baseline is the same number of lines without turning (directions spread evenly).
+        No baseline. With a gyro (``noise.gyro_sigma_radps``) the runs are optimised for the
+        bound with the gyro (model parameters only, the gyro's scale error and biases
+        unknown); :attr:`Plan.gyro` holds the same runs' bound without it (one more bound)
+        and :attr:`Plan.without_gyro` the plan made without it.
     """
     noise = noise or PlanNoise()
     rng = rng or np.random.default_rng(0)
     if int(n_runs) != n_runs or n_runs < 2:
         raise InputError(f"the number of runs must be an integer >= 2, got {n_runs!r}")
     run_s = _positive_duration(max_run_s)
+    rng_without = copy.deepcopy(rng) if noise.gyro and compare_without_gyro else None
 
     def runs_for(x: Array) -> tuple[PlannedRun, ...]:
         out = []
@@ -870,17 +1081,24 @@ def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
 
     def fun(x: Array) -> float:
         try:
-            cov, _ = plan_bound(robot, runs_for(x), noise, "fixes")
+            cov, names = plan_bound(robot, runs_for(x), noise, "fixes")
         except (InputError, EstimateUnreliable, RuntimeError):
             return float("inf")
-        return objective(cov)
+        return objective(cov, names)
 
     x0 = _fixes_initial(int(n_runs)).ravel()
-    log(f"plan: optimising {n_runs} open runs (up to {max_evals} bounds)")
+    log(f"plan: optimising {n_runs} open runs (up to {max_evals} bounds"
+        + (", with the gyro)" if noise.gyro else ")"))
     x, _, evals = _optimise(fun, x0, rng, max_evals, restarts)
     runs = runs_for(x)
-    cov, names = plan_bound(robot, runs, noise, "fixes")
-    return Plan("fixes", robot, runs, limits, noise, cov, names, x.reshape(-1, 2), {}, evals)
+    cov, names, gyro = gyro_comparison(robot, runs, noise, "fixes")
+    without = None
+    if rng_without is not None:
+        log("plan: the same search without the gyro, to compare")
+        without = plan_fixes(robot, n_runs, max_run_s, limits, noise.without_gyro(),
+                             rng_without, max_evals=max_evals, restarts=restarts, log=log)
+    return Plan("fixes", robot, runs, limits, noise, cov, names, x.reshape(-1, 2), {}, evals,
+                gyro, without)
 
 
 def replan_duration(plan: Plan, duration_s: float) -> Plan:
@@ -897,14 +1115,21 @@ def replan_duration(plan: Plan, duration_s: float) -> Plan:
 
 
 def repeat_runs(plan: Plan, times: int) -> Plan:
-    """A fixes plan with its set of runs driven ``times`` times, with its bound recomputed."""
+    """A fixes plan with its set of runs driven ``times`` times, with its bound recomputed.
+
+    With a gyro the bounds without it (these runs, and the plan made without it, repeated as
+    often) are recomputed too (the gyro's scale error is shared by all runs, so the bound with
+    it does not scale exactly as ``1 / times``).
+    """
     if int(times) != times or times < 1:
         raise InputError(f"times must be a positive integer, got {times!r}")
     base = plan.runs
     runs = tuple(PlannedRun.make(f"run_{k + 1:02d}", r.waypoints, r.accel_mps2, r.duration_s)
                  for k, r in enumerate(list(base) * int(times)))
-    cov, names = plan_bound(plan.robot, runs, plan.noise, plan.reference)
-    return replace(plan, runs=runs, covariance=cov, names=names)
+    cov, names, gyro = gyro_comparison(plan.robot, runs, plan.noise, plan.reference)
+    without = None if plan.without_gyro is None else repeat_runs(plan.without_gyro, times)
+    return replace(plan, runs=runs, covariance=cov, names=names, gyro=gyro,
+                   without_gyro=without)
 
 
 def plan_for_target(plan: Plan, target: Mapping[str, float], max_duration_s: float = 1800.0,

@@ -8,7 +8,8 @@ For each run ``run_NN`` of a :class:`sim.plan.Plan` the plan folder gets
 - ``run_NN.tum``: the body poses the robot should follow, TUM at 100 Hz (``t x y z qx qy qz qw``);
 
 and, once per plan, ``plan.png`` (paths, wheel speeds against the limit, predicted standard
-deviations) and ``plan.json`` (:func:`plan_summary`). The writers write into a folder the
+deviations, with a gyro also those without it) and ``plan.json`` (:func:`plan_summary`; with a
+gyro its ``gyro`` section, :func:`gyro_summary`). The writers write into a folder the
 caller stages (:class:`calib._files.Outputs`), so a plan is written whole or not at all.
 """
 
@@ -26,7 +27,7 @@ from calib._json import to_json_types
 from calib._typing import PathLike
 from calib.io import write_tum
 from calib.report import pyplot, save_png
-from sim.plan import Plan, PlannedRun, motion_peaks
+from sim.plan import Plan, PlannedRun, motion_peaks, report_std
 
 #: Rate of the reference poses, Hz (CONVENTIONS: motion plans).
 REFERENCE_RATE_HZ = 100.0
@@ -48,6 +49,9 @@ def waypoint_text(run: PlannedRun, plan: Plan) -> str:
     ]
     if plan.reference == "fixes":
         lines.append("# start on a marked pose, measure the end pose (fix) when it stops")
+    if plan.noise.gyro:
+        lines.append("# log the yaw-rate gyro during the run (omnical calibrate --reference "
+                     "fixes --gyro)")
     lines.append("# x y v omega")
     lines += [" ".join(repr(float(v)) for v in row) for row in run.waypoints]
     return "\n".join(lines) + "\n"
@@ -81,7 +85,7 @@ def plan_summary(plan: Plan, files: Mapping[str, list[str]] | None = None,
         "limits": {"max_wheel_speed_radps": plan.limits.max_wheel_speed_radps,
                    "max_accel_mps2": plan.limits.max_accel_mps2,
                    "max_extent_m": plan.limits.max_extent_m, "source": plan.limits.source},
-        "noise": {k: float(v) for k, v in vars(plan.noise).items()},
+        "noise": {k: None if v is None else float(v) for k, v in vars(plan.noise).items()},
         "predicted_std": plan.std_report(),
         "covariance": {"order": list(plan.names), "units": "rad, m",
                        "matrix": plan.covariance.tolist()},
@@ -95,9 +99,42 @@ def plan_summary(plan: Plan, files: Mapping[str, list[str]] | None = None,
                            "std": dict(zip(plan.names, plan.baseline["std"], strict=True)),
                            "peaks": plan.baseline.get("peaks", {}),
                            "ratio": plan.ratio_to_baseline()}
+    if plan.noise.gyro:
+        out["gyro"] = gyro_summary(plan)
     if target is not None:
         out["target_std"] = dict(target)
         out["time_needed_s"] = time_needed_s
+    return out
+
+
+def gyro_summary(plan: Plan) -> dict[str, Any]:
+    """The ``gyro`` section of ``plan.json``: what the gyro buys (empty without a gyro).
+
+    ``sigma_radps``, ``rate_hz`` and ``step_s`` are the gyro and the knot spacing the bound
+    assumes. ``plan_without`` holds the predicted std (report units) of the plan made without
+    the gyro, and ``ratio`` this plan's predicted std over it, per model parameter: what the
+    gyro buys. ``same_runs_without`` holds these runs' predicted std without the gyro and the
+    ratio to it: how much this plan relies on the gyro. ``nuisance_std`` is the bound of the
+    gyro's own entries, named as :func:`calib.estimate.cramer_rao_bound` names them, each in
+    its unit (scale error dimensionless, each run's bias rad/s), which the calibration
+    estimates too.
+    """
+    if not plan.noise.gyro:
+        return {}
+    out: dict[str, Any] = {"sigma_radps": plan.noise.gyro_sigma_radps,
+                           "rate_hz": plan.noise.gyro_rate_hz,
+                           "step_s": plan.noise.options(plan.reference).gyro_step_s}
+    if plan.without_gyro is not None:
+        out["plan_without"] = {"predicted_std": plan.without_gyro.std_report(),
+                               "duration_s": plan.without_gyro.duration_s,
+                               "pattern": plan.without_gyro.pattern.tolist()}
+        out["ratio"] = plan.ratio_to_no_gyro()
+    same = plan.std_same_runs_without_gyro()
+    if same is not None:
+        out["same_runs_without"] = {
+            "predicted_std": report_std(np.diag(np.square(same)), plan.names),
+            "ratio": plan.ratio_to_same_runs_without_gyro()}
+    out["nuisance_std"] = dict(plan.gyro.get("nuisance_std", {}))
     return out
 
 
@@ -111,6 +148,13 @@ def plan_notes(plan: Plan) -> list[str]:
         notes.append("fixes: the bound is cramer_rao_bound on the runs declared as pose fixes "
                      "(sim.plan.fixes_bound), what omnical calibrate --fixes / --reference "
                      "fixes fits")
+    if plan.noise.gyro:
+        notes.append("gyro: the runs are planned for the bound with the yaw-rate gyro "
+                     "(calibrate --reference fixes --gyro); its scale error and a bias per run "
+                     "are estimated too, and predicted_std is the model parameters' bound with "
+                     "them unknown; gyro.ratio compares it with the plan made without the gyro "
+                     "(what the gyro buys), gyro.same_runs_without with these runs without it "
+                     "(how much they rely on it: log the gyro on every run)")
     if any(r.accel_mps2 != 0.5 for r in plan.runs):
         notes.append("drive the waypoints with the speed-ramp acceleration in their header "
                      "(omnical simulate --waypoints FILE --waypoint-accel MPS2)")
@@ -188,6 +232,16 @@ def plot_plan(plan: Plan, path: PathLike) -> Path:
         base_rep = np.where([k.endswith("_deg") for k in labels], np.degrees(base) * 1e3,
                             base * 1e6)
         ax_s.plot(x, base_rep, "o", color="C3", label=plan.baseline["name"])
+    others = []
+    if plan.without_gyro is not None:
+        others.append((plan.without_gyro.std, "s", "C1", "plan without the gyro"))
+    same = plan.std_same_runs_without_gyro()
+    if same is not None:
+        others.append((same, "^", "C2", "these runs without the gyro"))
+    for std, marker, color, label in others:
+        rep_o = np.where([k.endswith("_deg") for k in labels], np.degrees(std) * 1e3, std * 1e6)
+        ax_s.plot(x, rep_o, marker, color=color, label=label)
+    if plan.baseline or others:
         ax_s.legend(fontsize=8)
     ax_s.set_xticks(x, [k.replace("_deg", "\n(mdeg)").replace("_m", "\n(um)") for k in labels],
                     fontsize=8)

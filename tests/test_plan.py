@@ -32,7 +32,9 @@ from sim.plan import (
     baseline_bound,
     ends_only,
     limits_of,
+    model_block,
     motion_peaks,
+    objective,
     parse_target,
     pattern_waypoints,
     plan_bound,
@@ -327,3 +329,162 @@ def test_make_plan_reads_the_noise_flags():
     cov, _ = plan_bound(NOMINAL, plan.runs, replace(plan.noise, fix_sigma_pos_m=2e-3), "fixes")
     assert np.all(np.diag(cov) < np.diag(plan.covariance))  # better fixes, smaller bound
     assert Path("unused").exists() is False
+
+
+# --------------------------------------------------------------------------- gyro (fixes)
+GYRO_NOISE = replace(NOISE, gyro_sigma_radps=0.002)
+MODEL_NAMES = ("skew_1", "skew_2", "skew_3", "radius", "arm")
+
+
+def test_gyro_bound_is_below_the_bound_without_for_every_model_parameter(fixes_plan):
+    runs = fixes_plan.runs
+    cov0, names0 = plan_bound(NOMINAL, runs, NOISE, "fixes")
+    cov1, names1 = plan_bound(NOMINAL, runs, GYRO_NOISE, "fixes")
+    assert names0 == names1 == MODEL_NAMES  # the nuisance entries never reach a plan
+    ratio = np.sqrt(np.diag(cov1) / np.diag(cov0))
+    assert np.all(ratio < 1.0), ratio
+    assert np.all(ratio > 0.5), ratio  # 4 m runs of a few seconds: a few % (skews ~0.96)
+    full, names = plan_bound(NOMINAL, runs, GYRO_NOISE, "fixes", model_only=False)
+    assert names[:5] == MODEL_NAMES
+    assert all(n.startswith("gyro_") for n in names[5:])  # the gyro's own entries after them
+    assert {"gyro_scale_error", *(f"gyro_bias_{k + 1}" for k in range(8))} <= set(names[5:])
+    # The model block of the full bound is the bound with the gyro's entries unknown.
+    np.testing.assert_array_equal(model_block(full, names)[0], cov1)
+    assert objective(full, names) == objective(cov1)
+    assert objective(full) != objective(cov1)  # all entries would count without the names
+
+
+def test_plan_noise_gyro_settings():
+    opts = GYRO_NOISE.options("fixes")
+    assert opts.gyro and opts.noise.gyro_sigma_radps == 0.002
+    assert not NOISE.options("fixes").gyro and NOISE.sensors("fixes", True).gyro is None
+    quiet, noisy = GYRO_NOISE.sensors("fixes", False).gyro, GYRO_NOISE.sensors("fixes", True).gyro
+    assert quiet is not None and noisy is not None
+    assert (quiet.rate_hz, quiet.sigma_radps, quiet.bias_radps) == (200.0, 0.0, 0.0)
+    assert (noisy.sigma_radps, noisy.bias_radps) == (0.002, 0.0)
+    assert GYRO_NOISE.without_gyro() == NOISE
+    with pytest.raises(InputError, match="between pose fixes"):
+        GYRO_NOISE.options("mocap")
+    for bad in ({"gyro_sigma_radps": 0.0}, {"gyro_sigma_radps": -1e-3},
+                {"gyro_sigma_radps": float("nan")}, {"gyro_sigma_radps": float("inf")},
+                {"gyro_rate_hz": 0.0}):
+        with pytest.raises(InputError, match="must be positive"):
+            PlanNoise(**bad)
+
+
+def test_a_mocap_plan_refuses_a_gyro():
+    with pytest.raises(InputError, match="between pose fixes"):
+        plan_mocap(NOMINAL, 10.0, PlanLimits(15.0, 0.4, 1.5), GYRO_NOISE, max_evals=2)
+
+
+@pytest.fixture(scope="module")
+def gyro_plan():
+    lim = robot_limits(NOMINAL, max_extent_m=3.0)
+    return plan_fixes(NOMINAL, 3, 60.0, lim, GYRO_NOISE, np.random.default_rng(4), max_evals=8)
+
+
+def test_gyro_plan_reports_model_parameters_and_the_plan_without_the_gyro(gyro_plan):
+    plan = gyro_plan
+    assert plan.names == MODEL_NAMES and plan.covariance.shape == (5, 5)
+    assert set(plan.std_report()) == {"skew_1_deg", "skew_2_deg", "skew_3_deg", "radius_m",
+                                      "arm_m"}
+    # Its bound is the bound with the gyro of its runs.
+    cov, _ = plan_bound(NOMINAL, plan.runs, GYRO_NOISE, "fixes")
+    np.testing.assert_allclose(plan.covariance, cov, rtol=1e-12)
+    # The comparison plan is what the same search gives without the gyro (same seed).
+    lim = robot_limits(NOMINAL, max_extent_m=3.0)
+    plain = plan_fixes(NOMINAL, 3, 60.0, lim, NOISE, np.random.default_rng(4), max_evals=8)
+    assert plan.without_gyro is not None and not plan.without_gyro.noise.gyro
+    np.testing.assert_allclose(plan.without_gyro.std, plain.std, rtol=1e-12)
+    ratio = plan.ratio_to_no_gyro()
+    assert set(ratio) == set(MODEL_NAMES)
+    np.testing.assert_allclose([ratio[n] for n in MODEL_NAMES], plan.std / plain.std)
+    # These runs without the gyro: one more bound, larger for every parameter.
+    c0, _ = plan_bound(NOMINAL, plan.runs, NOISE, "fixes")
+    same = plan.ratio_to_same_runs_without_gyro()
+    np.testing.assert_allclose([same[n] for n in MODEL_NAMES],
+                               plan.std / np.sqrt(np.diag(c0)), rtol=1e-12)
+    assert all(v < 1.0 for v in same.values()), same
+    nuisance = plan.gyro["nuisance_std"]
+    assert {"gyro_scale_error", "gyro_bias_1", "gyro_bias_2", "gyro_bias_3"} <= set(nuisance)
+    assert all(n.startswith("gyro_") and v > 0 for n, v in nuisance.items())
+    assert nuisance["gyro_scale_error"] < 0.01 and nuisance["gyro_bias_1"] < 0.01  # 1, rad/s
+    assert plan_fixes(NOMINAL, 3, 60.0, lim, GYRO_NOISE, np.random.default_rng(4),
+                      max_evals=2, compare_without_gyro=False).without_gyro is None
+
+
+def test_gyro_plan_repeated_and_lengthened_for_a_target(gyro_plan):
+    twice = repeat_runs(gyro_plan, 2)
+    assert twice.without_gyro is not None and len(twice.without_gyro.runs) == 6
+    assert gyro_plan.without_gyro is not None
+    np.testing.assert_allclose(np.diag(twice.without_gyro.covariance),
+                               np.diag(gyro_plan.without_gyro.covariance) / 2, rtol=1e-6)
+    # One gyro scale error for all runs: twice the runs bound it at least twice as well.
+    assert np.all(np.diag(twice.covariance) <= np.diag(gyro_plan.covariance) / 2 * (1 + 1e-6))
+    assert len(twice.gyro["std_same_runs"]) == 5
+    target = {"skew_deg": max(v for k, v in gyro_plan.std_report().items() if "skew" in k)
+              / 1.6}
+    longer, needed = plan_for_target(gyro_plan, target)
+    assert target_factor(longer.std_report(), target) <= 1.0
+    assert len(longer.runs) == 9 and needed == pytest.approx(longer.duration_s)
+
+
+def test_cli_gyro_writes_the_plan_and_prints_the_ratio(tmp_path, capsys):
+    out = tmp_path / "gy"
+    code = _run(["--robot", "omr4", "--reference", "fixes", "--runs", "2", "--evals", "3",
+                 "--gyro", "--gyro-noise", "0.003", "--gyro-rate", "100", "-o", str(out),
+                 "--quiet"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    lines = [ln for ln in printed.splitlines() if "predicted std" in ln]
+    assert len(lines) == 5  # the model parameters only, no gyro entries
+    assert all("x the plan without the gyro" in ln and "x these runs without it" in ln
+               for ln in lines), printed
+    assert "0.003 rad/s per sample at 100 Hz" in printed
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["plan.json", "plan.png", "run_01.tum", "run_01.waypoints.txt",
+                     "run_02.tum", "run_02.waypoints.txt"]
+    summary = json.loads((out / "plan.json").read_text())
+    keys = {"skew_1_deg", "skew_2_deg", "skew_3_deg", "radius_m", "arm_m"}
+    assert set(summary["predicted_std"]) == keys
+    assert summary["covariance"]["order"] == list(MODEL_NAMES)
+    gy = summary["gyro"]
+    assert (gy["sigma_radps"], gy["rate_hz"]) == (0.003, 100.0)
+    assert summary["noise"]["gyro_sigma_radps"] == 0.003
+    assert set(gy["ratio"]) == set(gy["same_runs_without"]["ratio"]) == set(MODEL_NAMES)
+    assert set(gy["plan_without"]["predicted_std"]) == keys
+    for k in keys:
+        n = k.rsplit("_", 1)[0]
+        assert summary["predicted_std"][k] == pytest.approx(
+            gy["ratio"][n] * gy["plan_without"]["predicted_std"][k], rel=1e-12)
+    assert {"gyro_scale_error", "gyro_bias_1", "gyro_bias_2"} <= set(gy["nuisance_std"])
+    assert any(n.startswith("gyro:") for n in summary["notes"])
+    assert "yaw-rate gyro" in (out / "run_01.waypoints.txt").read_text()
+    # Without --gyro the summary has no gyro section and the noise says so.
+    plain = tmp_path / "plain"
+    assert _run(["--robot", "omr4", "--reference", "fixes", "--runs", "2", "--evals", "1",
+                 "-o", str(plain), "--quiet"]) == 0
+    assert "without the gyro" not in capsys.readouterr().out
+    s0 = json.loads((plain / "plan.json").read_text())
+    assert "gyro" not in s0 and s0["noise"]["gyro_sigma_radps"] is None
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--reference", "mocap", "--gyro"], "--gyro is used between pose fixes"),
+    (["--reference", "fixes", "--gyro", "--gyro-noise", "0"], "--gyro-noise must be positive"),
+    (["--reference", "fixes", "--gyro", "--gyro-noise", "-0.002"],
+     "--gyro-noise must be positive"),
+    (["--reference", "fixes", "--gyro", "--gyro-noise", "nan"], "--gyro-noise must be positive"),
+    (["--reference", "fixes", "--gyro", "--gyro-rate", "0"], "--gyro-rate must be positive"),
+    (["--reference", "fixes", "--gyro-noise", "0.002"], "--gyro-noise is a setting of the gyro"),
+])
+def test_cli_gyro_bad_input_is_exit_2_one_line(tmp_path, capsys, argv, message):
+    from calib.cli.main import main
+
+    out = tmp_path / "plan"
+    code = main(["plan", "--robot", "omr4", "--runs", "2", "--evals", "1", "-o", str(out),
+                 "--quiet", *argv])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -12,6 +12,16 @@ every parameter): all of them or none. With ``--target-std`` (e.g. ``skew_deg=0.
 radius_m=2e-6``) the motion is lengthened until the bound meets the target and the time needed
 is printed. Exit 0 on success, 1 if the target needs more than ``--max-duration``, 2 on bad
 input.
+
+With ``--reference fixes --gyro`` the runs also log a yaw-rate gyro (``--gyro-noise`` per
+sample at ``--gyro-rate``), as ``omnical calibrate --reference fixes --gyro`` uses it: the runs
+are planned for the bound with the gyro (its scale error and a bias per run estimated too, and
+left out of every predicted std). The same search is also run without the gyro (so ``--gyro``
+takes about twice the time: 26 s against 14 s for the default 8 runs and 300 bounds), and
+beside each predicted std are printed its ratio to that plan's (what the gyro buys) and to
+these runs' bound without the gyro (how much they rely on it: a plan made for the gyro turns
+every run, and without the gyro its skews are some 3x worse). ``--gyro`` with ``--reference
+mocap`` is bad input (the gyro is used between pose fixes only).
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from calib.cli.common import Progress, command_inputs, emit_json, guarded_outputs
+from calib.cli.fixes import DEFAULT_GYRO_NOISE_RADPS
 from calib.errors import InputError
 from calib.robot import load_robot
 from sim.plan import (
@@ -42,6 +53,8 @@ from sim.plan_report import write_plan
 
 #: Default length of the mocap excitation, and the longest run of a fixes plan, s.
 DEFAULT_DURATION_S = 60.0
+#: Default rate of the gyro with ``--gyro``, Hz (the simulator's gyro).
+DEFAULT_GYRO_RATE_HZ = PlanNoise().gyro_rate_hz
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -95,12 +108,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="encoder rate (100)")
     n.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ",
                    help="mocap rate (100)")
+    n.add_argument("--gyro", action="store_true",
+                   help="fixes: the runs also log a yaw-rate gyro, used between the fixes "
+                        "(calibrate --reference fixes --gyro); prints what it buys")
+    n.add_argument("--gyro-noise", type=float, metavar="RADPS",
+                   help=f"with --gyro: white noise std of a gyro sample, rad/s "
+                        f"({DEFAULT_GYRO_NOISE_RADPS:g})")
+    n.add_argument("--gyro-rate", type=float, metavar="HZ",
+                   help=f"with --gyro: gyro sample rate, Hz ({DEFAULT_GYRO_RATE_HZ:g})")
     p.set_defaults(func=run)
 
 
 def _positive(value: float | None, flag: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise InputError(f"{flag} must be positive, got {value:g}")
+
+
+def _gyro_flags(args: argparse.Namespace) -> tuple[float | None, float]:
+    """Gyro noise (None without ``--gyro``) and rate from the flags, checked."""
+    noise, rate = getattr(args, "gyro_noise", None), getattr(args, "gyro_rate", None)
+    if not getattr(args, "gyro", False):
+        given = [f for f, v in (("--gyro-noise", noise), ("--gyro-rate", rate)) if v is not None]
+        if given:
+            raise InputError(f"{given[0]} is a setting of the gyro: give it with --gyro")
+        return None, DEFAULT_GYRO_RATE_HZ
+    if args.reference != "fixes":
+        raise InputError("--gyro is used between pose fixes (--reference fixes): motion "
+                         "capture measures the heading already")
+    _positive(noise, "--gyro-noise")
+    _positive(rate, "--gyro-rate")
+    return (DEFAULT_GYRO_NOISE_RADPS if noise is None else float(noise),
+            DEFAULT_GYRO_RATE_HZ if rate is None else float(rate))
 
 
 def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: None
@@ -122,6 +160,7 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if args.evals < 1:
         raise InputError(f"--evals must be >= 1, got {args.evals}")
+    gyro_sigma, gyro_rate = _gyro_flags(args)
     target = parse_target(args.target_std) if args.target_std is not None else None
     robot = load_robot(args.robot)
     extent = args.max_extent if args.max_extent is not None else DEFAULT_EXTENT_M[args.reference]
@@ -130,7 +169,8 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
                       mocap_sigma_yaw_deg=args.mocap_sigma_deg,
                       fix_sigma_pos_m=args.fix_sigma_mm / 1e3,
                       fix_sigma_yaw_deg=args.fix_sigma_deg, encoder_rate_hz=args.encoder_rate,
-                      mocap_rate_hz=args.mocap_rate)
+                      mocap_rate_hz=args.mocap_rate, gyro_sigma_radps=gyro_sigma,
+                      gyro_rate_hz=gyro_rate)
     rng = np.random.default_rng(args.seed)
     duration = args.duration if args.duration is not None else DEFAULT_DURATION_S
     log(f"plan: {args.reference} plan for {robot.name}: wheel speed <= "
@@ -154,9 +194,24 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
              f"run(s), {summary['duration_s']:.1f} s of motion"]
     ratio = summary.get("baseline", {}).get("ratio", {})
     base = summary.get("baseline", {}).get("name", "")
+    gyro = summary.get("gyro", {})
+    gyro_ratio = gyro.get("ratio", {})
+    same_ratio = gyro.get("same_runs_without", {}).get("ratio", {})
+    if gyro:
+        lines.append(f"  with a yaw-rate gyro: {gyro['sigma_radps']:g} rad/s per sample at "
+                     f"{gyro['rate_hz']:g} Hz (its scale error and a bias per run estimated "
+                     "too); ratios: to the plan made without the gyro, and to these runs "
+                     "without it")
     for key, std in summary["predicted_std"].items():
         name = key.rsplit("_", 1)[0]
         extra = f"  ({ratio[name]:.2f} x {base})" if name in ratio else ""
+        gyro_parts = []
+        if name in gyro_ratio:
+            gyro_parts.append(f"{gyro_ratio[name]:.2f} x the plan without the gyro")
+        if name in same_ratio:
+            gyro_parts.append(f"{same_ratio[name]:.2f} x these runs without it")
+        if gyro_parts:
+            extra += f"  ({'; '.join(gyro_parts)})"
         lines.append(f"  predicted std {key:<12} {std:.3g}{extra}")
     if ratio:
         pk = summary["baseline"]["peaks"]
