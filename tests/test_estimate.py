@@ -243,3 +243,17 @@ def test_run_to_run_check_agrees_across_back_ends(rng):
     s = calibrate(logs, NOMINAL, EstimationOptions(), "lsq").solution
     np.testing.assert_allclose(g.extra["std_inflation"], s.extra["std_inflation"], rtol=0.05)
     assert np.all(g.extra["std_inflation"] < 2.0)
+
+
+def test_a_singular_bound_is_named():
+    """A pure rotation cannot tell r from L: the bound says so on one line, naming the
+    variable, not with GTSAM's bare RuntimeError."""
+    rng = np.random.default_rng(1)
+    truth = shared_truth(rng)
+    res = simulate_run(NOMINAL, truth, rotation(), 10.0, rng, SensorSettings(),
+                       SlipSettings(slip_sigma=0.0))
+    with pytest.raises(EstimateUnreliable, match="the Cramer-Rao bound does not exist") as info:
+        cramer_rao_bound([res.log], truth, EstimationOptions())
+    msg = str(info.value)
+    assert "\n" not in msg and "Indeterminate linear system detected" in msg
+    assert "Thrown when" not in msg

@@ -178,7 +178,7 @@ def test_gyro_shrinks_the_std_and_graph_and_lsq_agree(scenario):
 def test_a_late_gyro_is_taken_in(scenario):
     """Gyro stamps 20 ms late on the encoders': the delay is estimated, and the calibration
     is that of the gyro on time to well within its std."""
-    truth, logs, _ = scenario
+    _, logs, _ = scenario
     late = [replace(lg, gyro_t=lg.gyro_t + 0.02) for lg in logs]
     on_time = calibrate(logs, NOMINAL, GYRO, "graph")
     res = calibrate(late, NOMINAL, GYRO, "graph")

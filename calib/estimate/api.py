@@ -23,7 +23,7 @@ from calib._typing import MODEL_NAMES, Array, EstimatorChoice, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
 from calib.estimate.backends import BACKENDS, ESTIMATORS
 from calib.estimate.consistency import MIN_CLUSTER_RUNS
-from calib.estimate.graph import marginal_covariance
+from calib.estimate.graph import gtsam_reason, marginal_covariance
 from calib.estimate.identifiability import Identifiability, analyse, motion_summary
 from calib.estimate.initial import geometry_from_forward, linear_forward_matrix
 from calib.estimate.model_select import (
@@ -560,6 +560,11 @@ def cramer_rao_bound(
     covariance : ndarray, shape (P, P)
         Lower bound on the covariance of an unbiased estimator (skews in rad, lengths in m).
     names : tuple of str
+
+    Raises
+    ------
+    EstimateUnreliable
+        When the factor graph is singular at the truth (a gauge the runs cannot fix).
     """
     options = options or EstimationOptions()
     if options.model not in MODEL_NAMES:
@@ -575,5 +580,10 @@ def cramer_rao_bound(
                     r.gyro, options.gyro_step_s) for r in runs]
     p = np.zeros(layout.size)
     p[: layout.n_model] = truth.params(layout.model)
-    cov = marginal_covariance(runs, layout, p, truth.beta, options)
+    try:
+        cov = marginal_covariance(runs, layout, p, truth.beta, options)
+    except RuntimeError as exc:  # GTSAM's indeterminant system
+        raise EstimateUnreliable(
+            "the Cramer-Rao bound does not exist for these runs: the factor graph is singular "
+            f"at the truth ({gtsam_reason(exc)})") from None
     return cov, layout.names

@@ -309,6 +309,17 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     return np.array(infos), np.array(scores)
 
 
+def gtsam_reason(exc: BaseException) -> str:
+    """The first paragraph of a GTSAM exception's message, on one line.
+
+    GTSAM's indeterminant-system message starts with a newline and goes on for a paragraph of
+    advice; its first paragraph names the variable.
+    """
+    text = str(exc).strip()
+    first = text.split("\n\n")[0] if text else ""
+    return " ".join(first.split()) or type(exc).__name__
+
+
 #: The noise levels are re-scaled at most this many times during a fit.
 MAX_NOISE_UPDATES = 4
 
@@ -542,8 +553,8 @@ def solve_graph(
     except RuntimeError as exc:  # an indeterminant system: a gauge the data cannot fix
         raise EstimateUnreliable(
             "the factor graph is singular at the estimate: some parameters form a gauge the "
-            f"data cannot fix (for instance per-wheel arms with --marker-offset) ({exc})"
-        ) from None
+            "data cannot fix (for instance per-wheel arms with --marker-offset) "
+            f"({gtsam_reason(exc)})") from None
     fit = Fit(
         p=p, information=np.asarray(np.linalg.pinv(cov), dtype=np.float64),
         weighted_chi2=lin.weighted_chi2,
