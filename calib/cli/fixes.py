@@ -27,8 +27,8 @@ the ``auto`` choice: its refit with ``windowed`` takes each span between two fix
 with the poses held at the fixes, which on the OptiOdom sample with a fix every 10 s
 dead-reckons the held-out runs worse than the nominal robot (0.185 m against 0.159 m; ``graph``
 0.063 m). For two fixes a run the three back ends have the same objective. GTSAM can report a
-well-posed fixes problem singular in metres (``sim.plan`` retries in mm for that): then
-``--estimator lsq`` solves the same objective with scipy. Given explicitly, ``--estimator`` is
+nearly singular but well-posed fixes problem singular: then ``--estimator lsq`` solves the same
+objective with scipy. Given explicitly, ``--estimator`` is
 used as asked.
 
 The ``calibrate`` command calls :func:`add_fix_arguments` when it builds its parser (after the
