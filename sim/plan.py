@@ -262,7 +262,7 @@ class PlanNoise:
     gyro_sigma_radps : float or None
         White noise of a yaw-rate gyro sample, rad/s; None: no gyro. A gyro goes with the
         reference ``fixes`` only (it ties the heading between the fixes, as ``omnical
-        calibrate --reference fixes --gyro`` uses it); its scale error and a bias per run are
+        calibrate --reference fixes --gyro`` uses it); its scale error, delay and a bias per run are
         estimated with the calibration, so the bound carries them as nuisance parameters.
     gyro_rate_hz : float
         Sample rate of the gyro, Hz (used only with ``gyro_sigma_radps``).

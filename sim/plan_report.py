@@ -150,11 +150,11 @@ def plan_notes(plan: Plan) -> list[str]:
                      "fixes fits")
     if plan.noise.gyro:
         notes.append("gyro: the runs are planned for the bound with the yaw-rate gyro "
-                     "(calibrate --reference fixes --gyro); its scale error and a bias per run "
-                     "are estimated too, and predicted_std is the model parameters' bound with "
-                     "them unknown; gyro.ratio compares it with the plan made without the gyro "
-                     "(what the gyro buys), gyro.same_runs_without with these runs without it "
-                     "(how much they rely on it: log the gyro on every run)")
+                     "(calibrate --reference fixes --gyro); its scale error, delay and a bias "
+                     "per run are estimated too, and predicted_std is the model parameters' "
+                     "bound with them unknown; gyro.ratio compares it with the plan made "
+                     "without the gyro (what the gyro buys), gyro.same_runs_without with these "
+                     "runs without it (how much they rely on it: log the gyro on every run)")
     if any(r.accel_mps2 != 0.5 for r in plan.runs):
         notes.append("drive the waypoints with the speed-ramp acceleration in their header "
                      "(omnical simulate --waypoints FILE --waypoint-accel MPS2)")

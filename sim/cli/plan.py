@@ -15,9 +15,10 @@ input.
 
 With ``--reference fixes --gyro`` the runs also log a yaw-rate gyro (``--gyro-noise`` per
 sample at ``--gyro-rate``), as ``omnical calibrate --reference fixes --gyro`` uses it: the runs
-are planned for the bound with the gyro (its scale error and a bias per run estimated too, and
-left out of every predicted std). The same search is also run without the gyro (so ``--gyro``
-takes about twice the time: 26 s against 14 s for the default 8 runs and 300 bounds), and
+are planned for the bound with the gyro (its scale error, delay and a bias per run estimated
+too, and left out of every predicted std). The same search is also run without the gyro (so
+``--gyro`` takes about twice the time: 26 s against 14 s for the default 8 runs and 300 bounds),
+and
 beside each predicted std are printed its ratio to that plan's (what the gyro buys) and to
 these runs' bound without the gyro (how much they rely on it: a plan made for the gyro turns
 every run, and without the gyro its skews are some 3x worse). ``--gyro`` with ``--reference
@@ -199,7 +200,7 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
     same_ratio = gyro.get("same_runs_without", {}).get("ratio", {})
     if gyro:
         lines.append(f"  with a yaw-rate gyro: {gyro['sigma_radps']:g} rad/s per sample at "
-                     f"{gyro['rate_hz']:g} Hz (its scale error and a bias per run estimated "
+                     f"{gyro['rate_hz']:g} Hz (its scale error, delay and a bias per run estimated "
                      "too); ratios: to the plan made without the gyro, and to these runs "
                      "without it")
     for key, std in summary["predicted_std"].items():
