@@ -13,7 +13,7 @@ import pytest
 
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate import ESTIMATORS, EstimationOptions, calibrate, cramer_rao_bound
-from calib.estimate.consistency import cluster_inflation, cluster_threshold
+from calib.estimate.consistency import cluster_inflation, cluster_threshold, run_scales
 from calib.estimate.problem import prepare_runs
 from calib.estimate.robust import robust_cost, robust_weights, scipy_loss
 from calib.estimate.terms import base_poses, odometry_terms
@@ -257,3 +257,21 @@ def test_a_singular_bound_is_named():
     msg = str(info.value)
     assert "\n" not in msg and "Indeterminate linear system detected" in msg
     assert "Thrown when" not in msg
+
+
+def test_run_check_tells_a_bad_run_from_chance():
+    """Eight runs of 3 degrees of freedom each (start and end fixes): chance alone seldom
+    makes one look odd, while a run with ten times the noise variance is found; for mocap runs
+    (thousands of dof) the ratio to the median decides, as before."""
+    rng = np.random.default_rng(11)
+    dof = np.full(8, 3.0)
+    chance = [np.any(run_scales(rng.chisquare(3, 8) / 3, 4.0, dof) > 1) for _ in range(1000)]
+    plain = [np.any(run_scales(rng.chisquare(3, 8) / 3, 4.0) > 1) for _ in range(1000)]
+    assert np.mean(chance) < 0.02 < 0.1 < np.mean(plain)
+    found = [run_scales(np.r_[10 * rng.chisquare(3), rng.chisquare(3, 7)] / 3, 4.0,
+                        dof)[0] > 1 for _ in range(1000)]
+    assert np.mean(found) > 0.4
+    big = np.full(8, 3000.0)
+    mocap = np.r_[5.0, np.ones(7)] * rng.chisquare(3000, 8) / 3000
+    np.testing.assert_array_equal(run_scales(mocap, 4.0, big) > 1, run_scales(mocap, 4.0) > 1)
+    assert run_scales(mocap, 4.0, big)[0] > 4.0

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import stats
 from scipy.stats import chi2
 
 from calib._typing import Array
@@ -20,18 +21,50 @@ from calib._typing import Array
 MIN_CLUSTER_RUNS = 8
 
 
-def run_scales(chi2: Sequence[float], ratio: float) -> Array:
+#: Level of the test that a run's chi^2 exceeds what the median run's noise scale allows
+#: (:func:`run_scales` with degrees of freedom).
+RUN_TEST_LEVEL = 0.999
+
+
+def run_scales(chi2: Sequence[float], ratio: float, dof: Sequence[float] | None = None,
+               level: float = RUN_TEST_LEVEL) -> Array:
     """The per-run consistency check: covariance scale of each run, shape (runs,).
 
     A run whose residual chi^2 per degree of freedom exceeds ``ratio`` times the median of all
     runs is down-weighted by its excess (scale ``chi2 / median``); the others keep 1. With a
     single run nothing can be compared and every scale is 1.
+
+    With ``dof`` (each run's degrees of freedom) a run must also fail the F test that its noise
+    scale is that of the other runs pooled: ``chi2 / pooled_others > F(dof, dof_others)`` at
+    ``level``. For runs of thousands of degrees of freedom (mocap) the quantile is within 10 %
+    of 1 and ``ratio`` decides; for pose fixes (3 a run) ``ratio`` alone down-weighted a run
+    of 26 % of simulated calibrations of 8 runs by chance (a chi^2 of 3 degrees of freedom
+    is often 4 times the median of eight), and a chi^2 test against the median scale of 7.5 %
+    (that median is itself noisy); the F test against the pooled others, at the level's rate.
+
+    Parameters
+    ----------
+    chi2 : sequence of float
+        Per run, the residual chi^2 per degree of freedom (or per residual, without ``dof``).
+    ratio : float
+        The excess over the median that makes a run odd.
+    dof : sequence of float, optional
+        Per run, the degrees of freedom ``chi2`` is per.
+    level : float
+        Level of the F test.
     """
     chi = np.asarray(chi2, dtype=float)
     if chi.size < 2:
         return np.ones(chi.size)
     med = max(float(np.median(chi)), 1e-12)
-    return np.where(chi > ratio * med, chi / med, 1.0)
+    odd = chi > ratio * med
+    if dof is not None:
+        d = np.maximum(np.asarray(dof, dtype=float), 1.0)
+        total = chi * d
+        d_others = np.maximum(d.sum() - d, 1.0)
+        others = np.maximum((total.sum() - total) / d_others, 1e-300)
+        odd &= chi / others > stats.f.ppf(level, d, d_others)
+    return np.where(odd, chi / med, 1.0)
 
 
 #: Level of the test that the run-to-run scatter exceeds the noise model's before it inflates.

@@ -77,6 +77,8 @@ class _Linear:
     cost: float
     weighted_chi2: float  # sum of IRLS weight x squared whitened norm
     chi2_run: list[float]
+    chi2_total_run: list[float]  # per run: whitened chi^2 over both factor kinds
+    dof_run: list[float]  # per run: informative rows minus its pose unknowns
     odo_norms: list[Array]
     moc_norms: list[Array]
     n_down: int
@@ -101,6 +103,8 @@ def _linearize(
 ) -> _Linear:
     oa, ob, oc, orhs, ka, kb, ma, mc, mrhs = ([] for _ in range(9))
     cost, wr2, chi2, n_down, n_f, n_rows = 0.0, 0.0, [], 0, 0, 0
+    dof_run: list[float] = []
+    chi2_total: list[float] = []
     odo_norms: list[Array] = []
     moc_norms: list[Array] = []
     for k, run in enumerate(runs):
@@ -135,7 +139,9 @@ def _linearize(
         mrhs.append(-msw[:, :, 0] * rm)
         # Per run: whitened chi^2 per residual over both factor kinds.
         rows = t.n_rows + 3 * int(run.prior.sum())
-        chi2.append((chi2_odo + float(np.sum(mnorm**2))) / rows)
+        chi2_total.append(chi2_odo + float(np.sum(mnorm**2)))
+        chi2.append(chi2_total[-1] / rows)
+        dof_run.append(float(rows - 3 * run.n_poses))
         n_f += t.e.shape[0] + int(run.prior.sum())
         n_rows += rows
     cat = np.concatenate
@@ -147,8 +153,8 @@ def _linearize(
     norm = np.sqrt(np.sum(oc_all**2, axis=(0, 1)) + np.sum(mc_all**2, axis=(0, 1)))
     scale = np.where(norm > 0.0, 1.0 / np.where(norm > 0.0, norm, 1.0), 1.0)
     return _Linear(cat(oa), cat(ob), oc_all * scale, cat(orhs), cat(ka), cat(kb), cat(ma),
-                   mc_all * scale, cat(mrhs), cost, wr2, chi2, odo_norms, moc_norms, n_down,
-                   n_f, n_rows, scale)
+                   mc_all * scale, cat(mrhs), cost, wr2, chi2, chi2_total, dof_run, odo_norms,
+                   moc_norms, n_down, n_f, n_rows, scale)
 
 
 def proxy_key(j: int) -> int:
@@ -511,12 +517,24 @@ def solve_graph(
             log(f"graph: iteration {it}: cost {lin.cost:.6g}, step {np.max(np.abs(dc) / sd):.2g} "
                 f"std (lambda {lam:.1e})")
         converged = rel < (sp.cost_tol if last_phase else sp.start_cost_tol) or small_step
-        # The run consistency check: once the fit has settled a little (or converged), runs
-        # far less consistent than the median run are down-weighted, once, before the noise
-        # is scaled to the residuals (so that one bad run does not set the scale).
-        if not checked_runs and len(runs) > 1 and (converged or it >= sp.run_check_iteration):
+        # Converged to the final tolerances (what the run check waits for).
+        strict = rel < sp.cost_tol or bool(np.all(np.abs(dc) <= sp.step_tol_sigma * sd))
+        # The run consistency check: once the fit has converged to the final tolerances, or
+        # settled (every step below one std) after solver.run_check_iteration iterations,
+        # runs far less consistent than the median run are down-weighted, once, before the
+        # noise is scaled to the residuals (so that one bad run does not set the scale). A
+        # check at the loose convergence of a phase that only starts the next judged runs by
+        # residuals still on their way down: it down-weighted a run of 18 % of simulated
+        # calibrations from pose fixes with a gyro, none at the final tolerances.
+        pending = not checked_runs and len(runs) > 1
+        settled = it >= sp.run_check_iteration and bool(np.all(np.abs(dc) <= sd))
+        if pending and not (strict or settled) and converged:
+            continue  # phase converged loosely: on to the final tolerances for the check
+        if pending and (strict or settled):
             checked_runs = True
-            new_scale = run_scales(lin.chi2_run, options.run_outlier_ratio)
+            per_dof = [c / max(d, 1.0) for c, d in zip(lin.chi2_total_run, lin.dof_run,
+                                                       strict=True)]
+            new_scale = run_scales(per_dof, options.run_outlier_ratio, lin.dof_run)
             if np.any(new_scale > 1.0):
                 run_scale = new_scale
                 names = [runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]

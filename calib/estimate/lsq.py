@@ -213,6 +213,17 @@ class Objective:
         return [float(np.sum(ro**2)) / max(n, 1)
                 for (ro, _), n in zip(self._terms(z, False), self.odometry_rows(z), strict=True)]
 
+    def run_dof_chi2(self, z: Array) -> tuple[list[float], list[float]]:
+        """Per run: chi^2 per degree of freedom over both factor kinds, and the degrees of
+        freedom (informative rows minus the run's pose unknowns)."""
+        terms = self._terms(z, False)
+        rows = self.odometry_rows(z)
+        dof = [float(n + 3 * int(r.prior.sum()) - 3 * r.n_poses)
+               for n, r in zip(rows, self.runs, strict=True)]
+        chi = [(float(np.sum(ro**2)) + float(np.sum(rm**2))) / max(d, 1.0)
+               for (ro, rm), d in zip(terms, dof, strict=True)]
+        return chi, dof
+
     def odometry_rows(self, z: Array) -> list[int]:
         """Per run, the odometry residual rows that carry information (no empty gyro rows)."""
         p, poses = self.split(z)
@@ -346,7 +357,8 @@ def solve_lsq(
         proj.solve_poses(p)
         z = np.concatenate([p, proj.x])
         log(f"lsq: pass {k + 1} ({proj.loss}): cost {cost:.6g} after {used} iterations")
-        scale = run_scales(obj.run_chi2(z), options.run_outlier_ratio)
+        per_dof, dof = obj.run_dof_chi2(z)
+        scale = run_scales(per_dof, options.run_outlier_ratio, dof)
         changed = bool(np.any(scale > obj.run_scale))
         obj.run_scale = np.maximum(obj.run_scale, scale)
         obj.refresh(z)

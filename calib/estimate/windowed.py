@@ -110,7 +110,7 @@ def solve_windowed(
         log(f"windowed: pass {k + 1} ({loss}): cost {cost:.6g} after {used} iterations")
         _, _, per_run = terms(p, False)
         new_scale = run_scales([float(np.mean(r**2)) for r in per_run],
-                               options.run_outlier_ratio)
+                               options.run_outlier_ratio, [float(r.size) for r in per_run])
         settled = bool(np.all(step <= sp.pass_step_tol * (1 + np.abs(p))))
         if status != "converged" or (k >= max(1, len(phases) - 1) and settled
                                      and np.all(new_scale == run_scale)):
