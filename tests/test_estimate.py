@@ -275,3 +275,21 @@ def test_run_check_tells_a_bad_run_from_chance():
     mocap = np.r_[5.0, np.ones(7)] * rng.chisquare(3000, 8) / 3000
     np.testing.assert_array_equal(run_scales(mocap, 4.0, big) > 1, run_scales(mocap, 4.0) > 1)
     assert run_scales(mocap, 4.0, big)[0] > 4.0
+
+
+def test_auto_turns_to_windowed_when_the_graph_is_singular(scenario):
+    """Per-wheel arms with a marker offset are one gauge: the graph back end finds its system
+    singular (exit 1 when asked for by name); ``auto`` turns to windowed, whose analysis names
+    the gauge and marks the calibration unreliable."""
+    _, res = scenario
+    opts = EstimationOptions(model="per-wheel", marker_offset=True)
+    with pytest.raises(EstimateUnreliable, match="singular at the estimate"):
+        calibrate([res.log], NOMINAL, opts, "graph")
+    lines: list[str] = []
+    out = calibrate([res.log], NOMINAL, opts, "auto", log=lines.append)
+    sel = out.calibration.fit["estimator_selection"]
+    assert sel["chosen"] == "windowed" and sel["why"].startswith("the graph back end failed")
+    assert any(line.startswith("estimator: windowed (the graph back end failed") for line in lines)
+    assert not out.reliable
+    assert any("marker offset and the arms form one gauge" in w
+               for w in out.calibration.fit["weak_directions"])

@@ -75,7 +75,10 @@ def _describe(vec: Array, names: Sequence[str], motion: dict[str, float]) -> str
         weights[_group(n)] = weights.get(_group(n), 0.0) + float(v * v)
     involved = {g for g, w in weights.items() if w > 0.15}
     rot, trans = motion["rotation_rad"], motion["translation_m"]
-    if "marker" in involved and weights.get("arm", 0.0) > 0.01:
+    # The gauge of a marker shift and the arms' first harmonic is mostly arms in natural
+    # units (1 cm of marker against 1 % of the arm): a share of 1 % names it.
+    if weights.get("marker", 0.0) > 0.01 and (
+            "marker" in involved or "arm" in involved) and weights.get("arm", 0.0) > 0.01:
         return ("the marker offset and the arms form one gauge: they cannot be told apart "
                 "(estimate fewer per-wheel parameters or drop --marker-offset)")
     if "arm" in involved and rot < 2 * np.pi:
