@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import difflib
+import hashlib
 import json
 import logging
 import math
@@ -43,6 +44,7 @@ from typing import Any, TextIO
 import numpy as np
 from scipy.optimize import least_squares
 
+import calib
 from calib import kinematics
 from calib._files import atomic_write
 from calib._json import to_json_types
@@ -848,8 +850,23 @@ def execute(tasks: Sequence[Task], seed: int, on_row: OnRow, workers: int = 1,
             on_row(submitted[remote.key][1], remote.result())
 
 
+def code_fingerprint() -> str:
+    """A short hash of the source of the ``calib`` and ``sim`` packages (their ``.py`` files).
+
+    A results folder records it: rows that another version of the estimators, the noise model
+    or the simulator computed are not comparable with new ones, so ``--resume`` refuses to mix
+    them.
+    """
+    digest = hashlib.sha256()
+    for root in (Path(str(calib.__file__)).parent, Path(__file__).parent):
+        for path in sorted(root.rglob("*.py")):
+            digest.update(path.relative_to(root.parent).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _batch_record(scenario: Scenario, seed: int) -> dict[str, Any]:
-    return {"scenario": scenario.as_dict(), "seed": seed}
+    return {"scenario": scenario.as_dict(), "seed": seed, "code": code_fingerprint()}
 
 
 def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
@@ -860,7 +877,8 @@ def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
     ------
     InputError
         If the folder is not empty and ``resume`` is false; if ``resume`` is true and the folder
-        was made by another scenario or seed; if it is a file.
+        was made by another scenario, seed or version of the code (:func:`code_fingerprint`);
+        if it is a file.
     """
     out = Path(results_dir)
     if out.exists() and not out.is_dir():
@@ -878,6 +896,11 @@ def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
         if stored.get("seed") != seed:
             raise InputError(f"{out}: --resume with seed {seed}, but the batch was started with "
                              f"seed {stored.get('seed')}")
+        if stored.get("code") != record["code"]:
+            was = stored.get("code") or "an older omnical that did not record it"
+            raise InputError(f"{out}: --resume with another version of omnical (code "
+                             f"{record['code']}, the batch's {was}): its rows and new ones would "
+                             "not be comparable; start a new results folder")
         if stored.get("scenario") != to_json_types(record["scenario"]):
             diff = sorted(k for k, v in record["scenario"].items()
                           if stored.get("scenario", {}).get(k) != to_json_types(v))

@@ -18,13 +18,16 @@ from calib.errors import InputError
 from calib.html import read_page
 from sim.cli.validate import register
 from sim.validation import (
+    BATCH_FILE,
     SCENARIO_DIR,
     BatchProgress,
     Scenario,
     Task,
+    code_fingerprint,
     load_scenario,
     parse_scheduler,
     parse_sweep_option,
+    prepare_results_dir,
     read_table,
     robot_seed,
     run_task,
@@ -141,6 +144,24 @@ def test_same_seed_same_rows_whatever_the_workers_or_the_scheduler(tmp_path: Pat
 
 
 # ---------------------------------------------------------------------------- resume
+def test_resume_refuses_rows_of_another_version_of_the_code(tmp_path: Path) -> None:
+    """The folder records a fingerprint of calib's and sim's source; a batch started by other
+    code (or by an omnical that did not record it) is not resumed into."""
+    out = tmp_path / "batch"
+    assert prepare_results_dir(out, TINY, 3, False) == set()
+    record = json.loads((out / BATCH_FILE).read_text())
+    assert record["code"] == code_fingerprint() and len(record["code"]) == 16
+    (out / "robots" / "p0000-r00000.json").write_text("{}")
+    assert prepare_results_dir(out, TINY, 3, True) == {"p0000-r00000.json"}
+    for stored, said in (("0123456789abcdef", "the batch's 0123456789abcdef"),
+                         (None, "an older omnical that did not record it")):
+        record["code"] = stored
+        (out / BATCH_FILE).write_text(json.dumps(record))
+        with pytest.raises(InputError, match="another version of omnical") as info:
+            prepare_results_dir(out, TINY, 3, True)
+        assert said in str(info.value) and "start a new results folder" in str(info.value)
+
+
 class Interrupted(Exception):
     """Raised from inside the batch loop to kill it midway."""
 
