@@ -56,7 +56,8 @@ def test_unknown_names_and_bad_settings_are_input_errors(clean):
         with pytest.raises(InputError):
             EstimationOptions(**bad)  # type: ignore[arg-type]
     for bad_solver in ({"max_iterations": 0}, {"damping_factor": 1.0},
-                       {"initial_damping": 1e9}):
+                       {"initial_damping": 1e9}, {"start_step_factor": 0.5},
+                       {"max_noise_updates": -1}, {"noise_significance": 0.0}):
         with pytest.raises(InputError):
             SolverParams(**bad_solver)  # type: ignore[arg-type]
 

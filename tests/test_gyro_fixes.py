@@ -18,7 +18,7 @@ from scipy import stats
 
 from calib import kinematics
 from calib.cli.main import main
-from calib.errors import EstimationError
+from calib.errors import EstimationError, InputError
 from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
 from calib.estimate.noise import whiten
 from calib.estimate.problem import GyroData, Layout, as_fixes, prepare_runs
@@ -288,3 +288,11 @@ def test_cli_gyro_without_a_gyro_in_the_logs(tmp_path, capsys, scenario):
                  "-o", str(tmp_path / "c.yaml")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and "none of the runs has a gyro" in err[-1], err
+
+
+def test_gyro_options_are_checked():
+    for bad in ({"gyro_step_s": 0.0}, {"gyro_step_s": float("inf")},
+                {"noise": NoiseModel(gyro_sigma_radps=0.0)},
+                {"noise": NoiseModel(gyro_sigma_radps=float("nan"))}):
+        with pytest.raises(InputError):
+            EstimationOptions(**bad)

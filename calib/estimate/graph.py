@@ -30,15 +30,10 @@ from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable
 from calib.estimate.consistency import run_scales
 from calib.estimate.noise import NoiseModel, whiten
-from calib.estimate.options import EstimationOptions
+from calib.estimate.options import EstimationOptions, SolverParams
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import (
-    START_STEP_FACTOR,
-    loss_phases,
-    robust_cost,
-    robust_weights,
-)
+from calib.estimate.robust import loss_phases, robust_cost, robust_weights
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import (
     base_poses,
@@ -326,15 +321,6 @@ def gtsam_reason(exc: BaseException) -> str:
     return " ".join(first.split()) or type(exc).__name__
 
 
-#: The noise levels are re-scaled at most this many times during a fit.
-MAX_NOISE_UPDATES = 4
-
-#: The noise scale counts as different from the configured one only beyond this many standard
-#: deviations of a variance estimate (``sqrt(2 / dof)`` relative): on data that match the
-#: configured noise, the fit keeps the configured levels.
-NOISE_SIGNIFICANCE = 3.0
-
-
 def residual_scale(norms: Array, k: float, share: float) -> float:
     """Robust scale of whitened 3-vector residuals: 1 when they follow the noise model.
 
@@ -373,14 +359,15 @@ def residual_scale(norms: Array, k: float, share: float) -> float:
     return float(np.exp(0.5 * (lo + hi)))
 
 
-def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int) -> NoiseModel:
+def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int,
+                 significance: float = SolverParams().noise_significance) -> NoiseModel:
     """The configured levels times the scale the residuals show, never below them.
 
     ``noise`` is the configured ``floor`` times one factor ``F`` (1 at the start); residuals
     whitened at ``noise`` with robust scale ``scale`` (:func:`residual_scale`) give the new
     factor ``F * scale``, applied to slip, mocap position and mocap yaw alike, so the
     configured ratios between them stay and the robust threshold is taken against the noise
-    the residuals show. A new factor within :data:`NOISE_SIGNIFICANCE` standard deviations of
+    the residuals show. A new factor within ``significance`` standard deviations of
     1 (or below 1) gives the configured levels.
 
     Separate levels per class (variance components, :mod:`calib.estimate.variance`) were
@@ -399,6 +386,8 @@ def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int) -
         Robust scale of the residuals at ``noise``.
     dof : int
         Residuals minus unknowns.
+    significance : float
+        ``solver.noise_significance`` (:class:`calib.estimate.options.SolverParams`).
 
     Returns
     -------
@@ -408,7 +397,7 @@ def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int) -
     levels = [(getattr(noise, f), getattr(floor, f))
               for f in ("sigma_pos_m", "sigma_yaw_deg", "slip_sigma")]
     factor = next((n / f for n, f in levels if f > 0), 1.0) * scale
-    if factor**2 <= 1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / max(dof, 1)):
+    if factor**2 <= 1.0 + significance * np.sqrt(2.0 / max(dof, 1)):
         return floor
     return replace(floor, slip_sigma=floor.slip_sigma * factor,
                    sigma_pos_m=floor.sigma_pos_m * factor,
@@ -425,7 +414,7 @@ def solve_graph(
     cost and the damping, a rejected one raises the damping. The loss phases of
     :func:`calib.estimate.robust.loss_phases` run in turn, each until converged: the relative
     cost change is below the tolerance, or every calibration step is below
-    ``solver.step_tol_sigma`` (:data:`calib.estimate.robust.START_STEP_FACTOR` times that for
+    ``solver.step_tol_sigma`` (``solver.start_step_factor`` times that for
     a phase that only starts the next) of its standard deviation, the marginal one times the
     square root of the variance factor when that exceeds 1, recomputed after every
     re-linearisation; a rejected step that small counts as converged too. With
@@ -447,7 +436,7 @@ def solve_graph(
     t_lin = t_solve = 0.0
     phases = loss_phases(options.loss)
     phase = 0
-    noise_updates = 0 if options.estimate_noise else MAX_NOISE_UPDATES
+    noise_updates = 0 if options.estimate_noise else sp.max_noise_updates
 
     def linearize(p: Array, poses: list[Array]) -> _Linear:
         return _linearize(runs, layout, p, poses, beta, noise, options.robust_k, run_scale,
@@ -476,7 +465,7 @@ def solve_graph(
     pose_keys = list(_pose_keys(n_poses))
     for it in range(1, sp.max_iterations + 1):
         last_phase = phase + 1 == len(phases)
-        step_tol = sp.step_tol_sigma * (1.0 if last_phase else START_STEP_FACTOR)
+        step_tol = sp.step_tol_sigma * (1.0 if last_phase else sp.start_step_factor)
         t0 = time.perf_counter()
         gfg = _gaussian_graph(lin, n_poses, lam)
         t1 = time.perf_counter()
@@ -541,20 +530,20 @@ def solve_graph(
                 log(f"graph: down-weighting runs {names}")
                 lin, sd = linearize(p, poses), None
                 continue
-        if converged and phase == 0 and noise_updates < MAX_NOISE_UPDATES:
+        if converged and phase == 0 and noise_updates < sp.max_noise_updates:
             # The first phase has settled: do the residuals show the configured noise
             # levels? If not, go on at the scale they show.
             noise_updates += 1
             norms = np.concatenate(lin.odo_norms + lin.moc_norms)
             scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
-            new_noise = scaled_noise(noise, options.noise, scale, dof)
+            new_noise = scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
             if new_noise != noise:
                 noise = new_noise
                 log(f"graph: noise scaled to the residuals: slip {noise.slip_sigma:.3g}, "
                     f"mocap {noise.sigma_pos_m * 1e3:.3g} mm / {noise.sigma_yaw_deg:.3g} deg")
                 lin, sd = linearize(p, poses), None
                 continue
-            noise_updates = MAX_NOISE_UPDATES  # settled: no further estimation
+            noise_updates = sp.max_noise_updates  # settled: no further estimation
         if converged and not last_phase:
             phase += 1
             log(f"graph: switching to the {phases[phase]} loss")

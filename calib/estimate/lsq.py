@@ -24,12 +24,7 @@ from calib.estimate.noise import whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import (
-    START_STEP_FACTOR,
-    loss_phases,
-    robust_weights,
-    scipy_loss,
-)
+from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import base_poses, mocap_terms, odometry_terms, prior_weights
 
@@ -46,7 +41,7 @@ def least_squares_pass(
     Besides scipy's own tolerances, with ``n_eliminated`` given the pass stops (converged)
     once an accepted step moves every parameter by at most ``solver.step_tol_sigma`` of its
     standard deviation
-    (:data:`calib.estimate.robust.START_STEP_FACTOR` times that for a pass that only starts
+    (``solver.start_step_factor`` times that for a pass that only starts
     the next loss phase): the Gauss-Newton std from the Jacobian at the new point with the
     robust weights, times the square root of the variance factor when that exceeds 1, as
     ``graph``'s stop test. scipy's relative tolerances alone would polish the calibration far
@@ -86,7 +81,7 @@ def least_squares_pass(
     sp = options.solver
     tol = sp.scipy_tol
     ftol = tol if final else sp.start_cost_tol
-    step_tol = sp.step_tol_sigma * (1.0 if final else START_STEP_FACTOR)
+    step_tol = sp.step_tol_sigma * (1.0 if final else sp.start_step_factor)
     k = options.robust_k
     scipy_rho, f_scale = (scipy_loss(loss), k) if np.isfinite(k) else ("linear", 1.0)
     last: dict[str, Array] = {"x": np.asarray(p, dtype=float).copy()}

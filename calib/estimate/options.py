@@ -48,7 +48,19 @@ class SolverParams:
         in every back end (for ``lsq`` and ``windowed`` it is that pass's ``ftol``).
     step_tol_sigma : float
         ``graph`` also converges when every calibration step is below this many marginal
-        standard deviations.
+        standard deviations (and ``lsq`` when every step is below this many of its
+        Gauss-Newton standard deviations).
+    start_step_factor : float
+        A loss phase that only starts the next one (Huber before Cauchy) ends when every
+        calibration step is below this multiple of ``step_tol_sigma`` standard deviations (0.2
+        std): the next phase starts close enough, and precision is only needed at the end
+        (every back end).
+    max_noise_updates : int
+        ``graph`` re-scales the noise levels to the residuals at most this many times.
+    noise_significance : float
+        ``graph``'s noise scale counts as different from the configured one only beyond this
+        many standard deviations of a variance estimate (``sqrt(2 / dof)`` relative): on data
+        that match the configured noise, the fit keeps the configured levels.
     run_check_iteration : int
         ``graph`` checks run consistency once converged or at this iteration, whichever is first.
     scipy_tol : float
@@ -75,6 +87,9 @@ class SolverParams:
     cost_tol: float = 1e-6
     start_cost_tol: float = 1e-4
     step_tol_sigma: float = 0.02
+    start_step_factor: float = 10.0
+    max_noise_updates: int = 4
+    noise_significance: float = 3.0
     run_check_iteration: int = 3
     scipy_tol: float = 1e-12
     pass_step_tol: float = 1e-9
@@ -85,6 +100,15 @@ class SolverParams:
         for name in ("max_iterations", "max_passes", "pose_iterations", "run_check_iteration"):
             if getattr(self, name) < 1:
                 raise InputError(f"solver {name} must be at least 1, got {getattr(self, name)}")
+        if not self.start_step_factor >= 1.0:
+            raise InputError(f"solver start_step_factor must be at least 1, got "
+                             f"{self.start_step_factor}")
+        if self.max_noise_updates < 0:
+            raise InputError(f"solver max_noise_updates must be at least 0, got "
+                             f"{self.max_noise_updates}")
+        if not self.noise_significance > 0:
+            raise InputError(f"solver noise_significance must be positive, got "
+                             f"{self.noise_significance}")
         if not self.damping_factor > 1.0:
             raise InputError(f"solver damping_factor must exceed 1, got {self.damping_factor}")
         if not 0.0 < self.min_damping <= self.initial_damping <= self.max_damping:

@@ -16,12 +16,7 @@ import numpy as np
 
 from calib._typing import Array, LossName
 
-__all__ = ["START_STEP_FACTOR", "loss_phases", "robust_cost", "robust_weights", "scipy_loss"]
-
-#: A loss phase that only starts the next one (Huber before Cauchy) ends when every calibration
-#: step is below this multiple of ``solver.step_tol_sigma`` standard deviations (0.2 std): the
-#: next phase starts close enough, and precision is only needed at the end (every back end).
-START_STEP_FACTOR = 10.0
+__all__ = ["loss_phases", "robust_cost", "robust_weights", "scipy_loss"]
 
 
 def loss_phases(loss: LossName) -> tuple[LossName, ...]:
