@@ -246,6 +246,9 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
     noise = summary.get("noise")
     if noise:
         fit_items.append(Table.from_mapping(noise, "Noise model"))
+    gyro = fit.get("gyro")
+    if gyro:
+        fit_items += gyro_tables(gyro)
     params = Table.from_records(parameter_rows(summary, nominal),
                                 "Calibrated parameters (std: one standard deviation)",
                                 headers=_PARAMETER_HEADERS)
@@ -257,7 +260,8 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
                            "determined)", headers={"std_natural_units": "std (natural units)",
                                                    "std_inflation": "std inflation"}),
         Text("Natural units: skew 0.01 rad (0.57 deg), radius and arm 1 % of their value, "
-             "marker offset 1 cm, clock offset 10 ms."),
+             "marker offset 1 cm, clock offset 10 ms, gyro scale error 1 %, gyro delay 10 ms, "
+             "gyro bias 0.01 rad/s."),
         Table.from_mapping({"condition number (natural units)": fit.get("condition_number"),
                             "identifiable": fit.get("identifiable")}, "Conditioning"),
     ]
@@ -280,6 +284,22 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
                 *extra_sections,
                 Section("Files", [Files(["summary.json", "identifiability.md"])])]
     return Page(title or f"Calibration of {summary.get('name', nominal.name)}", sections, sub)
+
+
+def gyro_tables(gyro: Mapping[str, Any]) -> list[Table]:
+    """The fit's gyro section (``fit.gyro``) as tables: scale error and delay, bias per run."""
+    main = Table(("quantity", "estimate", "std"), [
+        ("scale error c (true rate = (1 - c) (measured - bias))", gyro.get("scale_error"),
+         gyro.get("scale_error_std")),
+        ("delay of its stamps on the encoders' clock, ms", 1e3 * gyro.get("delay_s", np.nan),
+         1e3 * gyro.get("delay_std_s", np.nan)),
+        ("spacing of the pose variables between the fixes, s", gyro.get("knot_step_s"), None),
+    ], "Gyro (estimated with the calibration)")
+    std = gyro.get("bias_std_radps", {})
+    bias = Table(("run", "bias, rad/s", "std, rad/s"),
+                 [(run, b, std.get(run)) for run, b in gyro.get("bias_radps", {}).items()],
+                 "Gyro bias per run")
+    return [main, bias]
 
 
 def _extrinsic(summary: Mapping[str, Any]) -> MocapExtrinsic | None:

@@ -242,10 +242,12 @@ def test_cli_calibrates_fixes_with_the_gyro(gyro_csv, tmp_path, capsys):
     root, paths = gyro_csv
     out = tmp_path / "cal.yaml"
     code = main(["calibrate", *paths, "--robot", "omr4", "--reference", "fixes", "--model",
-                 "shared", "--gyro", "-o", str(out), "--json"])
+                 "shared", "--gyro", "-o", str(out), "--json", "--report", str(tmp_path / "r")])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "gyro of 8 of 8 runs between the fixes" in captured.err
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert "Gyro (estimated with the calibration)" in page and "Gyro bias per run" in page
     data = json.loads(captured.out)
     assert data["fit"]["estimator"] == "graph"
     assert set(data["fit"]["gyro"]) >= {"scale_error", "bias_radps", "bias_std_radps"}
