@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,8 @@ from calib.cli.convert import output_paths
 from calib.cli.info import stream_stats
 from calib.cli.main import main
 from calib.errors import InputError
-from calib.io import read_log, read_logs
+from calib.io import read_log, read_logs, read_optiodom_robot
+from calib.io.csv_io import write_csv_run
 from calib.robot import Robot
 
 SESSION = "square/221220201934"
@@ -53,6 +55,28 @@ def test_info_json(session: Path, capsys: pytest.CaptureFixture[str]) -> None:
         assert r["rad_per_tick"] == pytest.approx(2 * math.pi / 12288)
         assert r["streams"]["gyro"]["samples"] == 0 and r["streams"]["gyro"]["rate_hz"] is None
         assert set(r["meta"]) >= {"gt_ti", "gt_tf", "odo_ti", "odo_tf"}
+
+
+def test_info_checks_the_motion_units_with_a_robot(session: Path, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """An OptiOdom session is judged with its own robot; another log's motion units need
+    --robot, and without it a note says so (ground truth in mm: a warning with --robot)."""
+    assert main(["info", str(session), "--json"]) == 0
+    (log,) = json.loads(capsys.readouterr().out)["logs"]
+    assert log["units_checked_with"] == "optiodom-omni3 (the session's own metadata)"
+    assert "notes" not in log
+    run = read_logs(session)[0]
+    mm = replace(run, gt_pose=run.gt_pose * np.array([1000.0, 1000.0, 1.0]))
+    write_csv_run(tmp_path / "mm", mm)
+    assert main(["info", str(tmp_path / "mm")]) == 0
+    out = capsys.readouterr().out
+    assert "note: the motion units" in out and "give --robot R" in out
+    assert "millimetres" not in out
+    robot = tmp_path / "robot.yaml"
+    read_optiodom_robot(session).write(robot)
+    assert main(["info", str(tmp_path / "mm"), "--robot", str(robot)]) == 0
+    out = capsys.readouterr().out
+    assert "look like millimetres" in out and "note: the motion units" not in out
 
 
 def test_stream_stats_counts_gaps() -> None:

@@ -8,7 +8,8 @@ with ``--json`` the same as a JSON document ``{"logs": [{"path", "format", "topi
 
 ``info`` shows a log as it is: the unit checks that make the other commands refuse a log
 (:mod:`calib.plausibility`: positions in millimetres, times in milliseconds, ...) and the gaps
-at which they split a run are listed as warnings instead.
+at which they split a run are listed as warnings instead. The motion units need a robot:
+``--robot``, or an OptiOdom session's own metadata; without one a note says so.
 """
 
 from __future__ import annotations
@@ -22,7 +23,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib.cli.common import add_log_arguments, emit_json, log_read_options, robot_argument
+from calib.cli.common import (
+    add_log_arguments,
+    emit_json,
+    log_read_options,
+    robot_argument,
+    robot_for_log,
+)
 from calib.io import DERIVED_META, read_logs
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
@@ -176,15 +183,31 @@ def format_table(logs: Sequence[dict[str, Any]]) -> str:
         for r in runs:
             for w in r["warnings"]:
                 lines.append(f"  warning: {r['name']}: {w}")
+        lines += [f"  note: {n}" for n in log.get("notes", [])]
     return "\n".join(lines) + "\n"
+
+
+#: The note of ``info`` on a log with ground truth whose motion units it could not check.
+UNITS_NOTE = ("the motion units (m or mm, rad or deg, ticks per revolution) are checked against "
+              "a robot: give --robot R")
+
+
+def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
+    """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
+    given = robot_argument(args)
+    robot = robot_for_log(args, path)
+    runs = read_logs([path], robot, check=False, split_gaps=False, **log_read_options(args))
+    out = summarise_log(path, runs, robot)
+    out["units_checked_with"] = None if robot is None else (
+        robot.name if given is not None else f"{robot.name} (the session's own metadata)")
+    if robot is None and any(r.has_ground_truth for r in runs):
+        out["notes"] = [UNITS_NOTE]
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical info``."""
-    robot = robot_argument(args)
-    options = log_read_options(args)
-    logs = [summarise_log(str(path), read_logs([path], robot, check=False, split_gaps=False,
-                                               **options), robot) for path in args.logs]
+    logs = [_summary(args, str(path)) for path in args.logs]
     if args.json:
         emit_json({"logs": logs})
     else:
