@@ -298,3 +298,25 @@ def test_gyro_options_are_checked():
                 {"noise": NoiseModel(gyro_sigma_radps=float("nan"))}):
         with pytest.raises(InputError):
             EstimationOptions(**bad)
+
+
+def test_fix_study_outcome_and_summary():
+    """sim.fix_study (bench_fixes, pose_fixes.ipynb): one robot's two calibrations, and the
+    summary's figures from known outcomes."""
+    from sim.fix_study import MODES, FixOutcome, fix_outcome, summarise_fixes
+
+    one = fix_outcome(41_000)
+    assert one.reliable == (True, True) and one.error.shape == (2, 5)
+    assert np.all(one.std[1] < one.std[0]) and np.all(one.bound[1] < one.bound[0])
+    z = np.ones((2, 5))
+    a = FixOutcome(1, (True, True), np.array([z[0], 3 * z[1]]), z, z, z)
+    b = FixOutcome(2, (True, False), np.array([-z[0], -z[1]]), np.array([z[0], 2 * z[1]]),
+                   z, 2 * z)
+    s = summarise_fixes([a, b])
+    np.testing.assert_allclose(s[MODES[0]]["rmse_over_bound"], 1.0)
+    np.testing.assert_allclose(s[MODES[1]]["rmse_over_bound"], np.sqrt(5.0))
+    np.testing.assert_allclose(s[MODES[1]]["coverage"], 0.5)
+    np.testing.assert_allclose(s[MODES[1]]["inflated"], 0.5)
+    assert s[MODES[0]]["reliable"] == 2 and s[MODES[1]]["reliable"] == 1
+    np.testing.assert_allclose(s["std_ratio"]["gyro_over_fixes"], np.sqrt(2.5))
+    np.testing.assert_allclose(s["std_ratio"]["bound_gyro_over_fixes"], 1.0)
