@@ -72,6 +72,35 @@ def test_gyro_integral_is_that_of_the_interpolated_rate():
         GyroData.from_samples(t[:1], rate[:1], 0.01)
 
 
+def test_a_gyro_dropout_leaves_its_windows_without_a_gyro_term(scenario):
+    """Samples missing for 0.5 s: the windows across the gap get no gyro row (the rate there
+    is unknown), the others keep theirs, and the calibration stays within its std."""
+    t = np.arange(0.0, 2.0, 0.005)
+    keep = (t < 1.0) | (t >= 1.5)
+    g = GyroData.from_samples(t[keep], np.ones(keep.sum()), 0.002)
+    ta, tb = np.array([0.2, 0.9, 1.2, 1.4, 1.6]), np.array([0.8, 1.1, 1.3, 1.6, 1.9])
+    assert g.covers(ta, tb).tolist() == [True, False, False, False, True]
+    truth, logs, _ = scenario
+    cut = []
+    for lg in logs:
+        gap = (lg.gyro_t > 1.0) & (lg.gyro_t < 1.5)
+        cut.append(replace(lg, gyro_t=lg.gyro_t[~gap], gyro_z=lg.gyro_z[~gap]))
+    runs, layout = prepare_runs(cut, NOMINAL, GYRO)
+    p = np.zeros(layout.size)
+    p[: layout.n_model] = NOMINAL.params(layout.model)
+    t_cut = odometry_terms(runs[1], 1, layout, p, runs[1].pose_guess, NOMINAL.beta, GYRO.noise)
+    assert 0 < t_cut.n_gyro <= t_cut.e.shape[0] - 2
+    # A run whose gyro is missing over all of it between its fixes is used without the gyro.
+    gone = replace(logs[0], gyro_t=np.array([0.0, 0.005, 3.865, 3.87]),
+                   gyro_z=np.zeros(4))
+    runs, layout = prepare_runs([gone, *logs[1:3]], NOMINAL, GYRO)
+    assert layout.gyro == (False, True, True) and runs[0].knot_t.size == 0
+    res = calibrate(cut, NOMINAL, GYRO, "graph")
+    sd = np.sqrt(np.diag(res.solution.covariance))[:5]
+    assert np.all(np.abs(res.solution.p[:5] - truth.params("shared")) < 3 * sd)
+    assert res.solution.variance_factor < 1.3
+
+
 def test_simulated_gyro_integrates_to_the_true_heading(scenario):
     """With 1 % white slip per 1 ms step, a noise-free gyro's integral over 0.25 s windows
     is the true heading change to well below its own noise (no slip aliased into it)."""

@@ -161,6 +161,10 @@ class Grid:
 #: many sample spacings beyond the gyro's first or last sample (:class:`GyroData`).
 GYRO_END_SAMPLES = 10
 
+#: A gap between gyro samples longer than this many median spacings is a dropout: a window
+#: that overlaps it gets no gyro term (the rate across it is unknown, not linear).
+GYRO_GAP_SAMPLES = 5
+
 
 @dataclass(frozen=True)
 class GyroData:
@@ -172,7 +176,8 @@ class GyroData:
     ``sigma`` per sample and sample spacing ``h`` (each sample weighs ``h`` in the integral).
     A window counts as covered when it reaches at most :data:`GYRO_END_SAMPLES` sample
     spacings beyond the samples (a gyro log that starts or ends a little after or before the
-    encoders; the robot stands still on its fixes).
+    encoders; the robot stands still on its fixes) and overlaps no dropout (a gap of more than
+    :data:`GYRO_GAP_SAMPLES` spacings).
 
     Attributes
     ----------
@@ -228,11 +233,27 @@ class GyroData:
         """Median sample spacing, s."""
         return float(np.median(np.diff(self.t)))
 
-    def covers(self, ta: Array, tb: Array) -> Array:
+    @cached_property
+    def _gaps(self) -> tuple[Array, Array]:
+        """Starts and ends of the dropouts (gaps over :data:`GYRO_GAP_SAMPLES` spacings), s."""
+        d = np.diff(self.t)
+        k = np.flatnonzero(d > GYRO_GAP_SAMPLES * self.spacing)
+        return self.t[k], self.t[k + 1]
+
+    def covers(self, ta: Array, tb: Array, dropouts: bool = True) -> Array:
         """Whether ``[ta, tb]`` lies inside the gyro's span, up to :data:`GYRO_END_SAMPLES`
-        spacings beyond its ends, bool, shape as ``ta``."""
+        spacings beyond its ends, and (with ``dropouts``) overlaps no dropout, bool, shape as
+        ``ta``."""
+        ta, tb = np.asarray(ta, dtype=float), np.asarray(tb, dtype=float)
         tol = GYRO_END_SAMPLES * self.spacing
-        return (np.asarray(ta) >= self.t[0] - tol) & (np.asarray(tb) <= self.t[-1] + tol)
+        inside = (ta >= self.t[0] - tol) & (tb <= self.t[-1] + tol)
+        if not dropouts:
+            return inside
+        starts, ends = self._gaps
+        # Dropouts that begin before the window ends, less those over before it begins.
+        overlap = np.searchsorted(starts, tb, side="left") - np.searchsorted(ends, ta,
+                                                                             side="right")
+        return inside & (overlap <= 0)
 
     def rate_at(self, t: Array) -> Array:
         """The interpolated rate at ``t`` (held beyond the samples), rad/s."""
@@ -335,7 +356,7 @@ class RunData:
         if not (np.isfinite(step_s) and step_s > 0):
             raise EstimationError(f"the gyro knot step must be a positive time, got {step_s!r}")
         ta, tb = self.gt_t[:-1], self.gt_t[1:]
-        cover = gyro.covers(ta, tb)
+        cover = gyro.covers(ta, tb, dropouts=False)  # the windows skip the dropouts
         knots, owner = [], []
         for i in np.flatnonzero(cover):
             n = max(1, round(float(tb[i] - ta[i]) / step_s))
@@ -534,12 +555,14 @@ def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: Estimation
         g = None
         if r.gyro_t.size >= 2:
             g = GyroData.from_samples(r.gyro_t, r.gyro_z, options.noise.gyro_sigma_radps)
-        if g is None or not np.any(g.covers(d.gt_t[:-1], d.gt_t[1:])):
-            out.append(d)
-            used.append(False)
-            continue
-        out.append(d.with_gyro(g, options.gyro_step_s))
-        used.append(True)
+        with_gyro = None
+        if g is not None and np.any(g.covers(d.gt_t[:-1], d.gt_t[1:], dropouts=False)):
+            with_gyro = d.with_gyro(g, options.gyro_step_s)
+            pose_t = with_gyro.pose_t
+            if not np.any(g.covers(pose_t[:-1], pose_t[1:])):
+                with_gyro = None  # dropouts over every window: its bias would be a gauge
+        out.append(d if with_gyro is None else with_gyro)
+        used.append(with_gyro is not None)
     if not any(used):
         raise EstimationError("the gyro was asked for, but no run has gyro samples spanning "
                               "two of its pose fixes")
