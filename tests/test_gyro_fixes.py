@@ -236,6 +236,17 @@ def test_gyro_fixes_stay_honest_over_robots():
     assert np.all(cover >= 0.8), dict(zip(NAMES, cover, strict=True))
 
 
+@pytest.mark.parametrize(("factor", "message"), [
+    (-1.0, "turns the other way than the wheels"), (np.degrees(1.0), "degrees per second"),
+    (3.0, r"turns 2\.9\dx as far as the wheels \(at most 1\.5x")])
+def test_a_gyro_in_other_units_or_flipped_is_named(scenario, factor, message):
+    _, logs, _ = scenario
+    bad = [replace(lg, gyro_z=lg.gyro_z * factor) for lg in logs]
+    with pytest.raises(EstimationError, match=message):
+        prepare_runs(bad, NOMINAL, GYRO)
+    prepare_runs([replace(lg, gyro_z=lg.gyro_z * 1.05) for lg in logs], NOMINAL, GYRO)
+
+
 def test_gyro_needs_fixes_and_a_gyro(scenario):
     _, logs, sims = scenario
     with pytest.raises(EstimationError, match="pose fixes only"):
