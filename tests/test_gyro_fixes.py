@@ -320,6 +320,19 @@ def test_cli_gyro_errors_are_one_line(gyro_csv, tmp_path, capsys, extra, message
     assert not (tmp_path / "c.yaml").exists()
 
 
+def test_cli_a_flipped_gyro_is_exit_2(tmp_path, capsys, scenario):
+    _, logs, _ = scenario
+    paths = []
+    for lg in logs[:4]:
+        write_csv_run(tmp_path / lg.name, replace(lg, gyro_z=-lg.gyro_z))
+        paths.append(str(tmp_path / lg.name))
+    code = main(["calibrate", *paths, "--robot", "omr4", "--reference", "fixes", "--gyro",
+                 "-o", str(tmp_path / "c.yaml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "mounted upside down" in err[-1], err
+    assert err[-1].startswith("omnical: error: ") and not (tmp_path / "c.yaml").exists()
+
+
 def test_cli_gyro_without_a_gyro_in_the_logs(tmp_path, capsys, scenario):
     _, logs, _ = scenario
     paths = []
