@@ -101,6 +101,17 @@ def test_a_gyro_dropout_leaves_its_windows_without_a_gyro_term(scenario):
     assert res.solution.variance_factor < 1.3
 
 
+def test_info_lists_the_gyro_dropouts(scenario):
+    from calib.cli.info import gyro_dropouts
+
+    _, logs, _ = scenario
+    lg = logs[1]
+    assert gyro_dropouts(lg) == []
+    gap = (lg.gyro_t > 1.0) & (lg.gyro_t < 1.5)
+    (line,) = gyro_dropouts(replace(lg, gyro_t=lg.gyro_t[~gap], gyro_z=lg.gyro_z[~gap]))
+    assert line.startswith("gyro dropout of 0.5 s at 1.000 s: calibrate --gyro leaves")
+
+
 def test_simulated_gyro_integrates_to_the_true_heading(scenario):
     """With 1 % white slip per 1 ms step, a noise-free gyro's integral over 0.25 s windows
     is the true heading change to well below its own noise (no slip aliased into it)."""

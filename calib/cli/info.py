@@ -30,6 +30,7 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
+from calib.estimate.problem import GYRO_GAP_SAMPLES
 from calib.io import DERIVED_META, read_logs
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
@@ -81,6 +82,21 @@ def stream_stats(t: ArrayLike) -> dict[str, Any]:
     return out
 
 
+def gyro_dropouts(run: RunLog, most: int = 5) -> list[str]:
+    """Warnings for the gyro's dropouts (:data:`calib.estimate.problem.GYRO_GAP_SAMPLES`): the
+    windows across them get no gyro term in ``calibrate --gyro``; at most ``most`` listed."""
+    t = run.gyro_t
+    if t.size < 3:
+        return []
+    d = np.diff(t)
+    k = np.flatnonzero(d > GYRO_GAP_SAMPLES * float(np.median(d)))
+    out = [f"gyro dropout of {d[i]:.3g} s at {t[i]:.3f} s: calibrate --gyro leaves the windows "
+           "across it without a gyro term" for i in k[:most]]
+    if k.size > most:
+        out.append(f"{k.size - most} more gyro dropouts")
+    return out
+
+
 def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
     """The ``info`` summary of one run (the items of ``runs`` in the JSON output).
 
@@ -91,6 +107,7 @@ def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
     notes = list(run.meta.get("warnings", []))
     notes += [str(problem) for problem in findings(run, robot)]
     notes += [f"{gap}: calibrate and evaluate split the run there" for gap in find_gaps(run)]
+    notes += gyro_dropouts(run)
     tpr = run.ticks_per_rev
     return {
         "name": run.name,
