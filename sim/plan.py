@@ -655,13 +655,9 @@ def fixes_bound(logs: Sequence[RunLog], truth: Robot, options: EstimationOptions
     Raises
     ------
     EstimateUnreliable
-        If the graph back end finds the system singular.
+        If the graph back end finds the system singular (:func:`cramer_rao_bound` names it).
     """
-    try:
-        return cramer_rao_bound([as_fixes(lg) for lg in logs], truth, options, true_poses)
-    except RuntimeError as exc:
-        raise EstimateUnreliable("the graph back end reports these fixes runs singular: "
-                                 f"{str(exc).splitlines()[0]}") from None
+    return cramer_rao_bound([as_fixes(lg) for lg in logs], truth, options, true_poses)
 
 
 def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, reference: str,

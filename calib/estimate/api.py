@@ -220,7 +220,7 @@ def gyro_record(layout: Layout, p: Array, cov: Array, runs: Sequence[RunData]) -
             bias[r.name], bias_std[r.name] = float(p[kb]), float(std[kb])
     return {"scale_error": float(p[ks]), "scale_error_std": float(std[ks]),
             "delay_s": float(p[kd]), "delay_std_s": float(std[kd]), "bias_radps": bias,
-            "bias_std_radps": bias_std, "knot_step_s": None if not runs else _knot_step(runs)}
+            "bias_std_radps": bias_std, "knot_step_s": _knot_step(runs)}
 
 
 def _knot_step(runs: Sequence[RunData]) -> float | None:
@@ -575,9 +575,8 @@ def cramer_rao_bound(
         runs = [replace(r, gt_pose=np.asarray(tp, float)) for r, tp in
                 zip(runs, true_poses, strict=True)]
         # Knots between fixes start from the dead reckoning off the (now true) fixes.
-        runs = [r if r.gyro is None else
-                replace(r, knot_t=np.zeros(0), knot_pose=np.zeros((0, 3))).with_gyro(
-                    r.gyro, options.gyro_step_s) for r in runs]
+        runs = [r if r.gyro is None else r.with_gyro(r.gyro, options.gyro_step_s)
+                for r in runs]
     p = np.zeros(layout.size)
     p[: layout.n_model] = truth.params(layout.model)
     try:

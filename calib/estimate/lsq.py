@@ -152,8 +152,9 @@ class Objective:
         self.refresh(z0)
         # Residual rows that are zero by construction (knot priors, gyro rows without a gyro):
         # not counted in the degrees of freedom.
-        self.n_empty_rows = (self.residuals(z0).size - sum(self.odometry_rows(z0))
-                             - 3 * sum(int(r.prior.sum()) for r in self.runs))
+        terms = self._terms(z0, False)
+        self.n_empty_rows = sum(ro.size + rm.size - n - 3 * int(r.prior.sum())
+                                for (ro, rm, n), r in zip(terms, self.runs, strict=True))
 
     def initial(self, p0: Array) -> Array:
         """Start vector: ``p0`` and the base poses implied by the mocap."""
@@ -176,6 +177,9 @@ class Objective:
             self.whitening.append(whiten(t.cov * self.run_scale[k]))
 
     def _terms(self, z: Array, jac: bool) -> list[tuple[Any, ...]]:
+        """Per run: ``(ro, rm, n_rows)`` (whitened odometry and prior residuals, the odometry
+        rows that carry information), or with ``jac`` the residuals and their Jacobian
+        blocks."""
         p, poses = self.split(z)
         out: list[tuple[Any, ...]] = []
         for k, run in enumerate(self.runs):
@@ -189,41 +193,33 @@ class Objective:
                 out.append((ro, rm, wl @ t.ja, wl @ t.jb, wl @ t.jp, t.ia, t.ib,
                             sig[:, :, None] * jx, sig[:, :, None] * jm))
             else:
-                out.append((ro, rm))
+                out.append((ro, rm, t.n_rows))
         return out
 
     def residuals(self, z: Array) -> Array:
         """Whitened residual vector."""
         return np.concatenate([np.concatenate([ro.ravel(), rm.ravel()])
-                               for ro, rm in self._terms(z, False)])
+                               for ro, rm, _ in self._terms(z, False)])
 
     def norms(self, z: Array) -> tuple[list[Array], list[Array]]:
         """Per run whitened norms of the odometry and of the mocap factors."""
         terms = self._terms(z, False)
-        return ([np.linalg.norm(ro, axis=1) for ro, _ in terms],
-                [np.linalg.norm(rm, axis=1) for _, rm in terms])
+        return ([np.linalg.norm(ro, axis=1) for ro, _, _ in terms],
+                [np.linalg.norm(rm, axis=1) for _, rm, _ in terms])
 
     def run_chi2(self, z: Array) -> list[float]:
         """Per run mean squared whitened odometry residual per informative component."""
-        return [float(np.sum(ro**2)) / max(n, 1)
-                for (ro, _), n in zip(self._terms(z, False), self.odometry_rows(z), strict=True)]
+        return [float(np.sum(ro**2)) / max(n, 1) for ro, _, n in self._terms(z, False)]
 
     def run_dof_chi2(self, z: Array) -> tuple[list[float], list[float]]:
         """Per run: chi^2 per degree of freedom over both factor kinds, and the degrees of
         freedom (informative rows minus the run's pose unknowns)."""
         terms = self._terms(z, False)
-        rows = self.odometry_rows(z)
         dof = [float(n + 3 * int(r.prior.sum()) - 3 * r.n_poses)
-               for n, r in zip(rows, self.runs, strict=True)]
+               for (_, _, n), r in zip(terms, self.runs, strict=True)]
         chi = [(float(np.sum(ro**2)) + float(np.sum(rm**2))) / max(d, 1.0)
-               for (ro, rm), d in zip(terms, dof, strict=True)]
+               for (ro, rm, _), d in zip(terms, dof, strict=True)]
         return chi, dof
-
-    def odometry_rows(self, z: Array) -> list[int]:
-        """Per run, the odometry residual rows that carry information (no empty gyro rows)."""
-        p, poses = self.split(z)
-        return [odometry_terms(run, k, self.layout, p, poses[k], self.beta,
-                               self.options.noise).n_rows for k, run in enumerate(self.runs)]
 
     def _pattern(self, blocks: list[tuple[Any, ...]]) -> tuple[Array, Array, Array]:
         rows, cols, vals = [], [], []

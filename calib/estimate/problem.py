@@ -228,7 +228,7 @@ class GyroData:
         return (inside + np.where(before, (t - self.t[0]) * self.rate[0], 0.0)
                 + np.where(after, (t - self.t[-1]) * self.rate[-1], 0.0))
 
-    @property
+    @cached_property
     def spacing(self) -> float:
         """Median sample spacing, s."""
         return float(np.median(np.diff(self.t)))
@@ -344,9 +344,10 @@ class RunData:
     def with_gyro(self, gyro: GyroData, step_s: float) -> RunData:
         """The run with its gyro and knots about ``step_s`` apart between consecutive fixes.
 
-        Spans between two ground-truth stamps that the gyro does not cover get no knots (and
-        no gyro term). Knot poses start at the nominal dead reckoning, forward from the fix
-        before and back from the fix after, blended linearly in time.
+        Any knots the run had are replaced (built afresh from its fixes). Spans between two
+        ground-truth stamps that the gyro does not cover get no knots (and no gyro term). Knot
+        poses start at the nominal dead reckoning, forward from the fix before and back from
+        the fix after, blended linearly in time.
 
         Raises
         ------
@@ -365,7 +366,7 @@ class RunData:
         knot_t = np.concatenate(knots) if knots else np.zeros(0)
         owner_i = np.concatenate(owner).astype(int) if owner else np.zeros(0, int)
         if not knot_t.size:
-            return replace(self, gyro=gyro)
+            return replace(self, gyro=gyro, knot_t=np.zeros(0), knot_pose=np.zeros((0, 3)))
         reckon = self.nominal_poses(np.concatenate([self.gt_t, knot_t]))
         at_fix, at_knot = reckon[: self.gt_t.size], reckon[self.gt_t.size:]
         # Dead-reckoned forward from the fix before and back from the fix after, blended

@@ -275,30 +275,25 @@ def with_gyro_rows(terms: OdometryTerms, run: RunData, k_run: int, layout: Layou
     w = terms.e.shape[0]
     t = run.pose_t
     ta, tb = t[terms.ia], t[terms.ib]
+    dt = tb - ta
     ks, kd = layout.gyro_scale_index, layout.gyro_delay_index
     kb = layout.gyro_bias_index(k_run)
     ok = np.zeros(w, bool)
-    g = np.zeros(w)
-    dg = np.zeros(w)  # d g / d tau
-    if ks is not None and kd is not None and kb is not None and run.gyro is not None:
-        tau = float(p[kd])
-        ok = run.gyro.covers(ta + tau, tb + tau)
-        g[ok] = run.gyro.integral(ta[ok] + tau, tb[ok] + tau)
-        dg[ok] = run.gyro.rate_at(tb[ok] + tau) - run.gyro.rate_at(ta[ok] + tau)
-    dt = tb - ta
     eg = np.zeros(w)
     jg = np.zeros((w, layout.size))
     var = np.ones(w)
-    if ok.any():
-        assert ks is not None and kd is not None and kb is not None and run.gyro is not None
-        c, b = float(p[ks]), float(p[kb])
-        net = g - b * dt  # heading change the gyro measures, bias removed (scale c not yet)
-        eg = np.where(ok, se2.wrap_angle(poses[terms.ib, 2] - poses[terms.ia, 2]
-                                         - (1.0 - c) * net), 0.0)
-        jg[:, ks] = np.where(ok, net, 0.0)
-        jg[:, kd] = np.where(ok, -(1.0 - c) * dg, 0.0)
-        jg[:, kb] = np.where(ok, (1.0 - c) * dt, 0.0)
-        var = np.where(ok, run.gyro.variance_per_s * dt * (1.0 - c) ** 2, 1.0)
+    if ks is not None and kd is not None and kb is not None and run.gyro is not None:
+        tau, c, b = float(p[kd]), float(p[ks]), float(p[kb])
+        ok = run.gyro.covers(ta + tau, tb + tau)
+        ga, gb = ta[ok] + tau, tb[ok] + tau  # the windows on the gyro's stamps
+        # Heading change the gyro measures, bias removed (scale error c not yet).
+        net = run.gyro.integral(ga, gb) - b * dt[ok]
+        eg[ok] = se2.wrap_angle(poses[terms.ib[ok], 2] - poses[terms.ia[ok], 2]
+                                - (1.0 - c) * net)
+        jg[ok, ks] = net
+        jg[ok, kd] = -(1.0 - c) * (run.gyro.rate_at(gb) - run.gyro.rate_at(ga))
+        jg[ok, kb] = (1.0 - c) * dt[ok]
+        var[ok] = run.gyro.variance_per_s * dt[ok] * (1.0 - c) ** 2
     row = np.zeros((w, 1, 3))
     row[:, 0, 2] = ok.astype(float)
     cov = np.zeros((w, 4, 4))
