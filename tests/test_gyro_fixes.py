@@ -384,3 +384,23 @@ def test_fix_study_outcome_and_summary():
     assert s[MODES[0]]["reliable"] == 2 and s[MODES[1]]["reliable"] == 1
     np.testing.assert_allclose(s["std_ratio"]["gyro_over_fixes"], np.sqrt(2.5))
     np.testing.assert_allclose(s["std_ratio"]["bound_gyro_over_fixes"], 1.0)
+
+
+def test_auto_keeps_the_graph_with_a_gyro(scenario):
+    """``auto`` turns to windowed when the runs scatter beyond the noise model, but windowed
+    cannot use the gyro: with one it stays on graph, whose std carries the inflation."""
+    _, logs, _ = scenario
+    rng = np.random.default_rng(2)
+    moved = []
+    for lg in logs:  # end fixes 6 cm off, 30 times their stated noise: runs that disagree
+        pose = lg.gt_pose.copy()
+        pose[-1, :2] += rng.normal(0.0, 0.06, 2)
+        moved.append(replace(lg, gt_pose=pose))
+    res = calibrate(moved, NOMINAL, GYRO, "auto")
+    sel = res.calibration.fit["estimator_selection"]
+    assert sel["graph_std_inflation"] > sel["threshold"]
+    assert sel["chosen"] == "graph" and "cannot use the gyro" in sel["why"]
+    assert np.max(res.solution.extra["std_inflation"]) == pytest.approx(
+        sel["graph_std_inflation"])
+    assert calibrate(logs, NOMINAL, GYRO, "auto").calibration.fit[
+        "estimator_selection"]["chosen"] == "graph"

@@ -390,7 +390,7 @@ def calibrate(
     try:
         sol = BACKENDS[est](runs, layout, p0, robot.beta, first, log)
     except EstimateUnreliable as exc:
-        if estimator != "auto":
+        if estimator != "auto" or layout.has_gyro:  # windowed has no poses for the gyro
             raise
         # The graph found its system singular: the windowed back end's identifiability
         # analysis says whether the data really leave a gauge.
@@ -408,7 +408,12 @@ def calibrate(
         clusters = "runs" if len(runs) >= MIN_CLUSTER_RUNS else "time blocks"
         est_record = {"requested": "auto", "graph_std_inflation": inflation,
                       "threshold": CORRELATED_INFLATION, "clusters": clusters}
-        if inflation > CORRELATED_INFLATION:
+        if inflation > CORRELATED_INFLATION and layout.has_gyro:
+            why = (f"the graph fit's scores scatter over {clusters} {inflation:.2g}x beyond its "
+                   f"white-noise model (more than {CORRELATED_INFLATION:g}x), but the windowed "
+                   "back end cannot use the gyro; the std carries the inflation")
+            log(f"estimator: graph ({why})")
+        elif inflation > CORRELATED_INFLATION:
             why = (f"the errors are correlated in time: the graph fit's scores scatter over "
                    f"{clusters} {inflation:.2g}x beyond its white-noise model (more than "
                    f"{CORRELATED_INFLATION:g}x), and the windowed back end is robust to that")
