@@ -30,7 +30,7 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
-from calib.estimate.problem import GYRO_GAP_SAMPLES
+from calib.estimate.problem import gyro_gap_index
 from calib.io import DERIVED_META, read_logs
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
@@ -83,15 +83,12 @@ def stream_stats(t: ArrayLike) -> dict[str, Any]:
 
 
 def gyro_dropouts(run: RunLog, most: int = 5) -> list[str]:
-    """Warnings for the gyro's dropouts (:data:`calib.estimate.problem.GYRO_GAP_SAMPLES`): the
+    """Warnings for the gyro's dropouts (:func:`calib.estimate.problem.gyro_gap_index`): the
     windows across them get no gyro term in ``calibrate --gyro``; at most ``most`` listed."""
     t = run.gyro_t
-    if t.size < 3:
-        return []
-    d = np.diff(t)
-    k = np.flatnonzero(d > GYRO_GAP_SAMPLES * float(np.median(d)))
-    out = [f"gyro dropout of {d[i]:.3g} s at {t[i]:.3f} s: calibrate --gyro leaves the windows "
-           "across it without a gyro term" for i in k[:most]]
+    k = gyro_gap_index(t)
+    out = [f"gyro dropout of {t[i + 1] - t[i]:.3g} s at {t[i]:.3f} s: calibrate --gyro leaves "
+           "the windows across it without a gyro term" for i in k[:most]]
     if k.size > most:
         out.append(f"{k.size - most} more gyro dropouts")
     return out

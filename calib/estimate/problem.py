@@ -166,6 +166,16 @@ GYRO_END_SAMPLES = 10
 GYRO_GAP_SAMPLES = 5
 
 
+def gyro_gap_index(t: Array) -> IntArray:
+    """Indices ``k`` of the gyro's dropouts: gaps ``t[k] -> t[k + 1]`` longer than
+    :data:`GYRO_GAP_SAMPLES` median spacings (none with fewer than three stamps)."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        return np.zeros(0, dtype=np.intp)
+    d = np.diff(t)
+    return np.flatnonzero(d > GYRO_GAP_SAMPLES * float(np.median(d)))
+
+
 @dataclass(frozen=True)
 class GyroData:
     """A run's yaw-rate gyro as the estimators use it: the integral of its rate between stamps.
@@ -236,8 +246,7 @@ class GyroData:
     @cached_property
     def _gaps(self) -> tuple[Array, Array]:
         """Starts and ends of the dropouts (gaps over :data:`GYRO_GAP_SAMPLES` spacings), s."""
-        d = np.diff(self.t)
-        k = np.flatnonzero(d > GYRO_GAP_SAMPLES * self.spacing)
+        k = gyro_gap_index(self.t)
         return self.t[k], self.t[k + 1]
 
     def covers(self, ta: Array, tb: Array, dropouts: bool = True) -> Array:
