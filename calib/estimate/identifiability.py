@@ -76,9 +76,9 @@ def _describe(vec: Array, names: Sequence[str], motion: dict[str, float]) -> str
     involved = {g for g, w in weights.items() if w > 0.15}
     rot, trans = motion["rotation_rad"], motion["translation_m"]
     # The gauge of a marker shift and the arms' first harmonic is mostly arms in natural
-    # units (1 cm of marker against 1 % of the arm): a share of 1 % names it.
-    if weights.get("marker", 0.0) > 0.01 and (
-            "marker" in involved or "arm" in involved) and weights.get("arm", 0.0) > 0.01:
+    # units (1 cm of marker against 1 % of the arm): a share of 1 % of the lesser names it.
+    marker_arm = (weights.get("marker", 0.0), weights.get("arm", 0.0))
+    if min(marker_arm) > 0.01 and max(marker_arm) > 0.15:
         return ("the marker offset and the arms form one gauge: they cannot be told apart "
                 "(estimate fewer per-wheel parameters or drop --marker-offset)")
     if "arm" in involved and rot < 2 * np.pi:
