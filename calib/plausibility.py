@@ -12,7 +12,10 @@ nominal robot implies, and raise an :class:`~calib.errors.OmnicalError` naming t
   mocap marker that is not at the wheel centre and the skew errors of the nominal robot).
 - :func:`check_time_units`: encoder (or ground-truth) stamps at a rate no robot logs at.
 - :func:`check_motion_units`: the ratios far outside :data:`PLAUSIBLE_RATIO`.
-- :func:`check_run`, :func:`findings`: both, raising the first problem or listing them all.
+- :func:`check_wheel_directions`: the robot's drive directions and encoder signs against the
+  ticks and the ground truth (:func:`calib.robot_init.wheel_fixes`), every wrong wheel in one
+  message.
+- :func:`check_run`, :func:`findings`: all three, raising the first problem or listing them.
 - :func:`data_notes`: what is worth saying but not refusing (joint positions off whole ticks).
 - :func:`find_gaps`, :func:`split_at_gaps`: a dropout of the ground truth (or of the encoders)
   much longer than the sampling interval splits a run into parts ``NAME#1``, ``NAME#2``...
@@ -31,6 +34,7 @@ from calib import kinematics
 from calib._typing import Array, IntArray
 from calib.errors import LogError, LogFormatError, OmnicalError, RobotMismatchError, TimestampError
 from calib.robot import Robot
+from calib.robot_init import wheel_fixes
 from calib.runlog import RunLog
 
 __all__ = [
@@ -44,6 +48,7 @@ __all__ = [
     "check_motion_units",
     "check_run",
     "check_time_units",
+    "check_wheel_directions",
     "data_notes",
     "find_gaps",
     "findings",
@@ -335,6 +340,31 @@ def _wheel_cause(run: RunLog, robot: Robot, ratio: float) -> str:
             "radius_m of the robot file this robot's, and are the ticks raw encoder counts?")
 
 
+# ---------------------------------------------------------------------- wheels
+def check_wheel_directions(run: RunLog, robot: Robot) -> None:
+    """The robot's drive directions and encoder signs are the ones the ground truth shows.
+
+    Each wheel's angle increments are predicted from the dense ground truth with the robot's
+    wheel row (:func:`calib.robot_init.wheel_fixes`): a flipped sign, or a wheel given another
+    wheel's direction (wheels listed in another order), explains them poorly, and every wheel's
+    fix is named at once. Sparse poses, or too little motion, are not judged.
+
+    Raises
+    ------
+    RobotMismatchError
+        One message naming the fix for every wheel (``ok`` for those that match).
+    """
+    if not run.has_ground_truth or not _median_interval(run.gt_t) <= DENSE_GT_MAX_INTERVAL_S:
+        return
+    fixes = wheel_fixes(robot, [run])
+    if fixes:
+        raise RobotMismatchError(
+            f"{run.source}: the drive directions and encoder signs of robot {robot.name!r} "
+            f"contradict the data (its wheels predict the ticks from the ground truth "
+            f"poorly): {'; '.join(fixes)} (omnical robot init --from LOG writes a robot file "
+            "from the data)")
+
+
 # ---------------------------------------------------------------------- time
 def _median_interval(t: Array) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else math.nan
@@ -401,7 +431,8 @@ def check_time_units(run: RunLog, robot: Robot | None = None) -> None:
 
 # ---------------------------------------------------------------------- together
 def findings(run: RunLog, robot: Robot | None) -> list[OmnicalError]:
-    """Every plausibility problem of ``run`` (time units, then motion units), not raised.
+    """Every plausibility problem of ``run`` (time units, then the wheels' directions and signs,
+    then motion units), not raised.
 
     Parameters
     ----------
@@ -422,6 +453,11 @@ def findings(run: RunLog, robot: Robot | None) -> list[OmnicalError]:
         out.append(exc)
         return out  # the motion windows are meaningless on the wrong time base
     if robot is not None and run.has_ground_truth:
+        try:
+            check_wheel_directions(run, robot)
+        except LogError as exc:
+            out.append(exc)
+            return out  # wrong wheels make the motion ratios meaningless too
         try:
             check_motion_units(run, robot)
         except LogError as exc:

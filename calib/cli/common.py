@@ -99,10 +99,12 @@ def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str]
 
 
 # ---------------------------------------------------------------------- logs and robots
-def add_read_options(p: argparse.ArgumentParser) -> None:
-    """The reader options every command that reads logs shares (robot, topics, counters)."""
-    p.add_argument("--robot", metavar="R",
-                   help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
+def add_read_options(p: argparse.ArgumentParser, *, robot: bool = True) -> None:
+    """The reader options every command that reads logs shares (robot, topics, counters);
+    ``robot=False`` leaves out ``--robot`` (a command that makes the robot file)."""
+    if robot:
+        p.add_argument("--robot", metavar="R",
+                       help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
     p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
     p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
     p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")

@@ -38,7 +38,7 @@ from calib import __version__
 from calib.errors import OmnicalError
 
 #: calib's own subcommand modules, each with ``register(subparsers)``.
-_CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate", "export", "odom")
+_CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate", "export", "odom", "robot")
 
 #: Longest error message printed (characters); longer ones are cut.
 MAX_MESSAGE = 1000
