@@ -35,30 +35,35 @@ points): :mod:`sim.cli.simulate` (``omnical simulate``) and :mod:`sim.cli.power`
 (``omnical power``).
 """
 
-from sim.kinematic import Motion, SlipSettings, simulate_kinematic
-from sim.sensors import (
-    EncoderSettings,
-    GyroSettings,
-    MocapSettings,
-    SensorSettings,
-    SimResult,
-    simulate_run,
-    unwrap_counter,
-    wrap_counter,
-)
-from sim.trajectories import (
-    TRAJECTORY_NAMES,
-    Trajectory,
-    circle,
-    exciting,
-    line,
-    make_trajectory,
-    rotation,
-    square,
-    still,
-    waypoints,
-)
-from sim.truth import draw_truth
+from typing import TYPE_CHECKING
+
+from calib._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from sim.kinematic import Motion, SlipSettings, simulate_kinematic
+    from sim.sensors import (
+        EncoderSettings,
+        GyroSettings,
+        MocapSettings,
+        SensorSettings,
+        SimResult,
+        simulate_run,
+        unwrap_counter,
+        wrap_counter,
+    )
+    from sim.trajectories import (
+        TRAJECTORY_NAMES,
+        Trajectory,
+        circle,
+        exciting,
+        line,
+        make_trajectory,
+        rotation,
+        square,
+        still,
+        waypoints,
+    )
+    from sim.truth import draw_truth
 
 __all__ = [
     "TRAJECTORY_NAMES",
@@ -84,3 +89,19 @@ __all__ = [
     "waypoints",
     "wrap_counter",
 ]
+
+#: Where each public name lives. The names are imported on first use (PEP 562): a plug-in that
+#: imports one ``sim`` module (``omnical``'s parser imports ``sim.cli.*``) does not load the
+#: sensor models, and with them ``calib.io``.
+_HOME = {
+    **dict.fromkeys(("Motion", "SlipSettings", "simulate_kinematic"), "kinematic"),
+    **dict.fromkeys(("EncoderSettings", "GyroSettings", "MocapSettings", "SensorSettings",
+                     "SimResult", "simulate_run", "unwrap_counter", "wrap_counter"), "sensors"),
+    **dict.fromkeys(("TRAJECTORY_NAMES", "Trajectory", "circle", "exciting", "line",
+                     "make_trajectory", "rotation", "square", "still", "waypoints"),
+                    "trajectories"),
+    "draw_truth": "truth",
+}
+
+
+__getattr__, __dir__ = lazy_exports(__name__, _HOME)

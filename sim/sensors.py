@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -38,7 +38,6 @@ from numpy.typing import ArrayLike
 from calib import se2
 from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
-from calib.io.counters import unwrap_counter as unwrap_counter  # re-exported by sim
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
 from sim.kinematic import (
@@ -52,6 +51,20 @@ from sim.kinematic import (
 )
 from sim.trajectories import Trajectory
 from sim.truth import as_calibration
+
+if TYPE_CHECKING:
+    from calib.io.counters import unwrap_counter as unwrap_counter
+
+
+def __getattr__(name: str) -> Any:
+    """``unwrap_counter`` (:func:`calib.io.counters.unwrap_counter`, re-exported by ``sim``),
+    imported on first use: ``calib.io`` is not loaded with the simulator's command line."""
+    if name == "unwrap_counter":
+        from calib.io.counters import unwrap_counter
+
+        return unwrap_counter
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 MODES = ("kinematic", "dynamic")
 

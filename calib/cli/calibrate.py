@@ -32,20 +32,16 @@ from calib.cli.common import (
     emit_json,
     estimation_options,
     guarded_outputs,
+    is_default,
     load_logs,
     marker_default,
 )
 from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.errors import EstimateUnreliable
-from calib.estimate import calibrate
-from calib.report import write_report
+from calib.report import write_report  # light: the plotting back end loads when it draws
 
 #: The flags that fix the noise levels instead of estimating them.
 NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg")
-
-
-class _Default(float):
-    """A flag's default value, told apart from the same value given on the command line."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,13 +56,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", metavar="DIR", help="write plots and tables into DIR")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=run, **{n: _Default(p.get_default(n)) for n in NOISE_FLAGS})
+    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical calibrate``."""
+    from calib.estimate import calibrate  # the estimators load when a command needs them
+
     options = estimation_options(args)
-    given = any(not isinstance(getattr(args, n), _Default) for n in NOISE_FLAGS)
+    given = any(not is_default(getattr(args, n)) for n in NOISE_FLAGS)
     options = replace(options, estimate_noise=not given)
     progress = Progress(quiet=args.quiet)
     inputs = command_inputs(args.logs, (args.robot, args.ground_truth, args.fixes))

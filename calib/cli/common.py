@@ -16,6 +16,12 @@ Every subcommand module imports its shared pieces from here and never from anoth
   reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
   none and never over an input; :func:`check_memory` for commands whose size the user sets;
 - :func:`emit_json` and :class:`Progress`.
+
+Building the parser loads no log reader and no estimator (``omnical --help`` starts fast): this
+module imports :mod:`calib.io` and :mod:`calib.estimate` inside the functions that use them, and
+the options whose defaults the estimators define (:func:`add_estimation_arguments`) take them
+through :func:`deferred_argument`, which asks for them only when that subcommand is parsed or its
+help is shown.
 """
 
 from __future__ import annotations
@@ -25,20 +31,20 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calib._files import Outputs
 from calib._json import to_json_types
 from calib._typing import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
 from calib.errors import InputError
-from calib.estimate import EstimationOptions, NoiseModel, SolverParams
-from calib.estimate.api import dense_ground_truth
-from calib.io import detect_format, read_logs, read_optiodom_robot
-from calib.io.detect import log_footprint
 from calib.robot import Robot, load_robot
 from calib.runlog import RunLog
+
+if TYPE_CHECKING:
+    from calib.estimate import EstimationOptions
 
 #: Help of the LOG arguments of the commands that read logs.
 LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run file "
@@ -98,6 +104,117 @@ def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str]
     return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0", at_most)
 
 
+# ---------------------------------------------------------------------- deferred defaults
+class DefaultFloat(float):
+    """A default of :func:`deferred_argument`, told apart from the same number given on the
+    command line (those come through the option's ``type``, as plain floats)."""
+
+    __slots__ = ()
+
+
+_UNSET: Any = object()
+
+
+class _Deferred(argparse.Action):
+    """A ``store`` action whose default and help come from ``resolve()`` when first needed.
+
+    argparse reads an action's ``default`` when the parser that holds it parses, and its
+    ``help`` when that parser formats its help: neither happens for the other subcommands, so
+    ``resolve`` (which may import an estimator) runs only for the subcommand that needs it.
+    """
+
+    _override: Any = _UNSET
+
+    def __init__(self, option_strings: Sequence[str], dest: str, *,
+                 resolve: Callable[[], Any], help_template: str = "",
+                 help_values: Callable[[], Mapping[str, Any]] | None = None,
+                 is_default: bool = True, **kwargs: Any) -> None:
+        self._resolve = resolve
+        self._template = help_template
+        self._values = help_values
+        self._is_default = is_default
+        super().__init__(option_strings, dest, **kwargs)
+
+    @property  # type: ignore[override]
+    def default(self) -> Any:
+        if self._override is not _UNSET or not self._is_default:
+            return None if self._override is _UNSET else self._override
+        value = self._resolve()
+        return DefaultFloat(value) if isinstance(value, float) else value
+
+    @default.setter
+    def default(self, value: Any) -> None:
+        self._override = _UNSET if value is None else value
+
+    @property  # type: ignore[override]
+    def help(self) -> str:
+        values = dict(self._values() if self._values is not None else {})
+        return self._template.format(default=self._resolve(), **values).replace("%", "%%")
+
+    @help.setter
+    def help(self, value: str | None) -> None:
+        pass  # the help is the template's
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+
+
+def deferred_argument(p: argparse.ArgumentParser | argparse._ArgumentGroup, *flags: str,
+                      resolve: Callable[[], Any], help: str, is_default: bool = True,
+                      help_values: Callable[[], Mapping[str, Any]] | None = None,
+                      **kwargs: Any) -> None:
+    """Add an option whose default (and the ``{default}`` in its ``help``) is ``resolve()``,
+    called only when the subcommand is parsed or its help shown (see :class:`_Deferred`).
+
+    Parameters
+    ----------
+    p : ArgumentParser or argument group
+    *flags : str
+        The option strings.
+    resolve : callable
+        Returns the default; cache it if it is costly (it may be called more than once). A
+        float default is a :class:`DefaultFloat` (:func:`is_default`).
+    help : str
+        Help text, a ``str.format`` template with ``{default}`` and the keys of
+        ``help_values()``.
+    is_default : bool
+        False: ``resolve()`` only fills the help (the value a command uses when the option is
+        not given), the option's default stays None.
+    help_values : callable, optional
+        More values for the help template.
+    **kwargs
+        Passed to ``add_argument`` (``type``, ``choices``, ``metavar``...).
+    """
+    p.add_argument(*flags, action=_Deferred, resolve=resolve, help_template=help,
+                   help_values=help_values, is_default=is_default, **kwargs)
+
+
+def is_default(value: Any) -> bool:
+    """Whether an option's value is the default of a :func:`deferred_argument`."""
+    return isinstance(value, DefaultFloat)
+
+
+@cache
+def estimation_defaults() -> dict[str, Any]:
+    """The defaults of :class:`calib.estimate.EstimationOptions`, its
+    :class:`calib.estimate.SolverParams` and :class:`calib.estimate.NoiseModel` that the
+    estimation options show: ``window_s``, ``mocap_sigma_mm``, ``mocap_sigma_deg``, ``slip``,
+    ``slip_tau_ms``, ``loss``, ``max_iterations``, ``gyro_noise`` (rad/s), ``gyro_step`` (s)."""
+    from calib.estimate import EstimationOptions, NoiseModel
+
+    opts, noise = EstimationOptions(), NoiseModel()
+    return {"window_s": opts.window_s, "mocap_sigma_mm": noise.sigma_pos_m * 1e3,
+            "mocap_sigma_deg": noise.sigma_yaw_deg, "slip": noise.slip_sigma,
+            "slip_tau_ms": noise.slip_tau_s * 1e3, "loss": opts.loss,
+            "max_iterations": opts.solver.max_iterations,
+            "gyro_noise": noise.gyro_sigma_radps, "gyro_step": opts.gyro_step_s}
+
+
+def _estimation_default(name: str) -> Callable[[], Any]:
+    return lambda: estimation_defaults()[name]
+
+
 # ---------------------------------------------------------------------- logs and robots
 def add_read_options(p: argparse.ArgumentParser, *, robot: bool = True) -> None:
     """The reader options every command that reads logs shares (robot, topics, counters);
@@ -135,6 +252,8 @@ def robot_argument(args: argparse.Namespace) -> Robot | None:
 
 def robot_for_log(args: argparse.Namespace, first_log: PathLike) -> Robot | None:
     """``--robot``, else the robot an OptiOdom log's metadata implies, else None."""
+    from calib.io import detect_format, read_optiodom_robot
+
     robot = robot_argument(args)
     if robot is None and detect_format(first_log) == "optiodom":
         robot = read_optiodom_robot(first_log)
@@ -149,6 +268,8 @@ def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
     InputError
         If neither ``--robot`` nor OptiOdom metadata gives a robot.
     """
+    from calib.io import read_logs
+
     robot = robot_for_log(args, args.logs[0])
     if robot is None:
         raise InputError("--robot is required for logs other than OptiOdom sessions")
@@ -162,7 +283,6 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     The defaults are those of :class:`calib.estimate.EstimationOptions`, its
     :class:`calib.estimate.SolverParams` and :class:`calib.estimate.NoiseModel`.
     """
-    opts, noise = EstimationOptions(), NoiseModel()
     p.add_argument("--model", choices=MODEL_CHOICES, default="auto",
                    help="auto (default): per-wheel when a Wald test on the per-wheel fit says "
                         "the wheels differ, else shared; shared: 3 skews, one r, one L; "
@@ -172,8 +292,9 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                         "correlated in time beyond its noise model; graph (GTSAM factor "
                         "graph), lsq (scipy least squares, same objective) or windowed (mocap "
                         "windows of --window-s, robust on real robots)")
-    p.add_argument("--window-s", type=positive_float("--window-s", 1e6), default=opts.window_s,
-                   help="window length of the windowed estimator (s), default %(default)g")
+    deferred_argument(p, "--window-s", type=positive_float("--window-s", 1e6),
+                      resolve=_estimation_default("window_s"),
+                      help="window length of the windowed estimator (s), default {default:g}")
     marker = p.add_mutually_exclusive_group()
     marker.add_argument("--marker-offset", action="store_true", default=None,
                         help="estimate the mocap marker position in the base frame (default "
@@ -183,20 +304,22 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                         help="take the mocap body as the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
-    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
-                   default=noise.sigma_pos_m * 1e3,
-                   help="mocap position noise std (mm), default %(default)g")
-    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg", 1e3),
-                   default=noise.sigma_yaw_deg,
-                   help="mocap yaw noise std (deg), default %(default)g")
-    p.add_argument("--slip", type=positive_float("--slip", 1e3), default=noise.slip_sigma,
-                   help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
-                        "default %(default)g")
-    p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,
-                   help="robust loss: cauchy (Huber first, then Cauchy; default) or huber")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations", 10**6),
-                   default=opts.solver.max_iterations,
-                   help="iteration limit of the optimiser (default %(default)d)")
+    deferred_argument(p, "--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
+                      resolve=_estimation_default("mocap_sigma_mm"),
+                      help="mocap position noise std (mm), default {default:g}")
+    deferred_argument(p, "--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg", 1e3),
+                      resolve=_estimation_default("mocap_sigma_deg"),
+                      help="mocap yaw noise std (deg), default {default:g}")
+    deferred_argument(p, "--slip", type=positive_float("--slip", 1e3),
+                      resolve=_estimation_default("slip"), help_values=estimation_defaults,
+                      help="relative white wheel slip per {slip_tau_ms:g} ms (std), default "
+                           "{default:g}")
+    deferred_argument(p, "--loss", choices=LOSS_NAMES, resolve=_estimation_default("loss"),
+                      help="robust loss: cauchy (Huber first, then Cauchy) or huber; default "
+                           "{default}")
+    deferred_argument(p, "--max-iterations", type=positive_int("--max-iterations", 10**6),
+                      resolve=_estimation_default("max_iterations"),
+                      help="iteration limit of the optimiser (default {default:d})")
 
 
 def estimation_options(args: argparse.Namespace) -> EstimationOptions:
@@ -213,6 +336,8 @@ def estimation_options(args: argparse.Namespace) -> EstimationOptions:
         If a noise standard deviation is not in (0, 1000), or an option the estimator
         rejects (window length, iteration limit).
     """
+    from calib.estimate import EstimationOptions, NoiseModel, SolverParams
+
     for name in ("mocap_sigma_mm", "mocap_sigma_deg", "slip"):
         v = getattr(args, name)
         if not (v > 0 and v < 1e3):
@@ -234,6 +359,8 @@ def marker_default(args: argparse.Namespace, runs: Sequence[RunLog]) -> bool:
     per-wheel (its arms take a marker shift; ``auto`` fits the marker with the shared model
     only). Off for pose fixes.
     """
+    from calib.estimate.api import dense_ground_truth
+
     if args.marker_offset is not None:
         return bool(args.marker_offset)
     return args.model != "per-wheel" and dense_ground_truth(runs)
@@ -256,6 +383,8 @@ def command_inputs(logs: Iterable[PathLike] = (), files: Iterable[PathLike | Non
     -------
     files, folders : list of Path
     """
+    from calib.io.detect import log_footprint
+
     out_files: list[Path] = []
     folders: list[Path] = []
     for log in logs:

@@ -36,7 +36,6 @@ from calib.cli.common import (
     robot_for_log,
 )
 from calib.errors import InputError
-from calib.io import read_logs, write_log
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -102,6 +101,8 @@ def output_paths(out: str | os.PathLike[str], run_names: Sequence[str], fmt: str
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical convert``."""
+    from calib.io import read_logs, write_log  # the log readers load when the command runs
+
     progress = Progress(quiet=args.quiet)
     fmt = args.format or ("mcap" if args.output.endswith(".mcap") else "csv")
     inputs = command_inputs([args.input], (args.robot, args.ground_truth))

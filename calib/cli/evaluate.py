@@ -26,7 +26,6 @@ from calib.cli.common import (
 )
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
-from calib.io import write_tum
 from calib.robot import PRESETS, Calibration, MocapExtrinsic, load_robot
 
 _COLS = (("final_position_m", "final m"), ("max_position_m", "max m"),
@@ -61,6 +60,8 @@ def mocap_extrinsic(spec: str) -> MocapExtrinsic | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical evaluate``."""
+    from calib.io import write_tum  # the log readers and writers load when the command runs
+
     if not args.robot:
         raise InputError("--robot is required: the calibration (or robot) file to evaluate")
     inputs = command_inputs(args.logs, (args.robot, args.baseline, args.ground_truth))

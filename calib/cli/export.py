@@ -14,7 +14,7 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -22,22 +22,24 @@ from calib import __version__
 from calib._files import atomic_write
 from calib.cli.common import (
     command_inputs,
+    deferred_argument,
     emit_json,
     finite_float,
     guarded_outputs,
     positive_float,
 )
-from calib.export import (
-    CONTROLLER_TYPE,
-    DEFAULT_CONTROLLER_NAME,
-    TARGETS,
-    ControllerFit,
-    ExportOptions,
-    check_exportable,
-    export,
-)
-from calib.io import read_logs
 from calib.robot import Calibration
+
+if TYPE_CHECKING:
+    from calib.export import ControllerFit
+
+
+def _export_value(name: str) -> Any:
+    """``calib.export.<name>`` (the exporter, with scipy, loads on first use only)."""
+    from calib import export
+
+    value = getattr(export, name)
+    return ", ".join(value) if name == "TARGETS" else value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -46,15 +48,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "export", help="export a calibration to a ROS 2 controller's parameter file",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("calibration", metavar="CALIB.yaml", help="calibration (or robot) file")
-    p.add_argument("--to", required=True, metavar="TARGET",
-                   help=f"export target: {', '.join(TARGETS)}")
+    deferred_argument(p, "--to", required=True, metavar="TARGET", is_default=False,
+                      resolve=lambda: _export_value("TARGETS"), help="export target: {default}")
     p.add_argument("-o", "--output", required=True, metavar="PARAMS.yaml",
                    help="ROS 2 parameter file to write")
     p.add_argument("--logs", nargs="+", metavar="LOG",
                    help="the calibration logs: fit and leftover on them (default: a reference "
                         "motion)")
-    p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
-                   help=f"the controller's node name (default {DEFAULT_CONTROLLER_NAME})")
+    deferred_argument(p, "--controller-name",
+                      resolve=lambda: _export_value("DEFAULT_CONTROLLER_NAME"),
+                      help="the controller's node name (default {default})")
     p.add_argument("--rate-hz", type=positive_float("--rate-hz", 1e5, at_least=0.1), default=100.0,
                    help="the controller manager's update rate (Hz), default 100")
     p.add_argument("--horizon-s", type=positive_float("--horizon-s", 1e5), default=10.0,
@@ -70,6 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _header(fit: ControllerFit, source: str, robot_name: str, controller: str) -> str:
+    from calib.export import CONTROLLER_TYPE
+
     rev = ", ".join(fit.reversed_joints) or "none"
     s = fit.leftover_summary
     where = "the calibration logs" if fit.motion_source == "logs" else "a reference motion"
@@ -126,6 +131,9 @@ def _summary(fit: ControllerFit, out: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical export``."""
+    from calib.export import ExportOptions, check_exportable, export
+    from calib.io import read_logs
+
     src = Path(args.calibration)
     out = Path(args.output)
     with guarded_outputs(command_inputs(args.logs or (), (src,))) as outputs:

@@ -40,17 +40,23 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
-from calib.cli.common import check_outputs, command_inputs, positive_float
+from calib.cli.common import (
+    check_outputs,
+    command_inputs,
+    deferred_argument,
+    estimation_defaults,
+    positive_float,
+)
 from calib.errors import InputError
-from calib.estimate import EstimationOptions, NoiseModel
-from calib.estimate.problem import as_fixes
-from calib.io.fixes import apply_fixes, read_fixes
 from calib.runlog import RunLog
 
-__all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "DEFAULT_GYRO_NOISE_RADPS",
-           "DEFAULT_GYRO_STEP_S", "FIXES_ESTIMATOR", "REFERENCES", "add_fix_arguments",
-           "fix_ground_truth"]
+if TYPE_CHECKING:
+    from calib.estimate import EstimationOptions
+
+__all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "FIXES_ESTIMATOR", "REFERENCES",
+           "add_fix_arguments", "fix_ground_truth"]
 
 #: Kinds of ground truth ``--reference`` accepts (as ``omnical plan --reference``).
 REFERENCES = ("mocap", "fixes")
@@ -59,11 +65,6 @@ DEFAULT_FIX_SIGMA_MM = 2.0
 DEFAULT_FIX_SIGMA_DEG = 0.5
 #: The back end for fixes when ``--estimator`` is not given (see the module docstring).
 FIXES_ESTIMATOR = "graph"
-#: Defaults of ``--gyro-noise`` (rad/s per sample) and ``--gyro-step`` (s).
-DEFAULT_GYRO_NOISE_RADPS = NoiseModel().gyro_sigma_radps
-DEFAULT_GYRO_STEP_S = EstimationOptions().gyro_step_s
-
-
 class _DefaultName(str):
     """The ``--estimator`` default, told apart from the same name given on the command line."""
 
@@ -95,12 +96,14 @@ def add_fix_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gyro", action="store_true",
                    help="also use the runs' yaw-rate gyro between the fixes (its scale error, "
                         "delay and a bias per run are estimated too)")
-    g.add_argument("--gyro-noise", type=positive_float("--gyro-noise", 1e3), metavar="RADPS",
-                   help=f"white noise std of a gyro sample, rad/s, default "
-                        f"{DEFAULT_GYRO_NOISE_RADPS:g}")
-    g.add_argument("--gyro-step", type=positive_float("--gyro-step", 1e3), metavar="S",
-                   help=f"spacing of the pose variables the gyro ties between the fixes, s, "
-                        f"default {DEFAULT_GYRO_STEP_S:g}")
+    deferred_argument(g, "--gyro-noise", type=positive_float("--gyro-noise", 1e3),
+                      metavar="RADPS", resolve=lambda: estimation_defaults()["gyro_noise"],
+                      is_default=False,
+                      help="white noise std of a gyro sample, rad/s, default {default:g}")
+    deferred_argument(g, "--gyro-step", type=positive_float("--gyro-step", 1e3), metavar="S",
+                      resolve=lambda: estimation_defaults()["gyro_step"], is_default=False,
+                      help="spacing of the pose variables the gyro ties between the fixes, s, "
+                           "default {default:g}")
     default = p.get_default("estimator")
     if isinstance(default, str):
         p.set_defaults(estimator=_DefaultName(default))
@@ -179,6 +182,9 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
     if options.clock_offset:
         raise InputError("--clock-offset cannot be estimated from pose fixes (the robot stands "
                          "still on its marks): drop it")
+    from calib.estimate.problem import as_fixes  # the estimators load when a command runs
+    from calib.io.fixes import apply_fixes, read_fixes
+
     out = list(runs)
     if args.fixes:
         outputs = [(getattr(args, "output", None), "file"), (getattr(args, "report", None),
@@ -206,8 +212,8 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
         if args.estimator == "windowed":
             raise InputError("--gyro needs pose variables between the fixes: use --estimator "
                              "graph or lsq, not windowed")
-        sigma = DEFAULT_GYRO_NOISE_RADPS if gyro_noise is None else float(gyro_noise)
-        step = DEFAULT_GYRO_STEP_S if gyro_step is None else float(gyro_step)
+        sigma = estimation_defaults()["gyro_noise"] if gyro_noise is None else float(gyro_noise)
+        step = estimation_defaults()["gyro_step"] if gyro_step is None else float(gyro_step)
         options = replace(options, noise=replace(options.noise, gyro_sigma_radps=sigma),
                           gyro=True, gyro_step_s=step)
         log(f"calibrate: gyro of {len(with_gyro)} of {len(out)} runs between the fixes "

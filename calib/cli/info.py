@@ -30,8 +30,6 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
-from calib.estimate.problem import gyro_gap_index
-from calib.io import DERIVED_META, read_logs
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
 from calib.runlog import RunLog
@@ -86,6 +84,10 @@ def gyro_dropouts(run: RunLog, most: int = 5) -> list[str]:
     """Warnings for the gyro's dropouts (:func:`calib.estimate.problem.gyro_gap_index`): the
     windows across them get no gyro term in ``calibrate --gyro``; at most ``most`` listed."""
     t = run.gyro_t
+    if t.size < 3:  # no dropouts to find: the estimators need not load (omnical info is quick)
+        return []
+    from calib.estimate.problem import gyro_gap_index
+
     k = gyro_gap_index(t)
     out = [f"gyro dropout of {t[i + 1] - t[i]:.3g} s at {t[i]:.3f} s: calibrate --gyro leaves "
            "the windows across it without a gyro term" for i in k[:most]]
@@ -100,6 +102,8 @@ def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
     Its ``warnings`` are the reader's, then every :func:`calib.plausibility.findings` (with a
     robot: the motion units too), then the gaps at which the other commands split the run.
     """
+    from calib.io import DERIVED_META
+
     lo, hi = run.overlap()
     notes = list(run.meta.get("warnings", []))
     notes += [str(problem) for problem in findings(run, robot)]
@@ -208,6 +212,8 @@ UNITS_NOTE = ("the motion units (m or mm, rad or deg, ticks per revolution) are 
 
 def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
+    from calib.io import read_logs  # the log readers load when the command runs
+
     given = robot_argument(args)
     robot = robot_for_log(args, path)
     runs = read_logs([path], robot, check=False, split_gaps=False, **log_read_options(args))

@@ -9,9 +9,15 @@ Subcommands register themselves through ``register(subparsers)`` functions: thos
 are listed here, others (the simulator's ``simulate`` and ``power``) come through the
 ``omnical.commands`` entry-point group, so ``calib`` never imports ``sim``.
 
+Start-up: the subcommand modules and plug-ins import only light modules when they register (no
+estimator, log reader, filter or plotting back end; their ``run`` functions import those, and
+defaults the estimators define are read through :func:`calib.cli.common.deferred_argument` when
+that subcommand is parsed), so that ``omnical --help`` and ``omnical info`` start quickly
+(``benchmarks/bench_startup.py``; ``tests/test_startup.py`` checks the imports).
+
 Interrupts: :func:`main` installs its own SIGINT handler first, then catches
 ``KeyboardInterrupt`` around everything it does, including the imports of the subcommand modules
-and the plug-in loading (which take most of the first second), and answers
+and the plug-in loading, and answers
 ``omnical: interrupted`` with exit code 130. The handler also records that an interrupt came:
 an extension module whose import is interrupted raises ``ImportError: initialization failed``
 instead (pybind11 modules such as gtsam do), and any error after an interrupt is reported as the

@@ -28,7 +28,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,18 +42,11 @@ from calib.cli.common import (
     nonnegative_float,
 )
 from calib.errors import InputError
-from calib.io import read_logs, write_odometry
-from calib.odometry import (
-    GyroNoise,
-    OdometryConfig,
-    OdometryRun,
-    OdometryTrack,
-    config_summary,
-    covariance_6x6,
-    run_odometry,
-)
 from calib.robot import Calibration, Robot, load_robot
 from calib.runlog import RunLog
+
+if TYPE_CHECKING:
+    from calib.odometry import OdometryConfig, OdometryRun, OdometryTrack
 
 #: Suffix of an odometry MCAP file; an ``-o`` without it is a folder.
 MCAP_SUFFIX = ".mcap"
@@ -133,6 +126,8 @@ def choose_noise(calibration: Calibration, slip_flag: float | None, source: str)
     source : str
         The calibration's path or name, for the warning.
     """
+    from calib.odometry import OdometryConfig  # the filter loads when the command runs
+
     if slip_flag is not None:
         return NoiseChoice(float(slip_flag), "flag", None)
     noise = calibration.noise
@@ -154,6 +149,8 @@ def odometry_config(calibration: Calibration, noise: NoiseChoice, *, gyro: bool,
     InputError
         A covariance that lacks a parameter of the model or is not positive semi-definite.
     """
+    from calib.odometry import GyroNoise, OdometryConfig
+
     return OdometryConfig.from_calibration(calibration, consider=consider,
                                            slip_sigma=noise.slip_sigma,
                                            gyro=GyroNoise() if gyro else None)
@@ -183,6 +180,8 @@ def floored_covariance(cov: np.ndarray, floor: float = COVARIANCE_FLOOR) -> np.n
 
 def publishable(track: OdometryTrack) -> OdometryTrack:
     """The track with :func:`floored_covariance` pose and twist covariances."""
+    from calib.odometry import OdometryTrack
+
     return OdometryTrack(track.t, track.pose, track.twist, floored_covariance(track.pose_cov),
                          floored_covariance(track.twist_cov), topic=track.topic,
                          frame_id=track.frame_id, child_frame_id=track.child_frame_id)
@@ -201,6 +200,8 @@ def run_summary(run: RunLog, result: OdometryRun, track: OdometryTrack) -> dict[
         (3x3 over x, y, yaw), ``final_pose_cov_6x6`` (ROS layout, 36 values) and
         ``final_pose_std`` (m, m, deg), all of ``track`` (the published one).
     """
+    from calib.odometry import covariance_6x6
+
     tr, s = track, result.summary
     pcov = tr.pose_cov[-1]
     return {
@@ -264,6 +265,9 @@ def _targets(runs: list[RunLog], output: Path, tum: Path | None, out_dir: Path,
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical odom``."""
+    from calib.io import read_logs, write_odometry  # the readers and the filter load here
+    from calib.odometry import config_summary, run_odometry
+
     if not args.robot:
         raise InputError("--robot is required: the calibration file of the robot")
     log = args.logs[0]

@@ -16,8 +16,9 @@ The names below are imported on first use (PEP 562), so that ``calib.io``, which
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from calib._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from calib.odometry.batch import BatchResult, filter_batch, run_batch
@@ -84,14 +85,4 @@ _HOME = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module 'calib.odometry' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"calib.odometry.{home}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _HOME)

@@ -30,32 +30,37 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from calib.cli.common import Progress, command_inputs, emit_json, guarded_outputs
-from calib.cli.fixes import DEFAULT_GYRO_NOISE_RADPS
+from calib.cli.common import (
+    Progress,
+    command_inputs,
+    deferred_argument,
+    emit_json,
+    estimation_defaults,
+    guarded_outputs,
+)
 from calib.errors import InputError
 from calib.robot import load_robot
-from sim.plan import (
-    DEFAULT_EXTENT_M,
-    Plan,
-    PlanNoise,
-    check_reference,
-    parse_target,
-    plan_fixes,
-    plan_for_target,
-    plan_mocap,
-    robot_limits,
-)
-from sim.plan_report import write_plan
+
+if TYPE_CHECKING:
+    from sim.plan import Plan
 
 #: Default length of the mocap excitation, and the longest run of a fixes plan, s.
 DEFAULT_DURATION_S = 60.0
-#: Default rate of the gyro with ``--gyro``, Hz (the simulator's gyro).
-DEFAULT_GYRO_RATE_HZ = PlanNoise().gyro_rate_hz
+
+
+@cache
+def default_gyro_rate_hz() -> float:
+    """Default rate of the gyro with ``--gyro``, Hz (the simulator's gyro; :class:`PlanNoise`
+    of :mod:`sim.plan`, loaded on first use: building the parser does not load the planner)."""
+    from sim.plan import PlanNoise
+
+    return float(PlanNoise().gyro_rate_hz)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -112,11 +117,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     n.add_argument("--gyro", action="store_true",
                    help="fixes: the runs also log a yaw-rate gyro, used between the fixes "
                         "(calibrate --reference fixes --gyro); prints what it buys")
-    n.add_argument("--gyro-noise", type=float, metavar="RADPS",
-                   help=f"with --gyro: white noise std of a gyro sample, rad/s "
-                        f"({DEFAULT_GYRO_NOISE_RADPS:g})")
-    n.add_argument("--gyro-rate", type=float, metavar="HZ",
-                   help=f"with --gyro: gyro sample rate, Hz ({DEFAULT_GYRO_RATE_HZ:g})")
+    deferred_argument(n, "--gyro-noise", type=float, metavar="RADPS", is_default=False,
+                      resolve=lambda: estimation_defaults()["gyro_noise"],
+                      help="with --gyro: white noise std of a gyro sample, rad/s ({default:g})")
+    deferred_argument(n, "--gyro-rate", type=float, metavar="HZ", is_default=False,
+                      resolve=default_gyro_rate_hz,
+                      help="with --gyro: gyro sample rate, Hz ({default:g})")
     p.set_defaults(func=run)
 
 
@@ -132,14 +138,14 @@ def _gyro_flags(args: argparse.Namespace) -> tuple[float | None, float]:
         given = [f for f, v in (("--gyro-noise", noise), ("--gyro-rate", rate)) if v is not None]
         if given:
             raise InputError(f"{given[0]} is a setting of the gyro: give it with --gyro")
-        return None, DEFAULT_GYRO_RATE_HZ
+        return None, default_gyro_rate_hz()
     if args.reference != "fixes":
         raise InputError("--gyro is used between pose fixes (--reference fixes): motion "
                          "capture measures the heading already")
     _positive(noise, "--gyro-noise")
     _positive(rate, "--gyro-rate")
-    return (DEFAULT_GYRO_NOISE_RADPS if noise is None else float(noise),
-            DEFAULT_GYRO_RATE_HZ if rate is None else float(rate))
+    return (estimation_defaults()["gyro_noise"] if noise is None else float(noise),
+            default_gyro_rate_hz() if rate is None else float(rate))
 
 
 def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: None
@@ -153,6 +159,17 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
     EstimateUnreliable
         If the target needs more than ``--max-duration`` (exit code 1).
     """
+    from sim.plan import (  # the planner loads when the command runs
+        DEFAULT_EXTENT_M,
+        PlanNoise,
+        check_reference,
+        parse_target,
+        plan_fixes,
+        plan_for_target,
+        plan_mocap,
+        robot_limits,
+    )
+
     check_reference(args.reference)
     for value, flag in ((args.duration, "--duration"), (args.max_extent, "--max-extent"),
                         (args.max_duration, "--max-duration")):
@@ -228,6 +245,8 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical plan`` from parsed arguments; returns the exit code."""
+    from sim.plan_report import write_plan
+
     progress = Progress(args.quiet)
     out = Path(args.output)
     with guarded_outputs(command_inputs((), (args.robot,))) as outputs:

@@ -28,12 +28,22 @@ from pathlib import Path
 import numpy as np
 
 from calib._typing import Array
-from calib.cli.common import command_inputs, emit_json, finite_float, guarded_outputs
+from calib.cli.common import (
+    command_inputs,
+    deferred_argument,
+    emit_json,
+    finite_float,
+    guarded_outputs,
+)
 from calib.errors import InputError
 from calib.robot import load_robot
-from sim.dynamic import DynamicParams
-from sim.power import TARGET_ACCEL_MPS2, TARGET_SPEED_MPS, design_verdict, power_study
-from sim.power_report import format_summary, summarise, write_files
+
+
+def _power_target(name: str) -> float:
+    """``sim.power.<name>``, loaded on first use (building the parser does not load sim.power)."""
+    from sim import power
+
+    return float(getattr(power, name))
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -56,12 +66,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="acceleration step, m/s^2 (default 0.1)")
     p.add_argument("--direction-step", type=finite_float("--direction-step"), default=5.0,
                    metavar="DEG", help="direction step, deg (default 5)")
-    p.add_argument("--target-speed", type=finite_float("--target-speed", 100),
-                   default=TARGET_SPEED_MPS, metavar="MPS",
-                   help="design speed, m/s (default 10 km/h = 2.78 m/s)")
-    p.add_argument("--target-accel", type=finite_float("--target-accel", 1e3),
-                   default=TARGET_ACCEL_MPS2, metavar="MPS2",
-                   help="design acceleration, m/s^2 (default 2)")
+    deferred_argument(p, "--target-speed", type=finite_float("--target-speed", 100),
+                      resolve=lambda: _power_target("TARGET_SPEED_MPS"), metavar="MPS",
+                      help="design speed, m/s (default {default:.3g})")
+    deferred_argument(p, "--target-accel", type=finite_float("--target-accel", 1e3),
+                      resolve=lambda: _power_target("TARGET_ACCEL_MPS2"), metavar="MPS2",
+                      help="design acceleration, m/s^2 (default {default:g})")
     p.set_defaults(func=run)
 
 
@@ -77,6 +87,10 @@ def _axis(top: float, step: float, what: str) -> Array:
 
 def run(args: argparse.Namespace) -> int:
     """Run the study for ``args`` (see :func:`register`); return the exit code."""
+    from sim.dynamic import DynamicParams  # the dynamics load when the command runs
+    from sim.power import design_verdict, power_study
+    from sim.power_report import format_summary, summarise, write_files
+
     robot = load_robot(args.robot)
     params = DynamicParams.omr4()
     speeds = _axis(args.speed_max, args.speed_step, "--speed-max/--speed-step")

@@ -31,7 +31,6 @@ from calib.cli.common import (
     positive_int,
 )
 from calib.errors import InputError
-from calib.io import write_log
 from calib.robot import Calibration, load_robot
 from calib.runlog import RunLog
 from sim.kinematic import DRIVES, SlipSettings
@@ -280,6 +279,8 @@ def run(args: argparse.Namespace) -> int:
         res = simulate_run(nominal, truth, traj, args.duration, sim_rng, sensors, slip,
                            mode=args.mode, drive=args.drive, step_hz=args.step_hz,
                            name=out.stem if out.suffix == ".mcap" else out.name)
+        from calib.io import write_log  # the log writers load when the command runs
+
         staged = write_log(staged_log, log_to_write(res.log, fmt), nominal, fmt)
         files = [out / f.relative_to(staged_log) if fmt == "csv" else out for f in staged]
         if staged_truth is not None and truth_file is not None:

@@ -18,23 +18,26 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calib.cli.common import (
     check_outputs,
     command_inputs,
+    deferred_argument,
     emit_json,
     nonnegative_int,
     positive_int,
 )
-from sim.validation import (
-    BatchResult,
-    load_scenario,
-    parse_scheduler,
-    parse_sweep_option,
-    run_validation,
-    scenario_names,
-)
+
+if TYPE_CHECKING:
+    from sim.validation import BatchResult
+
+
+def _scenario_names() -> str:
+    """The bundled scenarios, for the help (:mod:`sim.validation` and dask load only then)."""
+    from sim.validation import scenario_names
+
+    return ", ".join(scenario_names())
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,9 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "validate", help="Monte Carlo validation batch: error against the bound, coverage",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="standard", metavar="FILE|NAME",
-                   help=f"scenario YAML file or bundled name ({', '.join(scenario_names())}); "
-                        "default standard")
+    deferred_argument(p, "--scenario", default="standard", metavar="FILE|NAME",
+                      is_default=False, resolve=_scenario_names,
+                      help="scenario YAML file or bundled name ({default}); default standard")
     p.add_argument("--robots", type=positive_int("--robots"), required=True, metavar="N",
                    help="robots (per sweep point)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), required=True, metavar="S",
@@ -70,6 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical validate`` from parsed arguments; returns the exit code."""
+    from sim.validation import (  # the batch machinery (dask, the estimators) loads here
+        load_scenario,
+        parse_scheduler,
+        parse_sweep_option,
+        run_validation,
+    )
+
     scenario = load_scenario(args.scenario)
     if args.sweep:
         name, values = parse_sweep_option(args.sweep)
