@@ -9,10 +9,13 @@ TEST_WORKERS ?= auto
 
 .PHONY: demo test lint bench clean venv datasets
 
+# PYTHONWARNINGS: setuptools' notice on every editable install (folders named like the package)
+# is not ours to act on; the build's other warnings still show.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dist]'
+	PYTHONWARNINGS="ignore:Editable installation" \
+		$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dist]'
 	touch $(STAMP)
 
 venv: $(STAMP)
