@@ -80,10 +80,16 @@ MIN_EXPLAINED = 0.9
 BETA_GRID_DEG = 15.0
 BETA_SNAP_DEG = 5.0
 #: A robot's wheel is wrong when its prediction of the wheel's angle increments from the
-#: ground truth explains less than this share of them (:func:`wheel_fixes`); a right one
-#: explains more than 0.95 even in one real circle with the marker off the centre, a flipped
-#: sign or another wheel's direction at most about half in motion that tells them apart.
-MIN_FILE_SHARE = 0.8
+#: ground truth explains less than this share of them (:func:`wheel_fixes`). A right one
+#: explains more than 0.95 even in one real circle with the marker off the centre, and a
+#: nominal direction 30 deg from the true one (the largest skew the estimators' initialiser
+#: accepts) about cos(30 deg)^2 = 0.75 in translation; a flipped sign or another wheel's
+#: direction explains at most about half in motion that tells them apart.
+MIN_FILE_SHARE = 0.7
+#: ... and when another wheel's direction or the other sign explains it by this much better
+#: (a nominal direction 25 deg from the true one may explain only 0.65 in a short run, but
+#: nothing else explains it better).
+CANDIDATE_GAIN = 0.25
 #: The fix named for a wrong wheel is the candidate that explains it best by this margin.
 CANDIDATE_MARGIN = 0.03
 #: Radii and arms (m) a fit may give; outside them the logs' units or resolution are wrong.
@@ -155,7 +161,8 @@ def motion_steps(run: RunLog, ticks_per_rev: float, step_s: float = STEP_S
     ticks_per_rev : float
         Ticks per wheel revolution.
     step_s : float
-        Step length in s (the ground truth's own interval if that is longer).
+        Step length in s (the ground truth's own interval if that is longer); a step turns
+        by less than half a turn, so the heading may wrap.
 
     Returns
     -------
@@ -173,6 +180,7 @@ def motion_steps(run: RunLog, ticks_per_rev: float, step_s: float = STEP_S
     t, pose = t[::stride], pose[::stride]
     phi = run.ticks_at(t) * (2.0 * math.pi / ticks_per_rev)
     d = np.diff(pose, axis=0)
+    d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi  # a heading that wraps, too
     mid = pose[:-1, 2] + 0.5 * d[:, 2]
     c, s = np.cos(mid), np.sin(mid)
     body = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])
@@ -356,7 +364,8 @@ def wheel_fixes(robot: Robot, runs: Sequence[RunLog]) -> list[str] | None:
     truth's body displacements with the robot's wheel row times its encoder sign, up to a
     positive scale of its translation and of its rotation part. A wheel is wrong when that
     prediction explains less than :data:`MIN_FILE_SHARE` of them (a flipped sign explains
-    nothing; another wheel's direction little). This judges motion that does not determine
+    nothing; another wheel's direction little) and another of the robot's directions, or the
+    other sign, explains :data:`CANDIDATE_GAIN` more. This judges motion that does not determine
     the directions too (a circle; but a rotation on the spot with the marker off the centre
     hides a flipped sign), and a marker away from the centre or skews of a few degrees do not
     make a right wheel wrong. The fix named for a wrong wheel is the sign and
@@ -394,8 +403,16 @@ def wheel_fixes(robot: Robot, runs: Sequence[RunLog]) -> list[str] | None:
         return _share(angles[:, i], sign * body[:, :2] @ rows[j, :2],
                       sign * body[:, 2] * rows[j, 2])
 
-    shares = [share(i, i, w.encoder_sign) for i, w in enumerate(robot.wheels)]
-    if min(shares) >= MIN_FILE_SHARE:
+    own = [share(i, i, w.encoder_sign) for i, w in enumerate(robot.wheels)]
+    # The other candidates of each wheel: the robot's wheels' rows (its own one included) with
+    # either sign, except its own row with its own sign; best first.
+    ranked = [sorted(((share(i, j, sign), robot.wheels[j].beta_deg, sign)
+                      for j in range(robot.n_wheels) for sign in (1, -1)
+                      if (j, sign) != (i, w.encoder_sign)), reverse=True)
+              for i, w in enumerate(robot.wheels)]
+    wrong = [own[i] < MIN_FILE_SHARE and ranked[i][0][0] >= own[i] + CANDIDATE_GAIN
+             for i in range(robot.n_wheels)]
+    if not any(wrong):
         return None
     fits: WheelFits | None
     try:
@@ -404,24 +421,21 @@ def wheel_fixes(robot: Robot, runs: Sequence[RunLog]) -> list[str] | None:
         fits = None
     out = []
     for i, w in enumerate(robot.wheels):
-        if shares[i] >= MIN_FILE_SHARE:
+        if not wrong[i]:
             out.append(f"wheels[{i}] {w.name!r}: ok")
             continue
-        # Candidates: the robot's own wheels' directions with either sign; the best one if it
-        # explains the wheel and no candidate with another fix comes close.
-        ranked = sorted(((share(i, j, sign), robot.wheels[j].beta_deg, sign)
-                         for j in range(robot.n_wheels) for sign in (1, -1)), reverse=True)
-        best = ranked[0]
-        rival = next((c for c in ranked[1:] if c[1:] != best[1:]), None)
-        if best[0] >= MIN_FILE_SHARE and (rival is None or rival[0] < best[0] - CANDIDATE_MARGIN):
+        # The best candidate, unless one with another fix comes close: then the fit's values.
+        best = ranked[i][0]
+        rival = next((c for c in ranked[i][1:] if c[1:] != best[1:]), None)
+        if rival is None or rival[0] < best[0] - CANDIDATE_MARGIN:
             beta, sign = best[1], best[2]
         elif fits is not None:
             beta, sign = (nominal_direction(fits.wheels[i].direction_deg),
                           fits.wheels[i].encoder_sign)
         else:
             out.append(f"wheels[{i}] {w.name!r}: wrong (its direction and sign explain "
-                       f"{max(shares[i], 0.0):.0%} of its ticks; the motion does not tell which "
-                       "are right)")
+                       f"{max(own[i], 0.0):.0%} of its ticks, another wheel's or the other sign "
+                       f"{best[0]:.0%}; the motion does not tell which)")
             continue
         changes = []
         if beta != w.beta_deg:

@@ -196,3 +196,18 @@ def test_nominal_direction() -> None:
     assert nominal_direction(358.8) == 0.0
     assert nominal_direction(-91.0) == 270.0
     assert nominal_direction(37.44) == 37.4
+
+
+def test_skews_the_estimators_accept_are_not_wrong_wheels() -> None:
+    """True skews of 25 deg under a nominal file (skew 0) pass; the same wheel given another
+    wheel's direction does not."""
+    from sim import exciting, simulate_run
+
+    rng = np.random.default_rng(5)
+    wheels = tuple(replace(w, skew_deg=s) for w, s in zip(OMR4.wheels, (25.0, -25.0, 20.0),
+                                                          strict=True))
+    truth = replace(OMR4, wheels=wheels)
+    run = simulate_run(OMR4, truth, exciting(rng, 30.0), 30.0, rng).log
+    check_wheel_directions(run, OMR4)
+    with pytest.raises(RobotMismatchError, match=r"wheels\[1\] 'wheel_2': beta_deg 240 -> 120"):
+        check_wheel_directions(run, _swap_betas(OMR4, 1, 2))
