@@ -735,7 +735,9 @@ def test_ctrl_c_at_any_moment_exits_130_with_one_line(tmp_path: Path) -> None:
     """SIGINT to the real ``omnical`` program from 0.05 s to 1.5 s after the interpreter's own
     start-up (imports, plug-in loading, simulation): exit 130, exactly ``omnical: interrupted``,
     and no output or temporary file left."""
-    argv = [str(OMNICAL), "simulate", "--robot", "omr4", "--duration", "120", "--seed", "1",
+    # 600 s of simulated motion: about 3 s of work, so that every delay lands while the program
+    # runs (since the parser loads no estimator, 120 s finished within the last delay).
+    argv = [str(OMNICAL), "simulate", "--robot", "omr4", "--duration", "600", "--seed", "1",
             "-o", str(tmp_path / "run.mcap"), "--quiet"]
     startup = _startup_s()
     for delay in (0.05, 0.15, 0.3, 0.6, 1.0, 1.5):
