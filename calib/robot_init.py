@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import yaml
@@ -541,10 +541,11 @@ def robot_file_text(robot: Robot, notes: Sequence[str] = ()) -> str:
     return text
 
 
-def template_text(name: str = "my_robot") -> str:
+def template_text(name: str = "my_robot", topics: Topics | None = None) -> str:
     """The template of ``omnical robot init`` without logs: the seed robot's values (OMR IV)
-    under the name ``name``, to be replaced by the user's."""
-    robot = Robot.nominal_omr4().with_name(name)
+    under the name ``name`` (and ``topics``, default the standard ones), to be replaced by the
+    user's."""
+    robot = replace(Robot.nominal_omr4().with_name(name), topics=topics or Topics())
     return robot_file_text(robot, (
         "A template: replace every value by your robot's (these are the seed's OMR IV).",
         "omnical robot init --from LOG... -o R.yaml fits beta_deg, encoder_sign, radius_m and",

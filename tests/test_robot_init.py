@@ -102,6 +102,11 @@ def test_template_explains_every_field(tmp_path: Path) -> None:
         assert any(line.startswith("#") and field in line for line in text.splitlines()), field
     assert "counter-clockwise" in text and "beta_deg - skew_deg" in text
     assert load_robot(out) == OMR4.with_name("t")
+    other = tmp_path / "o.yaml"
+    assert main(["robot", "init", "-o", str(other), "--preset", "optiodom-omni3",
+                 "--joints-topic", "/wheels"]) == 0
+    assert load_robot(other).topics.joints == "/wheels"
+    assert main(["robot", "init", "-o", str(other), "--counter-bits", "16"]) == 2
 
 
 def test_show_prints_the_preset(capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -120,21 +121,22 @@ def run_init(args: argparse.Namespace) -> int:
         raise InputError("--name must not be empty")
     if not args.logs:
         for flag, value in (("--ticks-per-rev", args.ticks_per_rev),
-                            ("--ground-truth", args.ground_truth)):
+                            ("--ground-truth", args.ground_truth),
+                            ("--counter-bits", args.counter_bits)):
             if value is not None:
                 raise InputError(f"{flag} applies to --from LOG only")
     with guarded_outputs(command_inputs(args.logs or ())) as out:
         staged = out.file(args.output)
         summary: dict[str, Any] = {"output": str(args.output)}
+        read = log_read_options(args)
+        topics = vars(preset.topics) if preset is not None else {}
+        topics = {**topics, **(read["topics"] or {})}
         if not args.logs:
-            text = (robot_file_text(preset.with_name(name)) if preset is not None
-                    else template_text(name))
+            text = (robot_file_text(replace(preset.with_name(name), topics=Topics(**topics)))
+                    if preset is not None else template_text(name, Topics(**topics)))
         else:
             from calib.io import read_logs  # the log readers load only for --from
 
-            read = log_read_options(args)
-            topics = dict(preset.topics.__dict__) if preset is not None else {}
-            topics.update(read["topics"] or {})
             runs = read_logs(args.logs, None, topics=read["topics"],
                              counter_bits=read["counter_bits"],
                              ground_truth=read["ground_truth"])
