@@ -17,6 +17,9 @@ Model (one step ``k`` of ``dt = 1 / step_hz``, constant twist within the step):
   bursts active on that wheel (Poisson arrivals at ``burst_rate_hz``, each on one random wheel,
   lasting ``burst_duration_s``, with a slip ``N(0, burst_slip_sigma)`` held over the burst).
   The factor is clipped at 0: a wheel may skid locked, never turn backwards by slipping.
+  Beside the relative slip, an additive **wheel walk** ``wheel_walk`` (rad/sqrt(s)): each step
+  adds ``wheel_walk * sqrt(dt) * m_ik`` (``m_ik`` standard normal) to the wheel's rolling angle
+  whatever the wheel's motion, the error the real OptiOdom wheels show (``calib.estimate.noise``).
 - **Roller ripple.** The rolling radius of an omni wheel varies with its angle as the rollers
   pass under it: ``r_eff(phi) = r (1 + a cos(m phi + psi_i))`` with ``a = ripple_frac``,
   ``m = ripple_periods_per_rev`` and a random phase per wheel. The angle then solves
@@ -70,6 +73,8 @@ class SlipSettings:
         Relative amplitude of the rolling radius ripple (0.005 = +-0.5 %).
     ripple_periods_per_rev : int
         Ripple periods per wheel revolution (the number of rollers passing under the wheel).
+    wheel_walk : float
+        Additive random walk of each wheel's angle, rad/sqrt(s) (0: none).
     """
 
     slip_sigma: float = 0.0
@@ -78,9 +83,11 @@ class SlipSettings:
     burst_slip_sigma: float = 0.3
     ripple_frac: float = 0.0
     ripple_periods_per_rev: int = 12
+    wheel_walk: float = 0.0
 
     def __post_init__(self) -> None:
-        for key in ("slip_sigma", "burst_rate_hz", "burst_slip_sigma", "ripple_frac"):
+        for key in ("slip_sigma", "burst_rate_hz", "burst_slip_sigma", "ripple_frac",
+                    "wheel_walk"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"SlipSettings.{key} must be finite and >= 0, got {v!r}")
@@ -97,7 +104,7 @@ class SlipSettings:
     @property
     def active(self) -> bool:
         """Whether any slip or ripple is switched on."""
-        return bool(self.slip_sigma or self.burst_rate_hz or self.ripple_frac)
+        return bool(self.slip_sigma or self.burst_rate_hz or self.ripple_frac or self.wheel_walk)
 
 
 @dataclass(frozen=True)
@@ -383,7 +390,8 @@ def iter_motion(source: StepSource, n_steps: int, n_wheels: int, step_hz: float,
     if int(chunk_steps) != chunk_steps or chunk_steps < 1:
         raise InputError(f"chunk_steps must be a positive integer, got {chunk_steps!r}")
     dt = 1.0 / step_hz
-    white_rng, burst_rng, ripple_rng = rng.spawn(3)
+    # The fourth stream (the walk) leaves the first three as they were without it.
+    white_rng, burst_rng, ripple_rng, walk_rng = rng.spawn(4)
     bursts = Bursts.draw(slip, n_steps * dt, n_wheels, burst_rng)
     psi = ripple_rng.uniform(0.0, 2.0 * np.pi, n_wheels) if slip.ripple_frac else np.zeros(
         n_wheels)
@@ -401,6 +409,9 @@ def iter_motion(source: StepSource, n_steps: int, n_wheels: int, step_hz: float,
             if bursts.start_s.size:
                 factor += bursts.factor((np.arange(k0, k1, dtype=float) + 0.5) * dt, n_wheels)
         pose, s = integrate_steps(xi, roll, factor, pose0, s0)
+        if slip.wheel_walk:
+            walk = slip.wheel_walk * np.sqrt(dt) * walk_rng.standard_normal((k1 - k0, n_wheels))
+            s[1:] += np.cumsum(walk, axis=0)
         angle = ripple_angle(s, slip.ripple_frac, slip.ripple_periods_per_rev, psi)
         yield StepChunk(k0, dt, pose, angle, xi, twist)
         pose0, s0 = pose[-1], s[-1]
@@ -496,7 +507,7 @@ def simulate_kinematic_reference(truth: Robot, trajectory: Trajectory, duration_
     n_steps = step_count(duration_s, step_hz)
     n = truth.n_wheels
     dt = 1.0 / step_hz
-    white_rng, burst_rng, ripple_rng = rng.spawn(3)
+    white_rng, burst_rng, ripple_rng, walk_rng = rng.spawn(4)
     bursts = Bursts.draw(slip, n_steps * dt, n, burst_rng)
     psi = ripple_rng.uniform(0.0, 2.0 * np.pi, n).tolist() if slip.ripple_frac else [0.0] * n
     w_rows = truth.wheel_matrix().tolist()
@@ -522,11 +533,12 @@ def simulate_kinematic_reference(truth: Robot, trajectory: Trajectory, duration_
             nxt += 1
         active = [j for j in active if b_end[j] > t_mid]
         noise = white_rng.standard_normal(n).tolist() if slip.slip_sigma else [0.0] * n
+        walk = walk_rng.standard_normal(n).tolist() if slip.wheel_walk else [0.0] * n
         for i in range(n):
             wr = w_rows[i][0] * vx + w_rows[i][1] * vy + w_rows[i][2] * om
             f = 1.0 + slip.slip_sigma * noise[i] + sum(b_slip[j] for j in active
                                                          if b_wheel[j] == i)
-            s_roll[i] += wr * dt * max(f, 0.0)
+            s_roll[i] += wr * dt * max(f, 0.0) + slip.wheel_walk * math.sqrt(dt) * walk[i]
             p = s_roll[i]
             if a:
                 for _ in range(8):

@@ -50,14 +50,15 @@ def test_a_real_session_converges_with_the_default_noise(session) -> None:
     assert sol.status == "converged", sol.message
     assert sol.iterations <= MAX_ITERATIONS
     assert result.reliable, result.messages
-    # The fit ran at the scale the residuals show: every level the same multiple (> 1) of
-    # the configured one, and the variance factor near 1 (about 2.8 after 60-90 iterations
-    # at the configured levels, most mocap factors set aside as outliers).
+    # The fit ran at the levels the residuals show, each class from its own residuals
+    # (variance components): the walk the real wheels have, and the slip and the mocap far
+    # from the configured levels; its noise section is those levels.
     used, floor = sol.extra["noise"], NoiseModel()
-    factor = used.slip_sigma / floor.slip_sigma
-    assert factor > 2.0
-    assert used.sigma_pos_m / floor.sigma_pos_m == pytest.approx(factor)
-    assert used.sigma_yaw_deg / floor.sigma_yaw_deg == pytest.approx(factor)
+    assert used != floor
+    assert used.wheel_walk > 0.01
+    section = result.calibration.noise
+    assert section is not None and section.estimated
+    assert section.wheel_walk == pytest.approx(used.wheel_walk, rel=0.1)
     assert 0.3 < sol.variance_factor < 1.5
     assert sol.outlier_fraction < 0.3
 

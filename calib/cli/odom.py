@@ -26,7 +26,6 @@ import argparse
 import math
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +51,7 @@ from calib.odometry import (
     covariance_6x6,
     run_odometry,
 )
+from calib.odometry.noise import NoiseChoice, choose_noise
 from calib.robot import Calibration, Robot, load_robot
 from calib.runlog import RunLog
 
@@ -81,6 +81,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slip", type=nonnegative_float("--slip"), default=None,
                    help="relative white wheel slip per 1 ms (std); default the calibration's "
                         "noise.slip, else the filter's default")
+    p.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk"), default=None,
+                   metavar="RAD_PER_SQRT_S",
+                   help="additive wheel-angle random walk (std per sqrt(s)); default the "
+                        "calibration's noise.wheel_walk, else 0")
     p.add_argument("--no-consider", action="store_true",
                    help="take the calibrated robot as exact (ignore its covariance)")
     p.add_argument("--no-gyro", action="store_true", help="encoders only, even with a gyro")
@@ -104,47 +108,6 @@ def load_calibration(spec: str) -> Calibration:
     return Calibration.from_yaml(spec)
 
 
-@dataclass(frozen=True)
-class NoiseChoice:
-    """The slip level of the filter and where it came from.
-
-    Attributes
-    ----------
-    slip_sigma : float
-        Relative white wheel slip per 1 ms step.
-    source : {"flag", "calibration", "default"}
-    warning : str or None
-        What to tell the user when the documented default is used.
-    """
-
-    slip_sigma: float
-    source: str
-    warning: str | None
-
-
-def choose_noise(calibration: Calibration, slip_flag: float | None, source: str) -> NoiseChoice:
-    """The slip level: ``--slip``, else the calibration's ``noise.slip``, else the default.
-
-    Parameters
-    ----------
-    calibration : Calibration
-    slip_flag : float or None
-        The ``--slip`` value.
-    source : str
-        The calibration's path or name, for the warning.
-    """
-    if slip_flag is not None:
-        return NoiseChoice(float(slip_flag), "flag", None)
-    noise = calibration.noise
-    if noise is not None and noise.slip is not None:
-        return NoiseChoice(float(noise.slip), "calibration", None)
-    default = OdometryConfig.__dataclass_fields__["slip_sigma"].default
-    assert isinstance(default, float)
-    return NoiseChoice(default, "default",
-                       f"{source} has no noise section (noise.slip); using the default slip "
-                       f"{default:g} per 1 ms (set --slip, or calibrate to estimate it)")
-
-
 def odometry_config(calibration: Calibration, noise: NoiseChoice, *, gyro: bool,
                     consider: bool) -> OdometryConfig:
     """The filter's configuration for a calibration (consider parameters from its covariance).
@@ -156,6 +119,7 @@ def odometry_config(calibration: Calibration, noise: NoiseChoice, *, gyro: bool,
     """
     return OdometryConfig.from_calibration(calibration, consider=consider,
                                            slip_sigma=noise.slip_sigma,
+                                           wheel_walk=noise.wheel_walk,
                                            gyro=GyroNoise() if gyro else None)
 
 
@@ -281,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
         if tum is not None:
             staged_tum = outputs.file(tum) if single else outputs.folder(tum)
         calibration = load_calibration(args.robot)
-        noise = choose_noise(calibration, args.slip, args.robot)
+        noise = choose_noise(calibration, args.slip, args.robot, args.wheel_walk)
         # The configuration is built (and the covariance checked) before the log is read.
         config = odometry_config(calibration, noise, gyro=False, consider=not args.no_consider)
         robot: Robot = calibration.robot
@@ -314,13 +278,15 @@ def run(args: argparse.Namespace) -> int:
                        gyro=use_gyro, config=dict(config_summary(cfg)))
             rows.append(row)
     doc = {"robot": args.robot, "log": log, "slip_source": noise.source,
-           "slip_sigma": noise.slip_sigma, "consider": config.param_cov is not None,
+           "slip_sigma": noise.slip_sigma, "wheel_walk": noise.wheel_walk,
+           "consider": config.param_cov is not None,
            "runs": rows}
     if args.json:
         emit_json(doc)
     else:
-        lines = [f"odom: {len(rows)} run{'s' if len(rows) != 1 else ''}, slip "
-                 f"{noise.slip_sigma:g} per 1 ms ({noise.source}), consider "
+        lines = [f"odom: {len(rows)} run{'s' if len(rows) != 1 else ''}, wheel slip "
+                 f"{noise.slip_sigma:.3g} per 1 ms step and walk {noise.wheel_walk:.3g} "
+                 f"rad/sqrt(s) ({noise.source}), consider "
                  f"{'on' if doc['consider'] else 'off'}"]
         for row in rows:
             lines += _summary_lines(row)

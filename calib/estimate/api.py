@@ -34,6 +34,7 @@ from calib.estimate.model_select import (
     shared_start,
     wald_test,
 )
+from calib.estimate.noise import describe_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import MIN_SAMPLES, Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
@@ -314,11 +315,12 @@ def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot:
             log(f"noise: not estimated ({exc}); the section keeps the assumed levels")
         else:
             n = est.noise
-            log(f"noise: slip {n.slip_sigma:.4g} per {n.slip_tau_s * 1e3:g} ms, mocap "
-                f"{n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg (variance "
-                f"components, {est.iterations} iterations)")
-            return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True)
-    return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False)
+            log(f"noise: {describe_noise(n)} (variance components, {est.iterations} "
+                "iterations)")
+            return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True,
+                               n.wheel_walk)
+    return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False,
+                       given.wheel_walk)
 
 
 def calibrate(

@@ -27,9 +27,9 @@ import numpy as np
 from scipy import stats
 
 from calib._typing import Array, IntArray, LossName
-from calib.errors import EstimateUnreliable
+from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.consistency import run_scales
-from calib.estimate.noise import NoiseModel, whiten
+from calib.estimate.noise import NoiseModel, describe_noise, whiten
 from calib.estimate.options import EstimationOptions, SolverParams
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
@@ -43,6 +43,7 @@ from calib.estimate.terms import (
     retract,
     right_chart,
 )
+from calib.estimate.variance import estimate_noise
 
 CAL = gtsam.symbol("c", 0)
 #: Poses per proxy of the calibration variable (see :func:`_gaussian_graph`).
@@ -404,6 +405,40 @@ def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int,
                    sigma_yaw_deg=floor.sigma_yaw_deg * factor)
 
 
+#: Variance-component updates of the noise in the first phase settle when no level changes by
+#: more than this (relative): the next update would not move the fit.
+NOISE_SETTLED = 0.05
+
+
+def _next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
+                noise: NoiseModel, options: EstimationOptions, lin: _Linear,
+                dof: int) -> NoiseModel:
+    """The first phase's next noise levels (``noise`` itself when they have settled).
+
+    Dense mocap: the variance components at the current fit
+    (:func:`calib.estimate.variance.estimate_noise`: slip, wheel walk and mocap levels each from
+    its own residual class), settled when no level moves by :data:`NOISE_SETTLED`. Pose fixes,
+    knots or a gyro (which the components do not model), or components that cannot be
+    estimated: every level scaled by one robust factor (:func:`scaled_noise`, never below the
+    configured levels).
+    """
+    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
+        try:
+            est = estimate_noise(runs, layout, p, beta, noise).noise
+        except EstimationError:
+            pass
+        else:
+            old = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
+                            noise.sigma_yaw_deg])
+            new = np.array([est.slip_sigma, est.wheel_walk, est.sigma_pos_m,
+                            est.sigma_yaw_deg])
+            moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
+            return est if bool(np.any(moved)) else noise
+    norms = np.concatenate(lin.odo_norms + lin.moc_norms)
+    scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+    return scaled_noise(noise, options.noise, scale, dof, options.solver.noise_significance)
+
+
 def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
@@ -532,15 +567,12 @@ def solve_graph(
                 continue
         if converged and phase == 0 and noise_updates < sp.max_noise_updates:
             # The first phase has settled: do the residuals show the configured noise
-            # levels? If not, go on at the scale they show.
+            # levels? If not, go on at the levels they show.
             noise_updates += 1
-            norms = np.concatenate(lin.odo_norms + lin.moc_norms)
-            scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
-            new_noise = scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
+            new_noise = _next_noise(runs, layout, p, beta, noise, options, lin, dof)
             if new_noise != noise:
                 noise = new_noise
-                log(f"graph: noise scaled to the residuals: slip {noise.slip_sigma:.3g}, "
-                    f"mocap {noise.sigma_pos_m * 1e3:.3g} mm / {noise.sigma_yaw_deg:.3g} deg")
+                log(f"graph: noise from the residuals: {describe_noise(noise)}")
                 lin, sd = linearize(p, poses), None
                 continue
             noise_updates = sp.max_noise_updates  # settled: no further estimation

@@ -1,10 +1,20 @@
-"""The noise model the estimators assume: mocap noise, tick quantisation and wheel slip.
+"""The noise model the estimators assume: mocap noise, tick quantisation and wheel errors.
 
-Each wheel angle increment has variance ``s q^2/6 + slip^2 Phi^2 (tau/dt)``: white
-multiplicative slip of standard deviation ``slip`` per correlation time ``tau`` (1 ms) averaged
-over the interval ``dt`` (the simulator's slip: one normal factor per 1 kHz step and wheel), and
-a small share ``s`` (:data:`QUANTISATION_SHARE`) of the variance ``q^2/6`` of the difference of
-two floor-quantised counts (``q = 2 pi / ticks_per_rev``).
+Each wheel angle increment has variance ``s q^2/6 + slip^2 Phi^2 (tau/dt) + walk^2 dt``:
+
+* white multiplicative slip of standard deviation ``slip`` per correlation time ``tau`` (1 ms)
+  averaged over the interval ``dt`` (the simulator's slip: one normal factor per 1 kHz step and
+  wheel): an error proportional to the wheel's motion;
+* an additive random walk of the wheel angle, ``walk`` in rad/sqrt(s) (``wheel_walk``): an error
+  whose variance grows with time whether the wheel turns fast or slowly. Real omni wheels show
+  mostly this one (roller contact, floor and carpet compliance, backlash): the error of a real
+  wheel's increment against motion capture hardly depends on how far the wheel turned, and its
+  accumulated variance grows linearly with the horizon (``notebooks/noise_study.ipynb``);
+* a small share ``s`` (:data:`QUANTISATION_SHARE`) of the variance ``q^2/6`` of the difference
+  of two floor-quantised counts (``q = 2 pi / ticks_per_rev``).
+
+Both wheel terms are white in the increments (independent from window to window), so a chain of
+odometry factors carries them exactly: the walk's increments are the walk's own.
 
 Why only a share of ``q^2/6``. An increment's quantisation error is ``e_b - e_a``, the
 difference of the count errors at its two ends, so consecutive increments share one count error
@@ -34,8 +44,8 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 
-__all__ = ["QUANTISATION_SHARE", "NoiseModel", "increment_variances", "whiten",
-           "window_covariance"]
+__all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
+           "whiten", "window_covariance"]
 
 #: Share of the quantisation variance ``q^2/6`` of one increment kept as white noise (module
 #: docstring): the count errors telescope along a chain of windows, this share only keeps a
@@ -57,6 +67,10 @@ class NoiseModel:
         Relative wheel slip per correlation time ``slip_tau_s`` (0.01 = 1 %).
     slip_tau_s : float
         Correlation time of the white slip, s.
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s): each wheel's angle error gains
+        variance ``wheel_walk^2 dt`` over ``dt`` whatever the wheel's motion (0: none, the
+        model of files written before it existed).
     gyro_sigma_radps : float
         White noise of a gyro sample, rad/s (used only with a gyro,
         :attr:`calib.estimate.options.EstimationOptions.gyro`).
@@ -67,10 +81,26 @@ class NoiseModel:
     slip_sigma: float = 0.01
     slip_tau_s: float = 1e-3
     gyro_sigma_radps: float = 0.002
+    wheel_walk: float = 0.0
 
     def mocap_sigmas(self) -> Array:
         """``(sigma_x, sigma_y, sigma_yaw)`` in m, m, rad, shape (3,)."""
         return np.array([self.sigma_pos_m, self.sigma_pos_m, np.radians(self.sigma_yaw_deg)])
+
+
+def describe_noise(noise: NoiseModel) -> str:
+    """The wheel and mocap levels in words with their units, for progress lines and reports.
+
+    The slip reads as the relative error of a wheel's rotation over one second (its natural
+    scale: ``slip sqrt(tau / 1 s)``) beside the parameter itself, the walk as the wheel-angle
+    error it accumulates in one second.
+    """
+    per_s = noise.slip_sigma * np.sqrt(noise.slip_tau_s)
+    return (f"wheel slip {noise.slip_sigma:.3g} per {noise.slip_tau_s * 1e3:g} ms step "
+            f"({per_s * 100:.2g} % of a wheel's rotation over 1 s), wheel walk "
+            f"{noise.wheel_walk:.3g} rad/sqrt(s) ({np.degrees(noise.wheel_walk):.2g} deg of "
+            f"wheel angle in 1 s), mocap {noise.sigma_pos_m * 1e3:.3g} mm / "
+            f"{noise.sigma_yaw_deg:.3g} deg")
 
 
 def increment_variances(
@@ -79,7 +109,8 @@ def increment_variances(
 ) -> Array:
     """Variance of each wheel angle increment, rad^2, shape as ``phi`` (N, n).
 
-    ``quantisation_share * q^2/6 + slip^2 phi^2 min(tau/dt, 1)`` (module docstring).
+    ``quantisation_share * q^2/6 + slip^2 phi^2 min(tau/dt, 1) + wheel_walk^2 dt`` (module
+    docstring).
 
     Parameters
     ----------
@@ -95,7 +126,10 @@ def increment_variances(
     """
     q = 2.0 * np.pi / ticks_per_rev
     frac = np.clip(noise.slip_tau_s / np.maximum(dt, 1e-9), 0.0, 1.0)
-    return quantisation_share * q**2 / 6.0 + noise.slip_sigma**2 * phi**2 * frac[:, None]
+    out = quantisation_share * q**2 / 6.0 + noise.slip_sigma**2 * phi**2 * frac[:, None]
+    if noise.wheel_walk:
+        out = out + noise.wheel_walk**2 * np.maximum(dt, 0.0)[:, None]
+    return out
 
 
 def window_covariance(

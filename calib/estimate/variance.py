@@ -43,7 +43,16 @@ __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
 WARM_UP_STEPS = 2
 
 #: The residual classes, in the order of :attr:`NoiseEstimate.redundancy`.
-CLASSES = ("slip", "mocap_position", "mocap_yaw")
+CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw")
+
+#: The wheel classes (slip, walk) whose share of the odometry variance falls below this are
+#: set to zero and no longer estimated: a term the data do not show (the walk on a simulated
+#: robot without it) would otherwise creep towards zero for many iterations.
+NEGLIGIBLE_SHARE = 1e-2
+
+#: The walk's start level, when the start model has none, gives it this share of the wheel
+#: variance (the rest stays with the slip).
+WALK_START_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -59,7 +68,8 @@ class NoiseEstimate:
     converged : bool
         Whether the largest relative change of a standard deviation fell below the tolerance.
     redundancy : dict
-        Degrees of freedom of each class (:data:`CLASSES`) at the end.
+        Degrees of freedom of each class (:data:`CLASSES`) at the end (0 for a class not
+        estimated or found negligible).
     chi2 : dict
         Each class's chi^2 share at the end (about its redundancy when converged).
     """
@@ -71,8 +81,9 @@ class NoiseEstimate:
     chi2: dict[str, float]
 
     def to_section(self) -> dict[str, Any]:
-        """The calibration file's ``noise`` mapping (CONVENTIONS), ``estimated: true``."""
+        """The calibration file's ``noise`` mapping (``docs/formats.md``), ``estimated: true``."""
         return {"slip": float(self.noise.slip_sigma),
+                "wheel_walk": float(self.noise.wheel_walk),
                 "mocap_sigma_mm": float(self.noise.sigma_pos_m * 1e3),
                 "mocap_sigma_deg": float(self.noise.sigma_yaw_deg),
                 "estimated": True}
@@ -85,22 +96,59 @@ class _RunSystem:
     d: Array  # (W, 3) predicted relative poses at p
     cov_q: Array  # (W, 3, 3) quantisation covariance of each window
     cov_s: Array  # (W, 3, 3) slip covariance per unit slip^2
+    cov_w: Array  # (W, 3, 3) walk covariance per unit walk^2 (rad^2/s)
     ia: IntArray  # (W,) start pose index (end is ia + 1)
 
 
 def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
                 noise: NoiseModel) -> tuple[_RunSystem, Array]:
     poses, _ = base_poses(run, layout, p)
-    t0 = odometry_terms(run, k, layout, p, poses, beta, replace(noise, slip_sigma=0.0))
-    t1 = odometry_terms(run, k, layout, p, poses, beta, replace(noise, slip_sigma=1.0))
+    zero = replace(noise, slip_sigma=0.0, wheel_walk=0.0)
+    t0 = odometry_terms(run, k, layout, p, poses, beta, zero)
+    t1 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, slip_sigma=1.0))
+    t2 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, wheel_walk=1.0))
     if not np.array_equal(t0.ib, t0.ia + 1):
         raise EstimationError(f"run {run.name!r}: odometry windows do not chain the mocap poses")
     # e = between(X_a, X_b) - D, so D = between - e at any poses.
     rel = t0.e + 0.0
     d = odometry_error(poses[t0.ia], poses[t0.ib], np.zeros_like(rel))[0] - rel
     # The estimators' increment variances already keep only a share of the quantisation
-    # (calib.estimate.noise.QUANTISATION_SHARE): their slip-free window covariance is it.
-    return _RunSystem(d, t0.cov, t1.cov - t0.cov, t0.ia), poses
+    # (calib.estimate.noise.QUANTISATION_SHARE): their wheel-noise-free window covariance is it.
+    return _RunSystem(d, t0.cov, t1.cov - t0.cov, t2.cov - t0.cov, t0.ia), poses
+
+
+def _tridiagonal_batch(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
+    """:func:`_tridiagonal` for ``K`` independent chains at once (leading axis ``K``).
+
+    Shapes ``(K, M, 3, 3)``, ``(K, M-1, 3, 3)``, ``(K, M, 3)``; chains shorter than ``M`` are
+    padded with identity diagonal blocks, zero off-diagonal blocks and a zero right-hand side
+    (their padded entries come out as zeros and identities and are ignored). One pass of the
+    recursion handles every chain: ``M`` steps of batched 3x3 algebra instead of ``K M``.
+    """
+    m = diag.shape[1]
+    sinv = np.empty_like(diag)
+    y = np.empty_like(g)
+    sinv[:, 0] = np.linalg.inv(diag[:, 0])
+    y[:, 0] = g[:, 0]
+    off_t = off.transpose(0, 1, 3, 2)
+    for i in range(1, m):
+        c = off_t[:, i - 1] @ sinv[:, i - 1]
+        sinv[:, i] = np.linalg.inv(diag[:, i] - c @ off[:, i - 1])
+        y[:, i] = g[:, i] - np.einsum("kab,kb->ka", c, y[:, i - 1])
+    gain = sinv[:, :-1] @ off  # S_i^-1 B_i
+    gain_t = gain.transpose(0, 1, 3, 2)
+    x = np.empty_like(g)
+    sig = np.empty_like(diag)
+    sig_off = np.empty_like(off)
+    x[:, -1] = np.einsum("kab,kb->ka", sinv[:, -1], y[:, -1])
+    sig[:, -1] = sinv[:, -1]
+    for i in range(m - 2, -1, -1):
+        x[:, i] = (np.einsum("kab,kb->ka", sinv[:, i], y[:, i])
+                   - np.einsum("kab,kb->ka", gain[:, i], x[:, i + 1]))
+        gs = gain[:, i] @ sig[:, i + 1]
+        sig_off[:, i] = -gs
+        sig[:, i] = sinv[:, i] + gs @ gain_t[:, i]
+    return x, sig, sig_off
 
 
 def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
@@ -122,50 +170,35 @@ def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array
     sig_off : ndarray, shape (M-1, 3, 3)
         ``N^-1[i, i+1]``.
     """
-    m = diag.shape[0]
-    sinv = np.empty_like(diag)
-    y = np.empty_like(g)
-    sinv[0] = np.linalg.inv(diag[0])
-    y[0] = g[0]
-    for i in range(1, m):
-        c = off[i - 1].T @ sinv[i - 1]
-        sinv[i] = np.linalg.inv(diag[i] - c @ off[i - 1])
-        y[i] = g[i] - c @ y[i - 1]
-    gain = sinv[:-1] @ off  # S_i^-1 B_i
-    x = np.empty_like(g)
-    sig = np.empty_like(diag)
-    sig_off = np.empty_like(off)
-    x[-1] = sinv[-1] @ y[-1]
-    sig[-1] = sinv[-1]
-    for i in range(m - 2, -1, -1):
-        x[i] = sinv[i] @ y[i] - gain[i] @ x[i + 1]
-        sig_off[i] = -gain[i] @ sig[i + 1]
-        sig[i] = sinv[i] + gain[i] @ sig[i + 1] @ gain[i].T
-    return x, sig, sig_off
+    x, sig, sig_off = _tridiagonal_batch(diag[None], off[None], g[None])
+    return x[0], sig[0], sig_off[0]
 
 
-def _run_step(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
-              noise: NoiseModel) -> tuple[Array, Array, Array]:
-    """One Gauss-Newton pose step at ``noise``; class chi^2 and redundancies after it.
+@dataclass
+class _Normal:
+    """One run's pose normal equations at the current poses and levels."""
 
-    Returns
-    -------
-    poses : ndarray, shape (M, 3)
-    chi2 : ndarray, shape (3,)
-    red : ndarray, shape (3,)
-    """
-    s2 = noise.slip_sigma**2
-    v = sys.cov_q + s2 * sys.cov_s
-    w = np.linalg.inv(v)
+    diag: Array
+    off: Array
+    g: Array
+    w: Array  # (W, 3, 3) odometry weights V^-1
+    v: Array  # (W, 3, 3) odometry covariances
+
+
+def _residuals(run: RunData, layout: Layout, p: Array, sys: _RunSystem,
+               x: Array) -> tuple[Array, Array, Array, Array, Array]:
+    e, ja, jb = odometry_error(x[sys.ia], x[sys.ia + 1], sys.d)
+    em, jx, _ = mocap_terms(run, layout, p, x)
+    return e, ja, jb, em, jx
+
+
+def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
+            noise: NoiseModel) -> _Normal:
+    v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
+    w: Array = np.asarray(np.linalg.inv(v), dtype=np.float64)
     wm = 1.0 / noise.mocap_sigmas() ** 2
     ia, ib = sys.ia, sys.ia + 1
-
-    def residuals(x: Array) -> tuple[Array, Array, Array, Array, Array]:
-        e, ja, jb = odometry_error(x[ia], x[ib], sys.d)
-        em, jx, _ = mocap_terms(run, layout, p, x)
-        return e, ja, jb, em, jx
-
-    e, ja, jb, em, jx = residuals(poses)
+    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
     jxt_w = jx.transpose(0, 2, 1) * wm[None, None, :]
     diag = jxt_w @ jx
@@ -175,30 +208,93 @@ def _run_step(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Ar
     g = -np.einsum("mab,mb->ma", jxt_w, em)
     g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
     g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
-    dx, sig, sig_off = _tridiagonal(diag, off, g)
-    poses = poses + dx
-    e, ja, jb, em, _ = residuals(poses)
+    return _Normal(diag, off, g, w, v)
+
+
+def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
+                  noise: NoiseModel, nrm: _Normal, sig: Array,
+                  sig_off: Array) -> tuple[Array, Array]:
+    """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step."""
+    wm = 1.0 / noise.mocap_sigmas() ** 2
+    ia, ib = sys.ia, sys.ia + 1
+    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
-    jsj = (ja @ sig[ia] @ ja.transpose(0, 2, 1) + jb @ sig[ib] @ jb.transpose(0, 2, 1)
-           + ja @ sig_off @ jb.transpose(0, 2, 1) + jb @ sig_off.transpose(0, 2, 1)
-           @ ja.transpose(0, 2, 1))
-    u = s2 * sys.cov_s
-    wuw = w @ u @ w
-    chi_s = float(np.einsum("wa,wab,wb->", e, wuw, e))
-    red_s = float(np.einsum("wab,wba->", wuw, v - jsj))
+    jat, jbt = ja.transpose(0, 2, 1), jb.transpose(0, 2, 1)
+    jsj = (ja @ sig[ia] @ jat + jb @ sig[ib] @ jbt + ja @ sig_off @ jbt
+           + jb @ sig_off.transpose(0, 2, 1) @ jat)
+    qee = nrm.v - jsj
+    we = np.einsum("wab,wb->wa", nrm.w, e)
+    rmat = nrm.w @ qee @ nrm.w  # the windows' diagonal blocks of W Q_ee W
+    chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
+    for c, (level, cov) in enumerate(((noise.slip_sigma, sys.cov_s),
+                                      (noise.wheel_walk, sys.cov_w))):
+        chi[c] = level**2 * float(np.einsum("wa,wab,wb->", we, cov, we))
+        red[c] = level**2 * float(np.einsum("wab,wba->", rmat, cov))
     # Mocap: W diag, residual covariance Vm - jx Sigma jx^T.
     hm = np.einsum("mab,mbc,mac->ma", jx, sig, jx) * wm[None, :]  # diag of W jx Sig jx^T
     chi_m = em**2 * wm[None, :]
-    chi = np.array([chi_s, chi_m[:, :2].sum(), chi_m[:, 2].sum()])
-    red = np.array([red_s, (1.0 - hm[:, :2]).sum(), (1.0 - hm[:, 2]).sum()])
-    return poses, chi, red
+    chi[2:] = chi_m[:, :2].sum(), chi_m[:, 2].sum()
+    red[2:] = (1.0 - hm[:, :2]).sum(), (1.0 - hm[:, 2]).sum()
+    return chi, red
+
+
+def _pad(blocks: Sequence[Array], m: int, fill: Array) -> Array:
+    out = np.broadcast_to(fill, (len(blocks), m, *fill.shape)).copy()
+    for k, b in enumerate(blocks):
+        out[k, : b.shape[0]] = b
+    return out
+
+
+def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[_RunSystem],
+           poses: list[Array], noise: NoiseModel, shares: bool = True,
+           ) -> tuple[Array, Array]:
+    """One Gauss-Newton pose step of every run at ``noise`` (in place), and the summed class
+    chi^2 and redundancies after it (zeros when ``shares`` is off)."""
+    normals = [_normal(r, layout, p, s, x, noise)
+               for r, s, x in zip(runs, systems, poses, strict=True)]
+    m = max(x.shape[0] for x in poses)
+    eye, zero3 = np.eye(3), np.zeros((3, 3))
+    dx, sig, sig_off = _tridiagonal_batch(
+        _pad([n.diag for n in normals], m, eye), _pad([n.off for n in normals], m - 1, zero3),
+        _pad([n.g for n in normals], m, np.zeros(3)))
+    chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
+    for k, (r, s, n) in enumerate(zip(runs, systems, normals, strict=True)):
+        mk = poses[k].shape[0]
+        poses[k] = poses[k] + dx[k, :mk]
+        if shares:
+            c, d = _class_shares(r, layout, p, s, poses[k], noise, n, sig[k, :mk],
+                                    sig_off[k, : mk - 1])
+            chi += c
+            red += d
+    return chi, red
+
+
+#: Most over-relaxation of a class's update (:func:`_relaxed_step`).
+MAX_RELAXATION = 8.0
+
+
+def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
+    """Over-relaxed multiplicative update of the log variances: ``x += omega log(chi / red)``.
+
+    Foerstner's plain update (``omega = 1``) converges slowly where a class's ratio keeps its
+    side of 1 for many iterations (a term the data do not show only shrinks geometrically). A
+    class whose ratio stays on one side doubles its ``omega`` (at most
+    :data:`MAX_RELAXATION`); a class whose ratio changes side goes back to 1. The fixed point,
+    every class's chi^2 equal to its redundancy (the REML score equations), is the plain
+    update's.
+
+    Returns the steps of the log variances and the new ``omega``.
+    """
+    same = np.sign(lr) == np.sign(last)
+    omega = np.where(same, np.minimum(2.0 * omega, MAX_RELAXATION), 1.0)
+    return omega * lr, omega
 
 
 def estimate_noise(
     runs: Sequence[RunData], layout: Layout, p: Array, beta: Array, noise: NoiseModel,
-    max_iterations: int = 15, tol: float = 1e-2,
+    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True,
 ) -> NoiseEstimate:
-    """Estimate slip and mocap noise by variance components at a fitted calibration.
+    """Estimate the wheel and mocap noise by variance components at a fitted calibration.
 
     Parameters
     ----------
@@ -209,11 +305,15 @@ def estimate_noise(
     beta : ndarray, shape (n,)
         Nominal drive directions, rad.
     noise : NoiseModel
-        Start values (any positive levels; ``slip_tau_s`` sets the slip's time unit).
+        Start values (positive slip and mocap levels; ``slip_tau_s`` sets the slip's time unit;
+        a zero ``wheel_walk`` starts the walk at :data:`WALK_START_SHARE` of the wheel variance).
     max_iterations : int
         Most variance-component iterations.
     tol : float
         Stop when no standard deviation changes by more than this relative amount.
+    walk : bool
+        Estimate the additive wheel-angle random walk beside the slip (False keeps
+        ``noise.wheel_walk`` fixed, the model of omnical before the walk).
 
     Returns
     -------
@@ -226,50 +326,70 @@ def estimate_noise(
         diverge until a window's covariance is singular, or the start levels are not
         positive.
     """
-    if min(noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg) <= 0:
+    if min(noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg) <= 0 or \
+            noise.wheel_walk < 0:
         raise EstimationError("variance components need positive start noise levels, got "
                               f"{noise}")
     if layout.has_gyro or any(r.knot_t.size for r in runs):
         raise EstimationError("variance components do not model the gyro")
-    systems = []
-    poses = []
+    systems, poses = [], []
     for k, r in enumerate(runs):
         s, x = _run_system(r, k, layout, p, beta, noise)
-        for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
-            x = _run_step(r, layout, p, s, x, noise)[0]
         systems.append(s)
         poses.append(x)
-    sig = np.array([noise.slip_sigma, noise.sigma_pos_m, noise.sigma_yaw_deg])
-    chi = red = np.zeros(3)
+    if walk and noise.wheel_walk == 0.0:
+        tr_s = sum(float(np.trace(s.cov_s, axis1=1, axis2=2).sum()) for s in systems)
+        tr_w = sum(float(np.trace(s.cov_w, axis1=1, axis2=2).sum()) for s in systems)
+        share = WALK_START_SHARE / (1.0 - WALK_START_SHARE)
+        noise = replace(noise, wheel_walk=noise.slip_sigma * float(np.sqrt(share * tr_s / tr_w)))
+    for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
+        _steps(runs, layout, p, systems, poses, noise, shares=False)
+    sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg])
+    active = np.array([True, walk and noise.wheel_walk > 0, True, True])
+    chi = red = np.zeros(len(CLASSES))
     converged = False
     it = 0
+    omega, last = np.ones(len(CLASSES)), np.zeros(len(CLASSES))
     while it < max_iterations:
         it += 1
-        chi, red = np.zeros(3), np.zeros(3)
-        for k, (r, s) in enumerate(zip(runs, systems, strict=True)):
-            try:
-                poses[k], c, d = _run_step(r, layout, p, s, poses[k], noise)
-            except np.linalg.LinAlgError:
-                # One class's variance has run away (its redundancy shrinks as it grows)
-                # until a window's covariance is numerically singular.
-                n = noise
-                raise EstimationError(
-                    f"the noise levels diverge (slip {n.slip_sigma:.3g}, mocap "
-                    f"{n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg): the residuals "
-                    "do not separate slip from mocap noise") from None
-            chi += c
-            red += d
-        if np.any(red <= 0.5):
-            bad = [n for n, v in zip(CLASSES, red, strict=True) if v <= 0.5]
+        try:
+            chi, red = _steps(runs, layout, p, systems, poses, noise)
+        except np.linalg.LinAlgError:
+            # One class's variance has run away (its redundancy shrinks as it grows)
+            # until a window's covariance is numerically singular.
+            n = noise
+            raise EstimationError(
+                f"the noise levels diverge (slip {n.slip_sigma:.3g}, walk {n.wheel_walk:.3g} "
+                f"rad/sqrt(s), mocap {n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg): "
+                "the residuals do not separate the wheels' noise from the mocap's") from None
+        bad = [n for n, v, a in zip(CLASSES, red, active, strict=True) if a and v <= 0.5
+               and n not in CLASSES[:2]]
+        if bad or red[:2][active[:2]].sum() <= 0.5:
+            bad = bad or ["wheel"]
             raise EstimationError(f"no redundancy to estimate the {', '.join(bad)} noise "
                                   "(log too short or that noise negligible)")
-        new = sig * np.sqrt(chi / red)
-        change = float(np.max(np.abs(new / sig - 1.0)))
+        lr = np.where(active, np.log(np.maximum(chi, 1e-300) / np.maximum(red, 1e-300)), 0.0)
+        step, omega = _relaxed_step(lr, omega, last)
+        last = lr
+        new = np.where(active, sig * np.exp(0.5 * step), 0.0)
+        # A wheel term the data do not show is dropped (the other carries the wheels).
+        wheel_red = red[0] + red[1]
+        for c in (0, 1):
+            if active[c] and active[1 - c] and red[c] < NEGLIGIBLE_SHARE * wheel_red:
+                active[c], new[c] = False, 0.0
+        # The wheel classes' changes count by their share of the wheel redundancy: a term
+        # holding 1 % of the wheels' variance that moves by 1 % moves the model by 1e-4.
+        weight = np.ones(len(CLASSES))
+        weight[:2] = red[:2] / max(wheel_red, 1e-300)
+        keep = active & (sig > 0)
+        change = float(np.max(weight[keep] * np.abs(new[keep] / sig[keep] - 1.0)))
         sig = new
-        noise = replace(noise, slip_sigma=float(sig[0]), sigma_pos_m=float(sig[1]),
-                        sigma_yaw_deg=float(sig[2]))
+        noise = replace(noise, slip_sigma=float(sig[0]), wheel_walk=float(sig[1]),
+                        sigma_pos_m=float(sig[2]), sigma_yaw_deg=float(sig[3]))
         if change < tol:
             converged = True
             break
+    # A class not estimated (or dropped as negligible) has neither a share nor a redundancy.
+    red, chi = np.where(active, red, 0.0), np.where(active, chi, 0.0)
     return NoiseEstimate(noise, it, converged, dict(zip(CLASSES, map(float, red), strict=True)),
                          dict(zip(CLASSES, map(float, chi), strict=True)))

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
         make_filter,
     )
     from calib.odometry.node import EncoderSample, GyroSample, Odometry, OdometryNode, run_odometry
+    from calib.odometry.noise import NoiseChoice, choose_noise
     from calib.odometry.runs import (
         Intervals,
         OdometryRun,
@@ -51,6 +52,7 @@ __all__ = [
     "GyroNoise",
     "GyroSample",
     "Intervals",
+    "NoiseChoice",
     "Odometry",
     "OdometryConfig",
     "OdometryEKF",
@@ -60,6 +62,7 @@ __all__ = [
     "OdometryTrack",
     "SlipEvent",
     "StepInfo",
+    "choose_noise",
     "config_summary",
     "covariance_3x3",
     "covariance_6x6",
@@ -77,6 +80,7 @@ _HOME = {
                      "make_filter"), "ekf"),
     **dict.fromkeys(("EncoderSample", "GyroSample", "Odometry", "OdometryNode", "run_odometry"),
                     "node"),
+    **dict.fromkeys(("NoiseChoice", "choose_noise"), "noise"),
     **dict.fromkeys(("Intervals", "OdometryRun", "OdometrySummary", "SlipEvent",
                      "prepare_intervals"), "runs"),
     **dict.fromkeys(("UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3", "covariance_6x6"),

@@ -122,7 +122,8 @@ def _same_structure(configs: Sequence[OdometryConfig]) -> OdometryConfig:
 
     def key(c: OdometryConfig) -> tuple[object, ...]:
         return (c.n_wheels, c.layout, c.model, c.robot.ticks_per_rev, c.slip_sigma,
-                c.slip_tau_s, c.accel_sigma, c.gyro, c.gate, c.gate_prob, c.max_interval_s,
+                c.slip_tau_s, c.wheel_walk, c.accel_sigma, c.gyro, c.gate, c.gate_prob,
+                c.max_interval_s,
                 c.initial_pose_sigma, c.initial_twist_sigma)
 
     for c in configs[1:]:

@@ -112,6 +112,9 @@ class OdometryConfig:
         Relative white wheel-rate slip per ``slip_tau_s`` (0.01 = 1 %).
     slip_tau_s : float
         Time step of the white slip, s (the simulator's integration step, 1 ms).
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s) (:class:`calib.estimate.noise.NoiseModel`;
+        0: none).
     accel_sigma : (float, float, float)
         Acceleration noise densities of vx, vy (m/s^2/sqrt(Hz)) and omega (rad/s^2/sqrt(Hz)).
     gyro : GyroNoise or None
@@ -141,6 +144,7 @@ class OdometryConfig:
     initial_pose_sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_twist_sigma: tuple[float, float, float] = (0.5, 0.5, 1.0)
     max_interval_s: float = 0.25
+    wheel_walk: float = 0.0
     _derived: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -167,6 +171,7 @@ class OdometryConfig:
             object.__setattr__(self, "param_cov", c)
         _finite(own, "slip_sigma", self.slip_sigma)
         _finite(own, "slip_tau_s", self.slip_tau_s, positive=True)
+        _finite(own, "wheel_walk", self.wheel_walk)
         object.__setattr__(self, "accel_sigma",
                            _triple(own, "accel_sigma", self.accel_sigma, positive=True))
         object.__setattr__(self, "initial_pose_sigma",
@@ -368,7 +373,8 @@ class OdometryConfig:
             ``sigma^2 * spacing / dt``. Ignored without a gyro; 0 (no gyro measurement) gives
             variance 1, for a row that the caller leaves out or zeroes.
         """
-        wv = odom_model.wheel_variance(dphi, dt, self.slip_sigma, self.slip_tau_s)
+        wv = odom_model.wheel_variance(dphi, dt, self.slip_sigma, self.slip_tau_s,
+                                       self.wheel_walk)
         if self.gyro is None:
             return wv
         sp = np.asarray(gyro_spacing, dtype=float)
@@ -671,6 +677,7 @@ def config_summary(config: OdometryConfig) -> Mapping[str, Any]:
         "consider": config.param_cov is not None,
         "slip_sigma": config.slip_sigma,
         "slip_tau_s": config.slip_tau_s,
+        "wheel_walk": config.wheel_walk,
         "accel_sigma": list(config.accel_sigma),
         "gyro": None if config.gyro is None else {
             "sigma_radps": config.gyro.sigma_radps,

@@ -262,8 +262,8 @@ def measurement_model(state: ArrayLike, dt: ArrayLike, layout: StateLayout, w_ma
 
 
 def wheel_variance(dphi: ArrayLike, dt: ArrayLike, slip_sigma: float,
-                   slip_tau_s: float) -> Array:
-    """White variance of measured wheel increments: the wheel-rate slip.
+                   slip_tau_s: float, wheel_walk: float = 0.0) -> Array:
+    """White variance of measured wheel increments: the wheel-rate slip and the wheel walk.
 
     Parameters
     ----------
@@ -275,17 +275,25 @@ def wheel_variance(dphi: ArrayLike, dt: ArrayLike, slip_sigma: float,
         Relative slip standard deviation per ``slip_tau_s``.
     slip_tau_s : float
         Time step of the white slip in s.
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s) (:class:`calib.estimate.noise.NoiseModel`).
 
     Returns
     -------
     ndarray, shape (..., n)
-        ``slip_sigma^2 * dphi^2 * min(slip_tau_s / dt, 1)`` in rad^2 (an interval shorter than
-        the slip's time step sees one slip value). It may be 0 (a still wheel): the innovation
-        covariance stays regular through the fresh quantisation error.
+        ``slip_sigma^2 * dphi^2 * min(slip_tau_s / dt, 1) + wheel_walk^2 dt`` in rad^2 (an
+        interval shorter than the slip's time step sees one slip value), the estimators'
+        increment variance without the quantisation (the filter carries the count errors as
+        states). It may be 0 (a still wheel, no walk): the innovation covariance stays regular
+        through the fresh quantisation error.
     """
     d = np.asarray(dphi, dtype=float)
-    frac = np.minimum(slip_tau_s / np.asarray(dt, dtype=float), 1.0)
-    return slip_sigma**2 * d**2 * frac[..., None]
+    dt = np.asarray(dt, dtype=float)
+    frac = np.minimum(slip_tau_s / dt, 1.0)
+    out = slip_sigma**2 * d**2 * frac[..., None]
+    if wheel_walk:
+        out = out + wheel_walk**2 * np.broadcast_to(dt[..., None], out.shape)
+    return out
 
 
 def gate_wheels(y: ArrayLike, s: ArrayLike, r: ArrayLike, n_wheels: int,
