@@ -266,6 +266,8 @@ class PlanNoise:
         estimated with the calibration, so the bound carries them as nuisance parameters.
     gyro_rate_hz : float
         Sample rate of the gyro, Hz (used only with ``gyro_sigma_radps``).
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s) (the estimator's noise model; 0: none).
 
     Raises
     ------
@@ -282,6 +284,7 @@ class PlanNoise:
     mocap_rate_hz: float = 100.0
     gyro_sigma_radps: float | None = None
     gyro_rate_hz: float = 200.0
+    wheel_walk: float = 0.0
 
     def __post_init__(self) -> None:
         keys = ["mocap_sigma_pos_m", "mocap_sigma_yaw_deg", "fix_sigma_pos_m",
@@ -292,8 +295,10 @@ class PlanNoise:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{key} must be positive and finite, got {v!r}")
-        if not (math.isfinite(self.slip_sigma) and self.slip_sigma >= 0):
-            raise InputError(f"slip_sigma must be >= 0, got {self.slip_sigma!r}")
+        for key in ("slip_sigma", "wheel_walk"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"{key} must be >= 0, got {v!r}")
 
     @property
     def gyro(self) -> bool:
@@ -319,9 +324,11 @@ class PlanNoise:
         check_reference(reference)
         check_gyro(reference, self)
         if reference == "mocap":
-            nm = NoiseModel(self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg, self.slip_sigma)
+            nm = NoiseModel(self.mocap_sigma_pos_m, self.mocap_sigma_yaw_deg, self.slip_sigma,
+                            wheel_walk=self.wheel_walk)
             return EstimationOptions(model="shared", noise=nm)
-        nm = NoiseModel(self.fix_sigma_pos_m, self.fix_sigma_yaw_deg, self.slip_sigma)
+        nm = NoiseModel(self.fix_sigma_pos_m, self.fix_sigma_yaw_deg, self.slip_sigma,
+                        wheel_walk=self.wheel_walk)
         if self.gyro_sigma_radps is None:
             return EstimationOptions(model="shared", noise=nm)
         return EstimationOptions(model="shared", gyro=True,

@@ -238,6 +238,8 @@ class Scenario:
     encoder_rate_hz : float
     slip_sigma : float
         White relative slip std per 1 kHz integration step (the estimator assumes it too).
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s) (the estimator assumes it too).
     slip_burst_rate_hz, burst_slip_sigma : float
         Slip bursts (not in the estimator's noise model).
     models : tuple of str
@@ -245,6 +247,10 @@ class Scenario:
     estimator : str
         Calibration back end.
     estimate_marker : bool
+    estimate_noise : bool
+        Estimate the noise levels from each robot's residuals (variance components, as
+        ``calibrate`` does without noise flags) instead of giving the scenario's own; the
+        estimated levels are recorded per robot (``<model>_noise_<level>``).
         Also estimate the marker offset (its errors then join the parameter errors).
     sweep_parameter : str or None
         One of :data:`SWEEP_PARAMETERS`, with ``sweep_values``.
@@ -270,9 +276,11 @@ class Scenario:
     slip_sigma: float = 0.01
     slip_burst_rate_hz: float = 0.0
     burst_slip_sigma: float = 0.3
+    wheel_walk: float = 0.0
     models: tuple[ModelName, ...] = ("shared", "per-wheel")
     estimator: EstimatorName = "graph"
     estimate_marker: bool = False
+    estimate_noise: bool = False
     sweep_parameter: str | None = None
     sweep_values: tuple[float, ...] = ()
 
@@ -338,7 +346,8 @@ class Scenario:
 
     def noise_model(self) -> NoiseModel:
         """The noise model the estimators assume: the scenario's own white noise."""
-        return NoiseModel(self.mocap_noise_mm * 1e-3, self.mocap_noise_deg, self.slip_sigma)
+        return NoiseModel(self.mocap_noise_mm * 1e-3, self.mocap_noise_deg, self.slip_sigma,
+                          wheel_walk=self.wheel_walk)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain mapping (the fields a scenario file holds)."""
@@ -352,7 +361,7 @@ _SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
 _NUMBER_FIELDS = ("duration_s", "held_out_s", "skew_max_deg", "radius_frac", "arm_frac",
                   "marker_offset_mm", "marker_yaw_deg", "mocap_rate_hz", "mocap_noise_mm",
                   "mocap_noise_deg", "encoder_rate_hz", "slip_sigma", "slip_burst_rate_hz",
-                  "burst_slip_sigma")
+                  "burst_slip_sigma", "wheel_walk")
 _POSITIVE_FIELDS = ("duration_s", "held_out_s", "mocap_rate_hz", "mocap_noise_mm",
                     "mocap_noise_deg", "encoder_rate_hz")
 
@@ -397,9 +406,9 @@ def scenario_from_mapping(data: Any, source: str = "scenario") -> Scenario:
             if not isinstance(value, str):
                 raise InputError(f"{source}: {key} must be a string, got {value!r}")
             kwargs[key] = value
-        elif key == "estimate_marker":
+        elif key in ("estimate_marker", "estimate_noise"):
             if not isinstance(value, bool):
-                raise InputError(f"{source}: estimate_marker must be true or false")
+                raise InputError(f"{source}: {key} must be true or false")
             kwargs[key] = value
         else:
             kwargs[key] = value
@@ -495,7 +504,8 @@ def _sensors(scenario: Scenario) -> tuple[SensorSettings, SlipSettings]:
                             sigma_yaw_deg=scenario.mocap_noise_deg))
     slip = SlipSettings(slip_sigma=scenario.slip_sigma,
                         burst_rate_hz=scenario.slip_burst_rate_hz,
-                        burst_slip_sigma=scenario.burst_slip_sigma)
+                        burst_slip_sigma=scenario.burst_slip_sigma,
+                        wheel_walk=scenario.wheel_walk)
     return sensors, slip
 
 
@@ -577,10 +587,11 @@ def run_robot(scenario: Scenario, seed: int, index: int,
         true_vec = np.r_[truth.robot.params(model),
                          [truth.mocap_extrinsic.x_m, truth.mocap_extrinsic.y_m]
                          if scenario.estimate_marker else []]
-        # the scenario's own noise levels, given (as a noise flag gives them): not re-estimated
-        # from the residuals, which would not change the estimate or its covariance
+        # the scenario's own noise levels, given (as a noise flag gives them), unless the
+        # scenario asks for them to be estimated from the residuals as calibrate does
         opts = EstimationOptions(model=model, marker_offset=scenario.estimate_marker,
-                                 noise=scenario.noise_model(), estimate_noise=False)
+                                 noise=scenario.noise_model(),
+                                 estimate_noise=scenario.estimate_noise)
         status, reason = "ok", ""
         err = std = crb = np.full(len(names), np.nan)
         calibrated[key] = None
@@ -591,6 +602,12 @@ def run_robot(scenario: Scenario, seed: int, index: int,
             err = sol.p[: len(names)] - true_vec
             std = np.sqrt(np.diag(sol.covariance))[: len(names)]
             calibrated[key] = result.calibration
+            noise = result.calibration.noise
+            if scenario.estimate_noise and noise is not None and noise.estimated:
+                row[f"{key}_noise_slip"] = float(noise.slip or 0.0)
+                row[f"{key}_noise_wheel_walk"] = float(noise.wheel_walk or 0.0)
+                row[f"{key}_noise_mocap_mm"] = float(noise.mocap_sigma_mm or 0.0)
+                row[f"{key}_noise_mocap_deg"] = float(noise.mocap_sigma_deg or 0.0)
             if not result.reliable:
                 status, reason = "unreliable", "; ".join(result.messages)
         except OmnicalError as exc:

@@ -41,7 +41,7 @@ from calib.estimate import calibrate
 from calib.report import write_report
 
 #: The flags that fix the noise levels instead of estimating them.
-NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg")
+NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "wheel_walk")
 
 
 class _Default(float):

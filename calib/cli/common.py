@@ -190,6 +190,10 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--slip", type=positive_float("--slip", 1e3), default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
+    p.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk", 10),
+                   default=noise.wheel_walk, metavar="RAD_PER_SQRT_S",
+                   help="additive wheel-angle random walk (std per sqrt(s)), default "
+                        "%(default)g; any noise flag fixes the levels instead of estimating them")
     p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,
                    help="robust loss: cauchy (Huber first, then Cauchy; default) or huber")
     p.add_argument("--max-iterations", type=positive_int("--max-iterations", 10**6),
@@ -218,7 +222,8 @@ def estimation_options(args: argparse.Namespace) -> EstimationOptions:
     return EstimationOptions(
         model=args.model, marker_offset=bool(args.marker_offset), clock_offset=args.clock_offset,
         compare_models=args.model == "shared",
-        noise=NoiseModel(args.mocap_sigma_mm * 1e-3, args.mocap_sigma_deg, args.slip),
+        noise=NoiseModel(args.mocap_sigma_mm * 1e-3, args.mocap_sigma_deg, args.slip,
+                         wheel_walk=float(getattr(args, "wheel_walk", 0.0))),
         window_s=args.window_s, loss=args.loss,
         solver=SolverParams(max_iterations=args.max_iterations),
     )

@@ -309,8 +309,12 @@ def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot:
     """The file's ``noise`` section: estimated by variance components, else the options'."""
     given = options.noise
     if options.estimate_noise:
+        # From the levels the back end ended at (the graph's own variance components) when
+        # they are all positive: a few iterations at the final calibration.
+        used = sol.extra.get("noise", given)
+        start = used if min(used.slip_sigma, used.sigma_pos_m, used.sigma_yaw_deg) > 0 else given
         try:
-            est = estimate_noise(runs, layout, sol.p, robot.beta, given)
+            est = estimate_noise(runs, layout, sol.p, robot.beta, start, max_iterations=30)
         except EstimationError as exc:
             log(f"noise: not estimated ({exc}); the section keeps the assumed levels")
         else:
@@ -441,8 +445,8 @@ def calibrate(
     if est_record is not None:
         cal = replace(cal, fit={**cal.fit, "estimator_selection": est_record})
     check_plausible(robot, cal.robot)
-    # The noise section starts from the configured levels (the back end's rescaled ones can
-    # leave a class without redundancy) and records them as given without estimate_noise.
+    # The noise section: the variance components at the final calibration, or the configured
+    # levels as given without estimate_noise.
     cal = replace(cal, noise=_noise_record(runs, layout, sol, robot, options, log))
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
 

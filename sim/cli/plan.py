@@ -105,6 +105,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="mocap: yaw noise, deg (0.1)")
     n.add_argument("--slip", type=float, default=0.01, metavar="SIGMA",
                    help="relative white wheel slip per 1 ms (0.01)")
+    n.add_argument("--wheel-walk", type=float, default=0.0, metavar="RAD_PER_SQRT_S",
+                   help="additive wheel-angle random walk, rad/sqrt(s) (0)")
     n.add_argument("--encoder-rate", type=float, default=100.0, metavar="HZ",
                    help="encoder rate (100)")
     n.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ",
@@ -171,7 +173,7 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
                       fix_sigma_pos_m=args.fix_sigma_mm / 1e3,
                       fix_sigma_yaw_deg=args.fix_sigma_deg, encoder_rate_hz=args.encoder_rate,
                       mocap_rate_hz=args.mocap_rate, gyro_sigma_radps=gyro_sigma,
-                      gyro_rate_hz=gyro_rate)
+                      gyro_rate_hz=gyro_rate, wheel_walk=args.wheel_walk)
     rng = np.random.default_rng(args.seed)
     duration = args.duration if args.duration is not None else DEFAULT_DURATION_S
     log(f"plan: {args.reference} plan for {robot.name}: wheel speed <= "

@@ -125,6 +125,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     w = p.add_argument_group("wheel-ground contact")
     w.add_argument("--slip", type=nonnegative_float("--slip", 10), default=0.0, metavar="SIGMA",
                    help="white slip std per integration step, relative (0)")
+    w.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk", 10), default=0.0,
+                   metavar="RAD_PER_SQRT_S",
+                   help="additive random walk of each wheel's angle, rad/sqrt(s) (the real "
+                        "OptiOdom wheels: about 0.066); default 0")
     w.add_argument("--slip-bursts", type=nonnegative_float("--slip-bursts", 1e3), default=0.0,
                    metavar="RATE_HZ", help="mean rate of slip bursts, 1/s (0)")
     w.add_argument("--burst-slip", type=nonnegative_float("--burst-slip", 10), default=0.3,
@@ -198,7 +202,8 @@ def _settings(args: argparse.Namespace) -> tuple[SensorSettings, SlipSettings]:
                         bias_radps=args.gyro_bias) if args.gyro else None
     slip = SlipSettings(slip_sigma=args.slip, burst_rate_hz=args.slip_bursts,
                         burst_duration_s=args.burst_duration, burst_slip_sigma=args.burst_slip,
-                        ripple_frac=args.ripple, ripple_periods_per_rev=args.ripple_periods)
+                        ripple_frac=args.ripple, ripple_periods_per_rev=args.ripple_periods,
+                        wheel_walk=args.wheel_walk)
     return SensorSettings(encoder=enc, mocap=moc, gyro=gyro), slip
 
 
