@@ -2,6 +2,8 @@
 
 :func:`write_report` writes, for the runs a calibration was fitted on:
 
+- ``noise_study.png`` (when given a noise study, :mod:`calib.noise_plots`): the wheel-angle
+  residuals against the calibration's noise model, three views per wheel, first of the plots;
 - ``trajectories.png``: ground truth and nominal and calibrated dead reckoning, one panel per run;
 - ``residuals.png``: calibrated position and heading error over time, the runs one after another;
 - ``run_errors.png``: final position error per run, nominal beside calibrated;
@@ -9,7 +11,8 @@
 - ``summary.json``: the calibration mapping plus ``per_run`` errors (strict JSON, NaN as null);
 - ``index.html``: :func:`report_page` written by :func:`calib.html.write_index`: the fit
   summary, the parameters with their standard deviations beside the nominal robot, the
-  identifiability table, the per-run errors and the plots, in one static page.
+  identifiability table, the per-run errors and the plots (the noise study first, with a
+  sentence per view saying what it tests, or a note why there is none), in one static page.
 
 :func:`pyplot` and :func:`save_png` are the figure helpers every report of the project uses.
 """
@@ -20,7 +23,7 @@ import json
 from collections.abc import Mapping, Sequence
 from numbers import Real
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,9 +31,12 @@ from calib._files import atomic_write
 from calib._json import to_json_types
 from calib._typing import PathLike
 from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
-from calib.html import Figure, Files, Page, Section, Table, Text, write_index
+from calib.html import Figure, Files, Item, Page, Section, Table, Text, write_index
 from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
+
+if TYPE_CHECKING:
+    from calib.estimate.noise_study import NoiseStudy
 
 
 def pyplot() -> Any:
@@ -215,7 +221,7 @@ def error_summary_table(errs_nominal: Sequence[RunErrors], errs_calibrated: Sequ
 def report_page(summary: Mapping[str, Any], nominal: Robot,
                 identifiability: Sequence[Mapping[str, Any]], errs_nominal: Sequence[RunErrors],
                 errs_calibrated: Sequence[RunErrors], extra_sections: Sequence[Section] = (),
-                title: str | None = None) -> Page:
+                title: str | None = None, noise_items: Sequence[Item] = ()) -> Page:
     """The ``index.html`` page of a calibration report folder.
 
     Parameters
@@ -231,6 +237,9 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
         Added after the plots (the demo adds its held-out evaluation and odometry filter).
     title : str, optional
         Default ``"Calibration of <name>"``.
+    noise_items : sequence of calib.html.Item
+        The noise study's figure and text (:func:`calib.noise_plots.noise_items`), first in
+        the plots section.
 
     Returns
     -------
@@ -280,7 +289,7 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
             error_summary_table(errs_nominal, errs_calibrated, "Over the runs")]
     sections = [Section("Fit summary", fit_items), Section("Parameters", [params]),
                 Section("Identifiability", ident), Section("Runs", runs),
-                Section("Plots", [Figure(src, cap) for src, cap in FIGURES]),
+                Section("Plots", [*noise_items, *(Figure(src, cap) for src, cap in FIGURES)]),
                 *extra_sections,
                 Section("Files", [Files(["summary.json", "identifiability.md"])])]
     return Page(title or f"Calibration of {summary.get('name', nominal.name)}", sections, sub)
@@ -315,6 +324,7 @@ def write_report(
     folder: PathLike, logs: Sequence[RunLog], nominal: Robot, calibrated: Robot,
     summary: Mapping[str, Any], identifiability: Sequence[Mapping[str, Any]],
     extra_sections: Sequence[Section] = (), title: str | None = None,
+    noise_study: NoiseStudy | str | None = None,
 ) -> list[Path]:
     """Write the report files (module notes) into ``folder``, created if missing.
 
@@ -334,6 +344,10 @@ def write_report(
         ``folder`` already.
     title : str, optional
         Title of ``index.html`` (:func:`report_page`).
+    noise_study : NoiseStudy or str, optional
+        The calibration's noise study (:func:`calib.noise_plots.calibration_noise_study`),
+        drawn as ``noise_study.png`` first of the plots; or a note saying why there is none
+        (:data:`calib.noise_plots.FIXES_NOTE`), shown in its place. None: neither.
 
     Returns
     -------
@@ -344,6 +358,14 @@ def write_report(
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    noise: list[Item] = []
+    if noise_study is not None:
+        from calib.noise_plots import NOISE_FIGURE, noise_items
+
+        names = [w.name for w in calibrated.wheels]
+        noise = noise_items(out, noise_study, names)
+        if not isinstance(noise_study, str):
+            written.append(out / NOISE_FIGURE)
     n = len(logs)
     cols = min(n, 4)
     rows = int(np.ceil(n / cols))
@@ -404,6 +426,6 @@ def write_report(
         json.dump(to_json_types(payload, nonfinite="null"), fh, indent=2, allow_nan=False)
     written.append(out / "summary.json")
     page = report_page(summary, nominal, identifiability, errs_nom, errs_cal, extra_sections,
-                       title)
+                       title, noise)
     written.append(write_index(out, page))
     return written

@@ -17,6 +17,7 @@ import yaml
 from calib.cli.main import main
 from calib.estimate import EstimationOptions, NoiseModel, calibrate
 from calib.evaluate import ape_rmse, dead_reckon_run, rpe_rmse
+from calib.html import read_page
 from calib.io import read_log, read_logs, read_optiodom_robot, write_log
 from calib.robot import Robot
 
@@ -114,15 +115,18 @@ def test_calibrate_synthetic_log_with_report(sim_log, tmp_path, capsys):
         assert f"- weakly observable: {weak}" in text
 
     # The figures: valid PNGs of a sensible size that are not blank.
-    for name in ("trajectories.png", "residuals.png", "run_errors.png"):
+    for name in ("noise_study.png", "trajectories.png", "residuals.png", "run_errors.png"):
         width, height = png_size(rep / name)
         assert 300 <= width <= 2000 and 250 <= height <= 2000, (name, width, height)
         pixels = matplotlib.image.imread(rep / name)
         assert pixels.shape[:2] == (height, width)
         assert np.ptp(pixels[..., :3]) > 0.5, name  # dark lines on a white background
     assert sorted(p.name for p in rep.iterdir()) == [
-        "identifiability.md", "index.html", "residuals.png", "run_errors.png", "summary.json",
-        "trajectories.png"]
+        "identifiability.md", "index.html", "noise_study.png", "residuals.png", "run_errors.png",
+        "summary.json", "trajectories.png"]
+    # The noise study opens the plots (dense mocap ground truth).
+    assert read_page((rep / "index.html").read_text(encoding="utf-8")).images[0] == \
+        "noise_study.png"
 
 
 def test_straight_line_exits_1_and_writes_nothing(tmp_path, capsys):

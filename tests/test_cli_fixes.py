@@ -25,6 +25,7 @@ from calib.estimate.problem import is_fixes
 from calib.io import read_logs, read_optiodom_robot
 from calib.io.csv_io import write_csv_run
 from calib.io.fixes import FixTable, write_fixes
+from calib.noise_plots import FIXES_NOTE, NOISE_FIGURE
 from calib.robot import Robot, load_robot
 from calib.runlog import RunLog
 from sim.kinematic import SlipSettings
@@ -91,11 +92,14 @@ def test_two_line_tum_files_as_fixes(fix_logs, tmp_path, capsys):
     data = json.loads(captured.out)
     assert data == yaml.safe_load(out.read_text())
     assert data["fit"]["samples"] == 16 and data["fit"]["estimator"] == "graph"
-    assert data["noise"] == {"slip": 0.01, "mocap_sigma_mm": 2.0, "mocap_sigma_deg": 0.5,
-                             "estimated": False}
+    assert data["noise"] == {"slip": 0.01, "wheel_walk": 0.0, "mocap_sigma_mm": 2.0,
+                             "mocap_sigma_deg": 0.5, "estimated": False}
     assert data["mocap_extrinsic"]["estimated"] is False
     _within_3_std(data, load_robot(fix_logs["truth"]))
     assert (tmp_path / "rep" / "identifiability.md").is_file()
+    # No noise study of pose fixes: the report says so in its place.
+    assert not (tmp_path / "rep" / NOISE_FIGURE).exists()
+    assert FIXES_NOTE in (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
 
 
 def test_fixes_file_and_its_noise(fix_logs, tmp_path, capsys):

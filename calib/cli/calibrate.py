@@ -13,6 +13,8 @@ shared fit from there unless the test says the wheels differ. The marker offset 
 default when the ground truth is mocap, with the shared model (the per-wheel model's arms absorb
 it), never with pose fixes (``--fixes``, ``--reference fixes``: :mod:`calib.cli.fixes`). The
 choice, the statistic and a misfit warning are in the file's ``fit`` section and on stderr.
+The report (``--report``) opens its plots with the noise study (:mod:`calib.noise_plots`): the
+fitted wheels' residuals against the noise section's model (not drawn for pose fixes).
 Without ``--estimator`` the back end is ``graph``, or ``windowed`` when the graph fit's errors
 are correlated in time far beyond its white-noise model (as on real robots; the
 ``fit.estimator_selection`` record says which and why).
@@ -38,6 +40,7 @@ from calib.cli.common import (
 from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.errors import EstimateUnreliable
 from calib.estimate import calibrate
+from calib.noise_plots import FIXES_NOTE, calibration_noise_study
 from calib.report import write_report
 
 #: The flags that fix the noise levels instead of estimating them.
@@ -83,8 +86,10 @@ def run(args: argparse.Namespace) -> int:
                                      + "; ".join(result.messages))
         result.calibration.write(cal_path)
         if report is not None:
+            study = calibration_noise_study(result)
             written = write_report(report, runs, robot, result.calibration.robot,
-                                   result.calibration.to_dict(), result.identifiability.table())
+                                   result.calibration.to_dict(), result.identifiability.table(),
+                                   noise_study=FIXES_NOTE if study is None else study)
     progress.log(f"calibrate: wrote {args.output}")
     if args.report:
         progress.log(f"calibrate: report in {args.report} ({len(written)} files)")
