@@ -37,8 +37,21 @@ FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 BEFORE = {"nees": (1.74, 0.81, 0.79, 0.71), "ekf_final_m": 0.0716, "dr_final_m": 0.0583}
 
 
-def _calibrate(logs: list, robot: object) -> object:
-    return calibrate(logs, robot, EstimationOptions(), "auto")  # type: ignore[arg-type]
+def _calibrate(logs: list, robot: object, model: str = "auto") -> object:
+    """What ``omnical calibrate`` does without flags on mocap: auto model and back end, the
+    marker offset fitted (with the shared model)."""
+    return calibrate(logs, robot, EstimationOptions(model=model, marker_offset=True),  # type: ignore[arg-type]
+                     "auto")
+
+
+def _marker_pose(x: np.ndarray, cov: np.ndarray, m: tuple[float, float, float]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The marker's pose ``X M`` and its covariance from the base pose ``X`` (3,), (3, 3)."""
+    mx, my, myaw = m
+    c, s = np.cos(x[2]), np.sin(x[2])
+    z = np.array([x[0] + c * mx - s * my, x[1] + s * mx + c * my, x[2] + myaw])
+    j = np.array([[1.0, 0.0, -s * mx - c * my], [0.0, 1.0, c * mx - s * my], [0.0, 0.0, 1.0]])
+    return z, j @ cov @ j.T
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,18 +73,23 @@ def main(argv: list[str] | None = None) -> int:
     config = OdometryConfig.from_calibration(cal, consider=True, slip_sigma=noise.slip_sigma,
                                              wheel_walk=noise.wheel_walk)
     test = read_logs([data / s for s in TEST], cal.robot)
+    ext = cal.mocap_extrinsic
+    m = (ext.x_m, ext.y_m, float(np.radians(ext.yaw_deg)))
     nees = np.zeros((len(test), len(FRACTIONS)))
     final, dr = [], []
     for i, run in enumerate(test):
-        t, est, truth = dead_reckon_run(run, cal.robot)
+        t, est, truth = dead_reckon_run(run, cal.robot, ext)
         dr.append(track_errors(run.name, t, est, truth))
-        track = run_odometry(run, config, start_pose=truth[0]).track
+        # the filter's base starts at Z_0 M^-1 and its marker X M is compared with Z
+        start = se2.compose(truth[0], se2.inverse(np.array(m)))
+        track = run_odometry(run, config, start_pose=start).track
         for j, f in enumerate(FRACTIONS):
             kt = min(round(f * (t.size - 1)), t.size - 1)
             k = min(int(np.searchsorted(track.t, t[kt] - 1e-9)), track.t.size - 1)
-            e = truth[kt] - track.pose[k]
+            z, cov = _marker_pose(track.pose[k], track.pose_cov[k], m)
+            e = truth[kt] - z
             e[2] = se2.wrap_angle(e[2])
-            nees[i, j] = float(e @ np.linalg.solve(track.pose_cov[k], e))
+            nees[i, j] = float(e @ np.linalg.solve(cov, e))
             if f == 1.0:
                 final.append(float(np.hypot(e[0], e[1])))
     mean_nees = nees.mean(axis=0)
@@ -85,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     fits = [_calibrate(h, robot) for h in halves]
     if fits[0].layout.names != fits[1].layout.names:  # type: ignore[attr-defined]
         print("halves chose different models; both refitted shared")
-        fits = [calibrate(h, robot, EstimationOptions(model="shared"), "auto") for h in halves]
+        fits = [_calibrate(h, robot, "shared") for h in halves]
     sols = [f.solution for f in fits]  # type: ignore[attr-defined]
     names = fits[0].layout.names  # type: ignore[attr-defined]
     n = len(names)

@@ -269,8 +269,10 @@ def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[
     return chi, red
 
 
-#: Most over-relaxation of a class's update (:func:`_relaxed_step`).
+#: Most over-relaxation of a class's update (:func:`_relaxed_step`), and the share of the wheel
+#: redundancy below which a wheel class counts as on its way out (only those are over-relaxed).
 MAX_RELAXATION = 8.0
+FADING_SHARE = 0.05
 
 
 def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
@@ -369,11 +371,17 @@ def estimate_noise(
             raise EstimationError(f"no redundancy to estimate the {', '.join(bad)} noise "
                                   "(log too short or that noise negligible)")
         lr = np.where(active, np.log(np.maximum(chi, 1e-300) / np.maximum(red, 1e-300)), 0.0)
+        wheel_red = red[0] + red[1]
+        # Only a wheel term on its way out is over-relaxed: the others are coupled (walk and
+        # mocap position trade against each other) and over-relaxing them cycles.
+        fading = np.zeros(len(CLASSES), dtype=bool)
+        fading[:2] = red[:2] < FADING_SHARE * wheel_red
         step, omega = _relaxed_step(lr, omega, last)
+        step = np.where(fading, step, lr)
+        omega = np.where(fading, omega, 1.0)
         last = lr
         new = np.where(active, sig * np.exp(0.5 * step), 0.0)
         # A wheel term the data do not show is dropped (the other carries the wheels).
-        wheel_red = red[0] + red[1]
         for c in (0, 1):
             if active[c] and active[1 - c] and red[c] < NEGLIGIBLE_SHARE * wheel_red:
                 active[c], new[c] = False, 0.0
