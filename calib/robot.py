@@ -42,7 +42,8 @@ WHEEL_FIELDS = ("name", "beta_deg", "encoder_sign", "radius_m", "arm_m", "skew_d
 STD_FIELDS = ("radius_m", "arm_m", "skew_deg")
 EXTRINSIC_FIELDS = ("x_m", "y_m", "yaw_deg", "estimated")
 COVARIANCE_FIELDS = ("order", "matrix")
-NOISE_FIELDS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "wheel_walk", "estimated")
+NOISE_FIELDS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "wheel_walk", "stamp_jitter_ms",
+                "estimated")
 
 #: Largest robot or calibration file read (bytes) and largest document once YAML aliases are
 #: expanded (nodes): a calibration has a few hundred nodes, an alias bomb billions.
@@ -57,7 +58,8 @@ LENGTH_RANGE_M = (1e-6, 1e3)
 TICKS_PER_REV_RANGE = (1.0, 1e12)
 ANGLE_RANGE_DEG = 360.0
 OFFSET_RANGE_M = 1e3
-NOISE_MAX = {"slip": 10.0, "mocap_sigma_mm": 1e4, "mocap_sigma_deg": 360.0, "wheel_walk": 10.0}
+NOISE_MAX = {"slip": 10.0, "mocap_sigma_mm": 1e4, "mocap_sigma_deg": 360.0, "wheel_walk": 10.0,
+             "stamp_jitter_ms": 1e3}
 
 #: Condition number of the wheel directions in natural units (:func:`direction_condition`)
 #: from which a robot counts as degenerate.
@@ -272,6 +274,9 @@ class NoiseRecord:
     wheel_walk : float or None
         Additive wheel-angle random walk, rad/sqrt(s) (absent from files written before it
         existed: no walk, the slip carries all of the wheels' noise).
+    stamp_jitter_ms : float or None
+        Timing jitter of the ground-truth stamps against the encoders', ms (absent from older
+        files: none).
     """
 
     slip: float | None = None
@@ -279,13 +284,15 @@ class NoiseRecord:
     mocap_sigma_deg: float | None = None
     estimated: bool = False
     wheel_walk: float | None = None
+    stamp_jitter_ms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``noise`` mapping (values that are None are left out)."""
         d: dict[str, Any] = {k: float(v) for k, v in (
             ("slip", self.slip), ("wheel_walk", self.wheel_walk),
             ("mocap_sigma_mm", self.mocap_sigma_mm),
-            ("mocap_sigma_deg", self.mocap_sigma_deg)) if v is not None}
+            ("mocap_sigma_deg", self.mocap_sigma_deg),
+            ("stamp_jitter_ms", self.stamp_jitter_ms)) if v is not None}
         d["estimated"] = bool(self.estimated)
         return d
 
@@ -733,7 +740,7 @@ def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
         return None
     n = _mapping(noise, f"{source}: noise", NOISE_FIELDS)
     values: dict[str, float | None] = {}
-    for key in NOISE_FIELDS[:4]:
+    for key in NOISE_FIELDS[:5]:
         v = n.get(key)
         if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
             raise RobotFileError(f"{source}: field 'noise.{key}' must be a non-negative "
@@ -743,7 +750,8 @@ def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
                                  f"{NOISE_MAX[key]:g}, got {_quote(v)}")
         values[key] = None if v is None else float(v)
     return NoiseRecord(values["slip"], values["mocap_sigma_mm"], values["mocap_sigma_deg"],
-                       _bool(n, "estimated", f"{source}: noise"), values["wheel_walk"])
+                       _bool(n, "estimated", f"{source}: noise"), values["wheel_walk"],
+                       values["stamp_jitter_ms"])
 
 
 def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:

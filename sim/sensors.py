@@ -83,14 +83,20 @@ class EncoderSettings:
         None: an unbounded counter. The RunLog always holds unwrapped ticks.
     random_phase : bool
         Start each wheel at a random position inside a tick (True) or exactly on an edge.
+    jitter_s : float
+        Each wheel is read ``N(0, jitter_s^2)`` s off its stamp, independently per sample and
+        wheel (a logger that polls the wheels one by one): its angle is off by its rate times
+        that (:attr:`calib.estimate.noise.NoiseModel.stamp_jitter_s`). 0: none.
     """
 
     rate_hz: float = 100.0
     counter_bits: int | None = None
     random_phase: bool = True
+    jitter_s: float = 0.0
 
     def __post_init__(self) -> None:
         _check(self, "rate_hz", self.rate_hz, positive=True)
+        _check(self, "jitter_s", self.jitter_s)
         if self.counter_bits not in (None, 16, 32):
             raise InputError(f"EncoderSettings.counter_bits must be 16, 32 or None, got "
                              f"{self.counter_bits!r}")
@@ -452,7 +458,12 @@ def simulate_run(nominal: Robot, truth: Robot | Calibration, trajectory: Traject
     tpr = float(true_robot.ticks_per_rev)
     phase = enc_rng.uniform(0.0, 1.0, true_robot.n_wheels) if enc.random_phase else np.zeros(
         true_robot.n_wheels)
-    counts = s_enc.angle * true_robot.encoder_sign * (tpr / (2.0 * np.pi))
+    angle = s_enc.angle
+    if enc.jitter_s and enc_t.size > 1:
+        # read off the stamp: the angle moves on by the wheel's rate times the timing error
+        rate = np.asarray(np.gradient(angle, enc_t, axis=0), dtype=np.float64)
+        angle = angle + rate * enc.jitter_s * enc_rng.standard_normal(angle.shape)
+    counts = angle * true_robot.encoder_sign * (tpr / (2.0 * np.pi))
     ticks = np.floor(counts + phase) - np.floor(phase)
 
     # mocap: every draw is made whatever the settings, in a fixed order

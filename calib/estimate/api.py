@@ -322,9 +322,9 @@ def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot:
             log(f"noise: {describe_noise(n)} (variance components, {est.iterations} "
                 "iterations)")
             return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True,
-                               n.wheel_walk)
+                               n.wheel_walk, n.stamp_jitter_s * 1e3)
     return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False,
-                       given.wheel_walk)
+                       given.wheel_walk, given.stamp_jitter_s * 1e3)
 
 
 def calibrate(
@@ -425,7 +425,9 @@ def calibrate(
                    f"{CORRELATED_INFLATION:g}x), and the windowed back end is robust to that")
             log(f"estimator: windowed ({why})")
             est = "windowed"
-            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, used, log)
+            # From the configured levels, which windowed scales to its residuals itself
+            # (calib.estimate.noise.scaled_noise), not from the graph's components.
+            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, first, log)
             used = replace(used, noise=sol.extra.get("noise", used.noise))
         else:
             why = (f"the graph fit's scores scatter over {clusters} at most {inflation:.2g}x "

@@ -24,13 +24,18 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from scipy import stats
 
 from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.consistency import run_scales
-from calib.estimate.noise import NoiseModel, describe_noise, whiten
-from calib.estimate.options import EstimationOptions, SolverParams
+from calib.estimate.noise import (
+    NoiseModel,
+    describe_noise,
+    residual_scale,
+    scaled_noise,
+    whiten,
+)
+from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.robust import loss_phases, robust_cost, robust_weights
@@ -121,16 +126,16 @@ def _linearize(
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
-        sig_inv = prior_weights(run, noise)  # zero at knots
-        rm = e * sig_inv
+        wm = prior_weights(run, noise)  # (M', 3, 3), zero at knots
+        rm = np.einsum("mab,mb->ma", wm, e)
         mnorm = np.linalg.norm(rm, axis=1)
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
-        ma.append(msw * (sig_inv[:, :, None] * (jx @ chart)))
+        ma.append(msw * (wm @ jx @ chart))
         jc = np.zeros((x.shape[0], 3, layout.size))
         if layout.marker:
-            jc[:, :, layout.marker_slice] = sig_inv[:, :, None] * jm
+            jc[:, :, layout.marker_slice] = wm @ jm
         mc.append(msw * jc)
         mrhs.append(-msw[:, :, 0] * rm)
         # Per run: whitened chi^2 per residual over both factor kinds.
@@ -322,89 +327,6 @@ def gtsam_reason(exc: BaseException) -> str:
     return " ".join(first.split()) or type(exc).__name__
 
 
-def residual_scale(norms: Array, k: float, share: float) -> float:
-    """Robust scale of whitened 3-vector residuals: 1 when they follow the noise model.
-
-    The M-estimate of scale with the squared norms truncated at ``k^2`` (each factor counts at
-    most ``k^2``, so mocap glitches and slip bursts do not set the scale): the ``f`` with
-    ``mean(min(s^2 / f^2, k^2)) = share * E[min(chi2_3, k^2 / share)]``, the expectation when
-    each squared norm is ``share`` times a chi^2 with 3 degrees of freedom (``share`` = degrees
-    of freedom per residual: the poses take up part of every factor's). ``k = inf`` is the
-    plain ``sqrt(sum s^2 / (share * 3 * n))``.
-
-    Parameters
-    ----------
-    norms : ndarray, shape (N,)
-        Whitened norms of the factors (each a 3-vector).
-    k : float
-        Threshold of the robust loss, sigmas.
-    share : float
-        Degrees of freedom per residual, in (0, 1].
-
-    Returns
-    -------
-    float
-    """
-    s2 = np.asarray(norms, dtype=float) ** 2
-    if not np.isfinite(k):
-        return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
-    a = k * k / share
-    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
-    lo, hi = -20.0, 20.0  # log f
-    for _ in range(80):  # bisection: the truncated mean falls with f
-        mid = 0.5 * (lo + hi)
-        if np.mean(np.minimum(s2 * np.exp(-2.0 * mid), k * k)) > target:
-            lo = mid
-        else:
-            hi = mid
-    return float(np.exp(0.5 * (lo + hi)))
-
-
-def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int,
-                 significance: float = SolverParams().noise_significance) -> NoiseModel:
-    """The configured levels times the scale the residuals show, never below them.
-
-    ``noise`` is the configured ``floor`` times one factor ``F`` (1 at the start); residuals
-    whitened at ``noise`` with robust scale ``scale`` (:func:`residual_scale`) give the new
-    factor ``F * scale``, applied to slip, mocap position and mocap yaw alike, so the
-    configured ratios between them stay and the robust threshold is taken against the noise
-    the residuals show. A new factor within ``significance`` standard deviations of
-    1 (or below 1) gives the configured levels.
-
-    Separate levels per class (variance components, :mod:`calib.estimate.variance`) were
-    measured here and rejected: on the OptiOdom reference split they explain the robot's
-    time-correlated drift as white slip (slip 1.2 per 1 ms, a hundred times the configured
-    1 %), the fit then follows the mocap over each 40 ms interval, and the held-out mean final
-    error doubles (0.135 m against 0.059 m with one common factor).
-
-    Parameters
-    ----------
-    noise : NoiseModel
-        The levels of the linearisation the residuals come from.
-    floor : NoiseModel
-        The configured levels.
-    scale : float
-        Robust scale of the residuals at ``noise``.
-    dof : int
-        Residuals minus unknowns.
-    significance : float
-        ``solver.noise_significance`` (:class:`calib.estimate.options.SolverParams`).
-
-    Returns
-    -------
-    NoiseModel
-    """
-    # The factor so far, from any level the configuration does not set to 0 (slip may be).
-    levels = [(getattr(noise, f), getattr(floor, f))
-              for f in ("sigma_pos_m", "sigma_yaw_deg", "slip_sigma")]
-    factor = next((n / f for n, f in levels if f > 0), 1.0) * scale
-    if factor**2 <= 1.0 + significance * np.sqrt(2.0 / max(dof, 1)):
-        return floor
-    return replace(floor, slip_sigma=floor.slip_sigma * factor,
-                   sigma_pos_m=floor.sigma_pos_m * factor,
-                   sigma_yaw_deg=floor.sigma_yaw_deg * factor)
-
-
 #: Variance-component updates of the noise in the first phase settle when no level changes by
 #: more than this (relative): the next update would not move the fit.
 NOISE_SETTLED = 0.05
@@ -429,9 +351,9 @@ def _next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
             pass
         else:
             old = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
-                            noise.sigma_yaw_deg])
+                            noise.sigma_yaw_deg, noise.stamp_jitter_s])
             new = np.array([est.slip_sigma, est.wheel_walk, est.sigma_pos_m,
-                            est.sigma_yaw_deg])
+                            est.sigma_yaw_deg, est.stamp_jitter_s])
             moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
             return est if bool(np.any(moved)) else noise
     norms = np.concatenate(lin.odo_norms + lin.moc_norms)

@@ -146,7 +146,7 @@ class Objective:
         self.sizes = [r.n_poses for r in runs]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]) * 3 + layout.size
         self.n = layout.size + 3 * int(sum(self.sizes))
-        self.sig_inv = [prior_weights(r, options.noise) for r in self.runs]  # (M'_k, 3) each
+        self.sig_inv = [prior_weights(r, options.noise) for r in self.runs]  # (M'_k, 3, 3) each
         self.run_scale = np.ones(len(self.runs))
         z0 = self.initial(p0)
         self.refresh(z0)
@@ -187,11 +187,11 @@ class Objective:
             wl = self.whitening[k]
             ro = np.einsum("wab,wb->wa", wl, t.e)
             e, jx, jm = mocap_terms(run, self.layout, p, poses[k])
-            sig = self.sig_inv[k]
-            rm = e * sig
+            wm = self.sig_inv[k]
+            rm = np.einsum("mab,mb->ma", wm, e)
             if jac:
                 out.append((ro, rm, wl @ t.ja, wl @ t.jb, wl @ t.jp, t.ia, t.ib,
-                            sig[:, :, None] * jx, sig[:, :, None] * jm))
+                            wm @ jx, wm @ jm))
             else:
                 out.append((ro, rm, t.n_rows))
         return out

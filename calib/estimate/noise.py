@@ -38,14 +38,15 @@ are in :mod:`calib.estimate.terms`, the robust loss applied to them in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy import stats
 
 from calib._typing import Array, IntArray
 
 __all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
-           "whiten", "window_covariance"]
+           "residual_scale", "scaled_noise", "whiten", "window_covariance"]
 
 #: Share of the quantisation variance ``q^2/6`` of one increment kept as white noise (module
 #: docstring): the count errors telescope along a chain of windows, this share only keeps a
@@ -71,6 +72,12 @@ class NoiseModel:
         Additive wheel-angle random walk, rad/sqrt(s): each wheel's angle error gains
         variance ``wheel_walk^2 dt`` over ``dt`` whatever the wheel's motion (0: none, the
         model of files written before it existed).
+    stamp_jitter_s : float
+        Timing jitter of each wheel's reading against the ground-truth stamps, s (standard
+        deviation, white from stamp to stamp and wheel to wheel): a wheel read ``d`` off the
+        stamp is off by its rate times ``d`` in angle. The error grows with the speed but does
+        not accumulate: it is an error of the stamp, which the pose variables take as an offset
+        of its pose (:attr:`calib.estimate.problem.RunData.stamp_basis`). 0: none.
     gyro_sigma_radps : float
         White noise of a gyro sample, rad/s (used only with a gyro,
         :attr:`calib.estimate.options.EstimationOptions.gyro`).
@@ -82,10 +89,22 @@ class NoiseModel:
     slip_tau_s: float = 1e-3
     gyro_sigma_radps: float = 0.002
     wheel_walk: float = 0.0
+    stamp_jitter_s: float = 0.0
 
     def mocap_sigmas(self) -> Array:
         """``(sigma_x, sigma_y, sigma_yaw)`` in m, m, rad, shape (3,)."""
         return np.array([self.sigma_pos_m, self.sigma_pos_m, np.radians(self.sigma_yaw_deg)])
+
+    def prior_covariance(self, basis: Array) -> Array:
+        """Covariance of each ground-truth pose, world frame, shape (M, 3, 3).
+
+        ``diag(sigma_x^2, sigma_y^2, sigma_yaw^2) + stamp_jitter_s^2 B B^T`` with ``B`` the
+        stamps' timing basis (:attr:`calib.estimate.problem.RunData.stamp_basis`, (M, 3, n)).
+        """
+        cov = np.broadcast_to(np.diag(self.mocap_sigmas() ** 2), (basis.shape[0], 3, 3))
+        if not self.stamp_jitter_s:
+            return np.array(cov)
+        return cov + self.stamp_jitter_s**2 * basis @ basis.transpose(0, 2, 1)
 
 
 def describe_noise(noise: NoiseModel) -> str:
@@ -100,7 +119,7 @@ def describe_noise(noise: NoiseModel) -> str:
             f"({per_s * 100:.2g} % of a wheel's rotation over 1 s), wheel walk "
             f"{noise.wheel_walk:.3g} rad/sqrt(s) ({np.degrees(noise.wheel_walk):.2g} deg of "
             f"wheel angle in 1 s), mocap {noise.sigma_pos_m * 1e3:.3g} mm / "
-            f"{noise.sigma_yaw_deg:.3g} deg")
+            f"{noise.sigma_yaw_deg:.3g} deg, stamp jitter {noise.stamp_jitter_s * 1e3:.3g} ms")
 
 
 def increment_variances(
@@ -164,3 +183,88 @@ def whiten(cov: Array) -> Array:
     lchol = np.linalg.cholesky(cov)
     eye = np.broadcast_to(np.eye(cov.shape[-1]), cov.shape)
     return np.linalg.solve(lchol, eye)
+
+
+def residual_scale(norms: Array, k: float, share: float) -> float:
+    """Robust scale of whitened 3-vector residuals: 1 when they follow the noise model.
+
+    The M-estimate of scale with the squared norms truncated at ``k^2`` (each factor counts at
+    most ``k^2``, so mocap glitches and slip bursts do not set the scale): the ``f`` with
+    ``mean(min(s^2 / f^2, k^2)) = share * E[min(chi2_3, k^2 / share)]``, the expectation when
+    each squared norm is ``share`` times a chi^2 with 3 degrees of freedom (``share`` = degrees
+    of freedom per residual: the poses take up part of every factor's). ``k = inf`` is the
+    plain ``sqrt(sum s^2 / (share * 3 * n))``.
+
+    Parameters
+    ----------
+    norms : ndarray, shape (N,)
+        Whitened norms of the factors (each a 3-vector).
+    k : float
+        Threshold of the robust loss, sigmas.
+    share : float
+        Degrees of freedom per residual, in (0, 1].
+
+    Returns
+    -------
+    float
+    """
+    s2 = np.asarray(norms, dtype=float) ** 2
+    if not np.isfinite(k):
+        return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
+    a = k * k / share
+    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
+    lo, hi = -20.0, 20.0  # log f
+    for _ in range(80):  # bisection: the truncated mean falls with f
+        mid = 0.5 * (lo + hi)
+        if np.mean(np.minimum(s2 * np.exp(-2.0 * mid), k * k)) > target:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(0.5 * (lo + hi)))
+
+
+def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int,
+                 significance: float = 3.0) -> NoiseModel:
+    """The configured levels times the scale the residuals show, never below them.
+
+    ``noise`` is the configured ``floor`` times one factor ``F`` (1 at the start); residuals
+    whitened at ``noise`` with robust scale ``scale`` (:func:`residual_scale`) give the new
+    factor ``F * scale``, applied to slip, mocap position and mocap yaw alike, so the
+    configured ratios between them stay and the robust threshold is taken against the noise
+    the residuals show. A new factor within ``significance`` standard deviations of
+    1 (or below 1) gives the configured levels.
+
+    The ``windowed`` back end weighs its windows this way (the graph, when its noise model
+    fits, at the variance components' levels): it is the back end for runs whose errors the
+    noise model does not describe (``auto`` turns to it when they scatter beyond it), where a
+    weighting that does not lean on the estimated levels held up better on held-out runs of
+    the real robot (``benchmarks/README.md``).
+
+    Parameters
+    ----------
+    noise : NoiseModel
+        The levels of the linearisation the residuals come from.
+    floor : NoiseModel
+        The configured levels.
+    scale : float
+        Robust scale of the residuals at ``noise``.
+    dof : int
+        Residuals minus unknowns.
+    significance : float
+        ``solver.noise_significance`` (:class:`calib.estimate.options.SolverParams`).
+
+    Returns
+    -------
+    NoiseModel
+    """
+    # The factor so far, from any level the configuration does not set to 0 (slip may be).
+    levels = [(getattr(noise, f), getattr(floor, f))
+              for f in ("sigma_pos_m", "sigma_yaw_deg", "slip_sigma")]
+    factor = next((n / f for n, f in levels if f > 0), 1.0) * scale
+    if factor**2 <= 1.0 + significance * np.sqrt(2.0 / max(dof, 1)):
+        return floor
+    return replace(floor, slip_sigma=floor.slip_sigma * factor,
+                   sigma_pos_m=floor.sigma_pos_m * factor,
+                   sigma_yaw_deg=floor.sigma_yaw_deg * factor,
+                   wheel_walk=floor.wheel_walk * factor,
+                   stamp_jitter_s=floor.stamp_jitter_s * factor)

@@ -335,6 +335,34 @@ class RunData:
         """Number of pose variables (ground-truth stamps plus knots)."""
         return self.gt_t.size + self.knot_t.size
 
+    @cached_property
+    def stamp_basis(self) -> Array:
+        """How a timing error of each wheel's reading moves each ground-truth pose, (M', 3, n).
+
+        A wheel read ``d_i`` s off a ground-truth stamp is off by ``omega_i d_i`` in angle
+        (``omega_i`` its rate there, rad/s, from the encoders); the pose variables absorb such
+        an error as an offset of the pose, ``R(theta) F diag(omega) d`` (world frame, ``F``
+        the nominal forward matrix), the way they absorb the count errors
+        (:attr:`calib.estimate.noise.NoiseModel.stamp_jitter_s`). Zero for pose fixes (the
+        robot stands still at a fix), at knots, and without :attr:`nominal_forward`.
+        """
+        n = self.enc_phi.shape[1]
+        out = np.zeros((self.n_poses, 3, n))
+        if self.fixes or self.nominal_forward is None or self.enc_t.size < 2:
+            return out
+        rate = np.gradient(self.enc_phi, self.enc_t, axis=0)
+        omega = np.stack([np.interp(self.gt_t, self.enc_t, rate[:, j]) for j in range(n)],
+                         axis=1)  # (M, n)
+        c, s = np.cos(self.gt_pose[:, 2]), np.sin(self.gt_pose[:, 2])
+        rot = np.zeros((self.gt_t.size, 3, 3))
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
+        rot[:, 2, 2] = 1.0
+        basis = rot @ self.nominal_forward[None] * omega[:, None, :]
+        if not self.knot_t.size:
+            return np.asarray(basis, dtype=np.float64)
+        out[np.flatnonzero(self.prior)] = basis
+        return out
+
     @property
     def prior(self) -> Array:
         """Which pose variables carry a ground-truth prior, bool, shape (M',)."""

@@ -40,7 +40,7 @@ import numpy as np
 
 from calib import kinematics, se2
 from calib._typing import Array, IntArray
-from calib.estimate.noise import NoiseModel, increment_variances, window_covariance
+from calib.estimate.noise import NoiseModel, increment_variances, whiten, window_covariance
 from calib.estimate.problem import Layout, RunData
 
 
@@ -357,5 +357,14 @@ def retract(poses: Array, v: Array) -> Array:
 
 
 def prior_weights(run: RunData, noise: NoiseModel) -> Array:
-    """Whitening of each pose variable's prior: ``1 / sigma`` with a prior, 0 at knots, (M', 3)."""
-    return (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None]
+    """Whitening ``L^-1`` of each pose variable's prior covariance ``L L^T``, (M', 3, 3).
+
+    The covariance is the mocap noise plus the stamp jitter's
+    (:meth:`calib.estimate.noise.NoiseModel.prior_covariance`); zero at knots (no prior).
+    """
+    if not noise.stamp_jitter_s:
+        w = np.zeros((run.n_poses, 3, 3))
+        idx = np.arange(3)
+        w[:, idx, idx] = (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None]
+        return w
+    return whiten(noise.prior_covariance(run.stamp_basis)) * run.prior[:, None, None]

@@ -43,7 +43,10 @@ __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
 WARM_UP_STEPS = 2
 
 #: The residual classes, in the order of :attr:`NoiseEstimate.redundancy`.
-CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw")
+CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw", "stamp_jitter")
+
+#: The stamp jitter's start level when the start model has none, s.
+JITTER_START_S = 2e-3
 
 #: The wheel classes (slip, walk) whose share of the odometry variance falls below this are
 #: set to zero and no longer estimated: a term the data do not show (the walk on a simulated
@@ -86,6 +89,7 @@ class NoiseEstimate:
                 "wheel_walk": float(self.noise.wheel_walk),
                 "mocap_sigma_mm": float(self.noise.sigma_pos_m * 1e3),
                 "mocap_sigma_deg": float(self.noise.sigma_yaw_deg),
+                "stamp_jitter_ms": float(self.noise.stamp_jitter_s * 1e3),
                 "estimated": True}
 
 
@@ -183,6 +187,8 @@ class _Normal:
     g: Array
     w: Array  # (W, 3, 3) odometry weights V^-1
     v: Array  # (W, 3, 3) odometry covariances
+    wm: Array  # (M, 3, 3) prior weights (inverse prior covariances)
+    vm: Array  # (M, 3, 3) prior covariances
 
 
 def _residuals(run: RunData, layout: Layout, p: Array, sys: _RunSystem,
@@ -196,11 +202,12 @@ def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Arra
             noise: NoiseModel) -> _Normal:
     v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
     w: Array = np.asarray(np.linalg.inv(v), dtype=np.float64)
-    wm = 1.0 / noise.mocap_sigmas() ** 2
+    vm = noise.prior_covariance(run.stamp_basis)
+    wm: Array = np.asarray(np.linalg.inv(vm), dtype=np.float64)
     ia, ib = sys.ia, sys.ia + 1
     e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
-    jxt_w = jx.transpose(0, 2, 1) * wm[None, None, :]
+    jxt_w = jx.transpose(0, 2, 1) @ wm
     diag = jxt_w @ jx
     diag[ia] += jat_w @ ja
     diag[ib] += jbt_w @ jb
@@ -208,14 +215,13 @@ def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Arra
     g = -np.einsum("mab,mb->ma", jxt_w, em)
     g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
     g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
-    return _Normal(diag, off, g, w, v)
+    return _Normal(diag, off, g, w, v, wm, vm)
 
 
 def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
                   noise: NoiseModel, nrm: _Normal, sig: Array,
                   sig_off: Array) -> tuple[Array, Array]:
     """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step."""
-    wm = 1.0 / noise.mocap_sigmas() ** 2
     ia, ib = sys.ia, sys.ia + 1
     e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
@@ -230,11 +236,20 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
                                       (noise.wheel_walk, sys.cov_w))):
         chi[c] = level**2 * float(np.einsum("wa,wab,wb->", we, cov, we))
         red[c] = level**2 * float(np.einsum("wab,wba->", rmat, cov))
-    # Mocap: W diag, residual covariance Vm - jx Sigma jx^T.
-    hm = np.einsum("mab,mbc,mac->ma", jx, sig, jx) * wm[None, :]  # diag of W jx Sig jx^T
-    chi_m = em**2 * wm[None, :]
-    chi[2:] = chi_m[:, :2].sum(), chi_m[:, 2].sum()
-    red[2:] = (1.0 - hm[:, :2]).sum(), (1.0 - hm[:, 2]).sum()
+    # Priors: residual covariance Vm - jx Sigma jx^T, the classes' shares of Vm.
+    qm = nrm.vm - jx @ sig @ jx.transpose(0, 2, 1)
+    wem = np.einsum("mab,mb->ma", nrm.wm, em)
+    rm = nrm.wm @ qm @ nrm.wm
+    sm = noise.mocap_sigmas() ** 2
+    chi[2] = sm[0] * float(np.sum(wem[:, :2] ** 2))
+    red[2] = sm[0] * float(np.einsum("maa->", rm[:, :2, :2]))
+    chi[3] = sm[2] * float(np.sum(wem[:, 2] ** 2))
+    red[3] = sm[2] * float(np.sum(rm[:, 2, 2]))
+    if noise.stamp_jitter_s:
+        basis = run.stamp_basis  # (M, 3, n)
+        j2 = noise.stamp_jitter_s**2
+        chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
+        red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
     return chi, red
 
 
@@ -294,7 +309,7 @@ def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
 
 def estimate_noise(
     runs: Sequence[RunData], layout: Layout, p: Array, beta: Array, noise: NoiseModel,
-    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True,
+    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True, jitter: bool = True,
 ) -> NoiseEstimate:
     """Estimate the wheel and mocap noise by variance components at a fitted calibration.
 
@@ -316,6 +331,9 @@ def estimate_noise(
     walk : bool
         Estimate the additive wheel-angle random walk beside the slip (False keeps
         ``noise.wheel_walk`` fixed, the model of omnical before the walk).
+    jitter : bool
+        Estimate the ground-truth stamps' timing jitter beside the mocap noise (False keeps
+        ``noise.stamp_jitter_s`` fixed; a zero level starts at :data:`JITTER_START_S`).
 
     Returns
     -------
@@ -344,10 +362,15 @@ def estimate_noise(
         tr_w = sum(float(np.trace(s.cov_w, axis1=1, axis2=2).sum()) for s in systems)
         share = WALK_START_SHARE / (1.0 - WALK_START_SHARE)
         noise = replace(noise, wheel_walk=noise.slip_sigma * float(np.sqrt(share * tr_s / tr_w)))
+    moving = any(bool(np.any(r.stamp_basis)) for r in runs)
+    if jitter and moving and noise.stamp_jitter_s == 0.0:
+        noise = replace(noise, stamp_jitter_s=JITTER_START_S)
     for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
         _steps(runs, layout, p, systems, poses, noise, shares=False)
-    sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg])
-    active = np.array([True, walk and noise.wheel_walk > 0, True, True])
+    sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg,
+                    noise.stamp_jitter_s])
+    active = np.array([True, walk and noise.wheel_walk > 0, True, True,
+                       jitter and noise.stamp_jitter_s > 0])
     chi = red = np.zeros(len(CLASSES))
     converged = False
     it = 0
@@ -365,17 +388,20 @@ def estimate_noise(
                 f"rad/sqrt(s), mocap {n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg): "
                 "the residuals do not separate the wheels' noise from the mocap's") from None
         bad = [n for n, v, a in zip(CLASSES, red, active, strict=True) if a and v <= 0.5
-               and n not in CLASSES[:2]]
+               and n not in (*CLASSES[:2], "stamp_jitter")]
         if bad or red[:2][active[:2]].sum() <= 0.5:
             bad = bad or ["wheel"]
             raise EstimationError(f"no redundancy to estimate the {', '.join(bad)} noise "
                                   "(log too short or that noise negligible)")
         lr = np.where(active, np.log(np.maximum(chi, 1e-300) / np.maximum(red, 1e-300)), 0.0)
         wheel_red = red[0] + red[1]
-        # Only a wheel term on its way out is over-relaxed: the others are coupled (walk and
-        # mocap position trade against each other) and over-relaxing them cycles.
+        prior_red = red[2] + red[3] + red[4]
+        # Only a term on its way out (a wheel term, or the jitter) is over-relaxed: the
+        # others are coupled (walk and mocap position trade against each other) and
+        # over-relaxing them cycles.
         fading = np.zeros(len(CLASSES), dtype=bool)
         fading[:2] = red[:2] < FADING_SHARE * wheel_red
+        fading[4] = red[4] < FADING_SHARE * prior_red
         step, omega = _relaxed_step(lr, omega, last)
         step = np.where(fading, step, lr)
         omega = np.where(fading, omega, 1.0)
@@ -385,15 +411,19 @@ def estimate_noise(
         for c in (0, 1):
             if active[c] and active[1 - c] and red[c] < NEGLIGIBLE_SHARE * wheel_red:
                 active[c], new[c] = False, 0.0
+        if active[4] and red[4] < NEGLIGIBLE_SHARE * prior_red:
+            active[4], new[4] = False, 0.0
         # The wheel classes' changes count by their share of the wheel redundancy: a term
         # holding 1 % of the wheels' variance that moves by 1 % moves the model by 1e-4.
         weight = np.ones(len(CLASSES))
         weight[:2] = red[:2] / max(wheel_red, 1e-300)
+        weight[4] = red[4] / max(prior_red, 1e-300)
         keep = active & (sig > 0)
         change = float(np.max(weight[keep] * np.abs(new[keep] / sig[keep] - 1.0)))
         sig = new
         noise = replace(noise, slip_sigma=float(sig[0]), wheel_walk=float(sig[1]),
-                        sigma_pos_m=float(sig[2]), sigma_yaw_deg=float(sig[3]))
+                        sigma_pos_m=float(sig[2]), sigma_yaw_deg=float(sig[3]),
+                        stamp_jitter_s=float(sig[4]))
         if change < tol:
             converged = True
             break

@@ -29,7 +29,7 @@ from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.consistency import run_scales
 from calib.estimate.lsq import least_squares_pass
-from calib.estimate.noise import whiten
+from calib.estimate.noise import describe_noise, residual_scale, scaled_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData, window_group
 from calib.estimate.robust import loss_phases, robust_weights
@@ -54,7 +54,6 @@ def solve_windowed(
     t_start = time.perf_counter()
     sp = options.solver
     noise = options.noise
-    sig_m = np.diag(noise.mocap_sigmas() ** 2)
     groups = [window_group(r, options.window_s) for r in runs]
     run_scale = np.ones(len(runs))
     p = np.asarray(p0, dtype=float).copy()
@@ -65,8 +64,9 @@ def solve_windowed(
         for k, run in enumerate(runs):
             poses, _ = base_poses(run, layout, p)
             t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
-            cov = t.cov + t.ja @ sig_m @ t.ja.transpose(0, 2, 1) \
-                + t.jb @ sig_m @ t.jb.transpose(0, 2, 1)
+            sig_m = noise.prior_covariance(run.stamp_basis)  # (M, 3, 3)
+            cov = t.cov + t.ja @ sig_m[t.ia] @ t.ja.transpose(0, 2, 1) \
+                + t.jb @ sig_m[t.ib] @ t.jb.transpose(0, 2, 1)
             whitening.append(whiten(cov * run_scale[k]))
 
     def terms(p: Array, want_jac: bool) -> tuple[Array, Array | None, list[Array]]:
@@ -91,6 +91,18 @@ def solve_windowed(
     def jac(x: Array) -> Array | None:
         return terms(x, True)[1]
 
+    if options.estimate_noise:
+        # The configured levels times one robust factor the windows' residuals show (twice:
+        # the quantisation share is not scaled), not the variance components' levels
+        # (calib.estimate.noise.scaled_noise says why).
+        for _ in range(2):
+            refresh(p)
+            _, _, per_run = terms(p, False)
+            norms = np.concatenate([np.linalg.norm(r, axis=1) for r in per_run])
+            dof = 3 * norms.size - layout.size
+            scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+            noise = scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
+        log(f"windowed: windows weighed at {describe_noise(noise)}")
     phases = loss_phases(options.loss)
     loss = phases[0]
     iterations, status, message, cost = 0, "max-iterations", "iteration limit reached", np.nan
@@ -136,6 +148,6 @@ def solve_windowed(
         run_scale=run_scale, run_scores=run_scores, status=status, message=message,
         iterations=iterations, cost=cost,
         outlier_fraction=float(np.mean(np.abs(r) > options.robust_k)),
-        extra={"windows": int(r.size // 3), "window_groups": groups},
+        extra={"windows": int(r.size // 3), "window_groups": groups, "noise": noise},
     )
     return finish("windowed", fit, runs, t_start, log)
