@@ -36,6 +36,7 @@ __all__ = [
     "DERIVED_META",
     "EPOCH_THRESHOLD_NS",
     "MAX_WHEEL_SPEED_M_S",
+    "MERGE_TOLERANCE_S",
     "NS_PER_S",
     "RUN_RECORD_FORMAT",
     "StreamBuffer",
@@ -44,6 +45,7 @@ __all__ = [
     "check_wheel_speeds",
     "fit_to_robot",
     "format_ns",
+    "merge_near_stamps",
     "ns_to_s",
     "order_for_robot",
     "parse_run_record",
@@ -63,7 +65,8 @@ EPOCH_THRESHOLD_NS = 10**15
 #: ``meta`` keys a reader derives itself; writers do not persist them.
 DERIVED_META = frozenset(
     {"format", "topics", "ticks_per_rev_source", "warnings", "time_origin_ns", "missing_topics",
-     "ground_truth_file", "counter_bits", "split", "tick_residual"}
+     "ground_truth_file", "counter_bits", "split", "tick_residual", "merged_stamps", "notes",
+     "ground_truth_source", "log"}
 )
 
 #: ``format`` of the ``omnical`` run record.
@@ -177,6 +180,57 @@ def ns_to_s(t_ns: IntArray, origin_ns: int) -> Array:
 def s_to_ns(t_s: ArrayLike, origin_ns: int) -> IntArray:
     """Integer ns (origin added back) from seconds, rounded to the nearest ns."""
     return np.rint(np.asarray(t_s, dtype=float) * NS_PER_S).astype(np.int64) + np.int64(origin_ns)
+
+
+#: Stamps of the ground truth and the encoders closer than this (s) are one instant
+#: (:func:`merge_near_stamps`): a stamp written from float seconds is up to about 0.1 us off
+#: the integer-ns stamp it was meant to equal, and a grid of both streams must not hold a
+#: sub-microsecond interval that equal stamps would not.
+MERGE_TOLERANCE_S = 1e-6
+
+
+def merge_near_stamps(run: RunLog, tolerance_s: float = MERGE_TOLERANCE_S) -> RunLog:
+    """The run with every ground-truth stamp within ``tolerance_s`` of an encoder stamp set to
+    that encoder stamp exactly.
+
+    Stamps that differ by less than a microsecond are the same instant written twice (one from
+    integer ns, one from float seconds); taken as they are, the estimators' grid of the two
+    streams gets sub-microsecond intervals and a different fit than equal stamps give. Merged,
+    the run is the one equal stamps give, bit for bit.
+
+    Parameters
+    ----------
+    run : RunLog
+    tolerance_s : float
+        Largest difference (s) merged, default :data:`MERGE_TOLERANCE_S`; strictly less merges.
+
+    Returns
+    -------
+    RunLog
+        ``run`` itself when nothing moves; else a copy with ``meta["merged_stamps"]`` the number
+        of ground-truth stamps moved. A stamp whose move would break the ground truth's strict
+        order (two stamps near one encoder stamp) is left where it is.
+    """
+    gt, enc = run.gt_t, run.enc_t
+    if gt.size == 0 or enc.size == 0:
+        return run
+    k = np.clip(np.searchsorted(enc, gt), 1, max(enc.size - 1, 1))
+    lo, hi = enc[k - 1], enc[np.minimum(k, enc.size - 1)]
+    nearest = np.where(np.abs(gt - lo) <= np.abs(hi - gt), lo, hi)
+    move = (np.abs(nearest - gt) < tolerance_s) & (nearest != gt)
+    if not move.any():
+        return run
+    out = np.where(move, nearest, gt)
+    if out.size > 1:
+        bad = np.flatnonzero(np.diff(out) <= 0)
+        if bad.size:  # keep both stamps of a pair the merge would make equal or reversed
+            move[bad] = move[bad + 1] = False
+            out = np.where(move, nearest, gt)
+    if not move.any():
+        return run
+    meta = dict(run.meta)
+    meta["merged_stamps"] = int(move.sum())
+    return replace(run, gt_t=out, meta=meta)
 
 
 def format_ns(t_ns: int) -> str:
