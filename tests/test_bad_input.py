@@ -284,10 +284,15 @@ CASES = [
          LogFormatError, r"needs its session metadata S1_metadata.csv beside it"),
     Case("not-a-log-folder", lambda tmp: _plain(tmp), LogFormatError,
          r"not a log folder: expected metadata.yaml \(rosbag2\), <id>_metadata.csv"),
-    Case("ground-truth-for-an-mcap",
+    Case("missing-ground-truth-for-an-mcap",
          lambda tmp: (good_mcap(tmp / "g.mcap"), {"ground_truth": tmp / "x.tum"},
                       ["--ground-truth", str(tmp / "x.tum")]),
-         InputError, r"a separate ground-truth file applies to CSV logs only, this is mcap"),
+         LogError, r"x.tum: no such ground-truth file"),
+    Case("ground-truth-for-an-optiodom-session",
+         lambda tmp: (_optiodom(tmp, RUN_COLS), {"ground_truth": tmp / "x.tum"},
+                      ["--ground-truth", str(tmp / "x.tum")]),
+         InputError, r"a separate ground-truth file applies to CSV logs and bags, not to an "
+         r"OptiOdom session"),
     Case("no-such-path", lambda tmp: _plain(tmp / "missing.mcap"), LogError,
          r"missing.mcap: no such file or folder"),
 ]

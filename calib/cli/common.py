@@ -36,13 +36,14 @@ from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.estimate.api import dense_ground_truth
 from calib.io import detect_format, read_logs, read_optiodom_robot
-from calib.io.detect import log_footprint
+from calib.io.detect import expand_logs, log_footprint
 from calib.robot import Robot, load_robot
 from calib.runlog import RunLog
 
 #: Help of the LOG arguments of the commands that read logs.
-LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run file "
-             "(OptiOdom logs take their robot from the metadata without --robot)")
+LOGS_HELP = ("logs: .mcap, rosbag2 folder, a folder of bags (.mcap/.db3 files, rosbag2 "
+             "folders), CSV folder, OptiOdom session or run file (OptiOdom logs take their "
+             "robot from the metadata without --robot)")
 
 
 # ---------------------------------------------------------------------- option types
@@ -104,11 +105,18 @@ def add_read_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", metavar="R",
                    help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
     p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
-    p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
+    p.add_argument("--pose-topic", metavar="TOPIC",
+                   help="ground-truth topic (/mocap/pose): PoseStamped, PoseWithCovarianceStamped, "
+                        "TransformStamped, Odometry, or TFMessage (/tf, see --pose-frame)")
+    p.add_argument("--pose-frame", metavar="PARENT:CHILD",
+                   help="the ground-truth transform of a /tf pose topic (default: the one child "
+                        "frame that moves)")
     p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")
     p.add_argument("--counter-bits", type=int, choices=(16, 32),
                    help="unwrap CSV tick counters of this width")
-    p.add_argument("--ground-truth", metavar="TUM", help="TUM ground truth of a CSV log")
+    p.add_argument("--ground-truth", metavar="TUM",
+                   help="TUM ground truth of a CSV log or a bag (replacing the bag's own), on "
+                        "the log's clock")
 
 
 def add_log_arguments(p: argparse.ArgumentParser, logs_help: str = LOGS_HELP) -> None:
@@ -123,7 +131,7 @@ def log_read_options(args: argparse.Namespace) -> dict[str, Any]:
     topics = {k: v for k, v in (("joints", args.joints_topic), ("pose", args.pose_topic),
                                 ("imu", args.imu_topic)) if v}
     return {"topics": topics or None, "counter_bits": args.counter_bits,
-            "ground_truth": args.ground_truth}
+            "ground_truth": args.ground_truth, "pose_frame": args.pose_frame}
 
 
 def robot_argument(args: argparse.Namespace) -> Robot | None:
@@ -134,13 +142,15 @@ def robot_argument(args: argparse.Namespace) -> Robot | None:
 def robot_for_log(args: argparse.Namespace, first_log: PathLike) -> Robot | None:
     """``--robot``, else the robot an OptiOdom log's metadata implies, else None."""
     robot = robot_argument(args)
-    if robot is None and detect_format(first_log) == "optiodom":
-        robot = read_optiodom_robot(first_log)
+    first = expand_logs(first_log)[0]
+    if robot is None and detect_format(first) == "optiodom":
+        robot = read_optiodom_robot(first)
     return robot
 
 
 def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
-    """The robot (:func:`robot_for_log` of the first LOG) and every run of ``args.logs``.
+    """The robot (:func:`robot_for_log` of the first LOG) and every run of ``args.logs``, with
+    ground-truth stamps within 1 us of an encoder stamp merged into it (``merge_stamps``).
 
     Raises
     ------
@@ -150,7 +160,7 @@ def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
     robot = robot_for_log(args, args.logs[0])
     if robot is None:
         raise InputError("--robot is required for logs other than OptiOdom sessions")
-    return robot, read_logs(args.logs, robot, **log_read_options(args))
+    return robot, read_logs(args.logs, robot, merge_stamps=True, **log_read_options(args))
 
 
 # ---------------------------------------------------------------------- estimation

@@ -13,6 +13,7 @@ import hashlib
 import os
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from numpy.typing import ArrayLike
@@ -20,17 +21,23 @@ from numpy.typing import ArrayLike
 from calib import plausibility
 from calib._files import same_file
 from calib._typing import PathLike
-from calib.errors import InputError
+from calib.errors import InputError, LogError, LogFormatError, MissingTopicError
 from calib.io import csv_io, mcap_io, optiodom
 from calib.io.counters import check_counter_bits
-from calib.io.detect import detect_format
-from calib.io.records import check_same_robot, fit_to_robot, order_for_robot
+from calib.io.detect import detect_format, expand_logs
+from calib.io.records import (
+    check_same_robot,
+    fit_to_robot,
+    merge_near_stamps,
+    ns_to_s,
+    order_for_robot,
+)
 from calib.odometry.track import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, OdometryTrack
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
 
-__all__ = ["check_distinct", "read_log", "read_logs", "run_fingerprint", "write_log",
-           "write_odometry"]
+__all__ = ["check_distinct", "read_log", "read_logs", "require_ground_truth", "run_fingerprint",
+           "unique_run_names", "write_log", "write_odometry"]
 
 
 def read_logs(
@@ -42,6 +49,8 @@ def read_logs(
     ground_truth: PathLike | None = None,
     check: bool = True,
     split_gaps: bool = True,
+    pose_frame: str | None = None,
+    merge_stamps: bool = False,
 ) -> list[RunLog]:
     """Read every run of one or more logs, detecting each format.
 
@@ -50,12 +59,20 @@ def read_logs(
     wheel angles in degrees) and split where its ground truth (or its encoder stream) drops out
     (:func:`calib.plausibility.split_at_gaps`), each split announced as a
     :class:`calib.plausibility.DataWarning`, as are joint positions that are not whole ticks
-    (:func:`calib.plausibility.data_notes`).
+    (:func:`calib.plausibility.data_notes`) and what a reader chose or had to make up
+    (``meta["notes"]``: the ``/tf`` frame taken as ground truth, wheel angles integrated from
+    velocities).
+
+    With ``merge_stamps``, ground-truth stamps within :data:`calib.io.records.MERGE_TOLERANCE_S`
+    (1 us) of an encoder stamp are set to it (:func:`calib.io.records.merge_near_stamps`), so
+    that stamps that differ by less than a microsecond give the calibration equal stamps give.
+    Run names are made distinct across logs (:func:`unique_run_names`).
 
     Parameters
     ----------
     paths : path-like or iterable of path-like
-        Logs as accepted by :func:`calib.io.detect.detect_format`. An OptiOdom session gives one
+        Logs as accepted by :func:`calib.io.detect.detect_format`, or folders holding several
+        bags or MCAP files (:func:`calib.io.detect.expand_logs`). An OptiOdom session gives one
         run per run file.
     robot : Robot, optional
         Wheel names, tick resolution and topic names. Without one, MCAP joint positions are
@@ -66,7 +83,15 @@ def read_logs(
     counter_bits : {16, 32}, optional
         Unwrap CSV tick counters of this width.
     ground_truth : path-like, optional
-        TUM trajectory for a CSV log (default: the ``.tum`` file beside ``encoders.csv``).
+        TUM trajectory: for a CSV log (default: the ``.tum`` file beside ``encoders.csv``), or
+        for a bag, whose ground truth it replaces; on the log's clock (the same epoch, or the
+        same zero).
+    pose_frame : str, optional
+        ``PARENT:CHILD`` of the ground-truth transform when the pose topic is ``/tf``
+        (:func:`calib.io.mcap_io.read_mcap`).
+    merge_stamps : bool
+        Merge ground-truth stamps within 1 us of an encoder stamp into it (what the commands
+        that calibrate and evaluate read with); default off: the stamps as in the file.
     check : bool
         Check the units (default); ``False`` reads the data as it is (``omnical info`` lists
         :func:`calib.plausibility.findings` as warnings instead).
@@ -85,8 +110,8 @@ def read_logs(
     Raises
     ------
     InputError
-        For bad options (``counter_bits``, ``topics`` keys, a ground-truth file for a log that
-        is not CSV), or a run given twice (naming both).
+        For bad options (``counter_bits``, ``topics`` keys, ``pose_frame``, a ground-truth file
+        for an OptiOdom session), or a run given twice (naming both).
     RobotMismatchError
         If the robot contradicts what the log records of its robot (ticks_per_rev, OptiOdom
         geometry), a wheel turns faster than any robot, or the wheels imply far more or less
@@ -104,14 +129,22 @@ def read_logs(
         unknown = set(topics) - set(DEFAULT_TOPICS)
         if unknown:
             raise InputError(f"unknown topic keys {sorted(unknown)}; expected joints, pose, imu")
+    if pose_frame is not None:
+        mcap_io.parse_pose_frame(pose_frame)
     runs: list[RunLog] = []
-    for path in paths:
+    labels: list[str] = []
+    for path in expand_logs(paths):
         fmt = detect_format(path)
-        if ground_truth is not None and fmt != "csv":
-            raise InputError(f"{path}: a separate ground-truth file applies to CSV logs only, "
-                             f"this is {fmt}")
+        if ground_truth is not None and fmt == "optiodom":
+            raise InputError(f"{path}: a separate ground-truth file applies to CSV logs and "
+                             "bags, not to an OptiOdom session (its run files hold the ground "
+                             "truth)")
+        first = len(runs)
         if fmt in ("mcap", "rosbag2"):
-            runs.append(mcap_io.read_mcap(path, robot, topics=topics))
+            run = mcap_io.read_mcap(path, robot, topics=topics, pose_frame=pose_frame)
+            if ground_truth is not None:
+                run = _with_tum(run, ground_truth)
+            runs.append(run)
         elif fmt == "optiodom":
             fitted = [fit_to_robot(r, robot, positional=True)
                       for r in optiodom.read_optiodom(path)]
@@ -122,12 +155,16 @@ def read_logs(
             run = csv_io.read_csv_run(path, counter_bits=counter_bits, ground_truth=ground_truth)
             positional = all(csv_io.POSITIONAL_COLUMN.match(n) for n in run.wheel_names)
             runs.append(fit_to_robot(run, robot, positional=positional))
+        labels += [_log_label(Path(path), r.name) for r in runs[first:]]
+    runs = unique_run_names(runs, labels)
+    if merge_stamps:
+        runs = [merge_near_stamps(r) for r in runs]
     check_distinct(runs)
     if check:
         for run in runs:
             plausibility.check_run(run, robot)
         for run in runs:
-            for note in plausibility.data_notes(run):
+            for note in [*run.meta.get("notes", []), *plausibility.data_notes(run)]:
                 warnings.warn(note, plausibility.DataWarning, stacklevel=2)
     if not split_gaps:
         return runs
@@ -138,6 +175,107 @@ def read_logs(
             warnings.warn(note, plausibility.DataWarning, stacklevel=2)
         out.extend(parts)
     return out
+
+
+def _log_label(path: Path, name: str) -> str:
+    """What tells a run apart from another of the same name: its log's name (without a bag
+    file's suffix), or the folder holding the log when that is the run's name already."""
+    label = path.stem if path.suffix in (".mcap", ".db3") else path.name
+    return label if label != name else (path.absolute().parent.name or label)
+
+
+def _with_tum(run: RunLog, path: PathLike) -> RunLog:
+    """A bag's run with the TUM file's ground truth, on the bag's time base."""
+    if not Path(path).is_file():
+        raise LogError(f"{path}: no such ground-truth file")
+    t_ns, pose = csv_io.read_tum_ns(path)
+    origin = int(run.meta.get("time_origin_ns", 0))
+    gt_t = ns_to_s(t_ns, origin)
+    lo, hi = float(gt_t[0]), float(gt_t[-1])
+    if hi < run.enc_t[0] or lo > run.enc_t[-1]:
+        raise LogFormatError(
+            f"{path}: its stamps ({lo:.3f} to {hi:.3f} s on the log's time base) do not overlap "
+            f"the encoder stamps of {run.source} ({run.enc_t[0]:.3f} to {run.enc_t[-1]:.3f} s); "
+            "expected the TUM file on the log's clock (the same epoch, or both from zero)"
+        )
+    meta = dict(run.meta)
+    notes = list(meta.get("notes", []))
+    warnings_ = [w for w in meta.get("warnings", []) if not w.startswith("no ground truth")]
+    if run.has_ground_truth:
+        topic = (meta.get("ground_truth_source") or {}).get("topic")
+        notes.append(f"{run.source}: the ground truth of {path} replaces the {run.gt_t.size} "
+                     f"poses on {topic}")
+        warnings_.append(notes[-1])
+    meta.update(notes=notes, warnings=warnings_, ground_truth_file=str(path),
+                ground_truth_source={"file": str(path)})
+    return replace(run, gt_t=gt_t, gt_pose=pose, meta=meta)
+
+
+def unique_run_names(runs: Sequence[RunLog], labels: Sequence[str]) -> list[RunLog]:
+    """The runs with names that are distinct: a name that several runs share is qualified.
+
+    A shared name becomes ``LABEL/NAME`` with the label of its log (:func:`read_logs` gives the
+    bag's file or folder name, or the folder holding it when that is the run's name already);
+    if that is still not distinct, ``LABEL/NAME (k)`` in the order given. Distinct names stay
+    as they are.
+
+    Parameters
+    ----------
+    runs : sequence of RunLog
+    labels : sequence of str
+        One per run: the name of the log it came from (a label equal to the name is not
+        prefixed).
+
+    Returns
+    -------
+    list of RunLog
+    """
+    names = [r.name for r in runs]
+    shared = {n for n in names if names.count(n) > 1}
+    if not shared:
+        return list(runs)
+    out = [f"{lab}/{n}" if n in shared and lab != n else n
+           for n, lab in zip(names, labels, strict=True)]
+    still = {n for n in out if out.count(n) > 1}
+    seen: dict[str, int] = {}
+    for k, n in enumerate(out):
+        if n in still:
+            seen[n] = seen.get(n, 0) + 1
+            out[k] = f"{n} ({seen[n]})"
+    return [r if r.name == n else replace(r, name=n) for r, n in zip(runs, out, strict=True)]
+
+
+def require_ground_truth(runs: Sequence[RunLog]) -> None:
+    """Every run has ground truth; else say where it was looked for and what is there.
+
+    Raises
+    ------
+    MissingTopicError
+        For the first run without ground truth: for a bag the pose topic looked for, the topics
+        present and those of a ground-truth type (with the flags that pick one); for a CSV log
+        the TUM file that is missing.
+    """
+    for run in runs:
+        if run.has_ground_truth:
+            continue
+        src = run.meta.get("ground_truth_source") or {}
+        topics = run.meta.get("topics")
+        if topics is not None and src.get("topic"):
+            present = ", ".join(f"{t['topic']} ({t['type']})" for t in topics) or "none"
+            cands = [t["topic"] for t in topics if t["type"] in mcap_io.GROUND_TRUTH_TYPES
+                     and t["count"] and t["topic"] != src["topic"]]
+            pick = (f"; ground-truth topics there: {', '.join(cands)} (pick one with "
+                    "--pose-topic)" if cands else "")
+            raise MissingTopicError(
+                f"{run.source}: run {run.name!r} has no ground-truth poses: no messages on "
+                f"{src['topic']!r} (the pose topic looked for; "
+                f"{' or '.join(mcap_io.GROUND_TRUTH_TYPES)}); topics present: {present}{pick}; "
+                "or give a TUM file on the log's clock with --ground-truth"
+            )
+        raise MissingTopicError(
+            f"{run.source}: run {run.name!r} has no ground-truth poses (no TUM file beside the "
+            "encoders); give one with --ground-truth"
+        )
 
 
 def run_fingerprint(run: RunLog) -> str:
@@ -185,6 +323,7 @@ def read_log(
     ground_truth: PathLike | None = None,
     check: bool = True,
     split_gaps: bool = False,
+    pose_frame: str | None = None,
 ) -> RunLog:
     """Read a log that holds exactly one run; see :func:`read_logs` for the arguments.
 
@@ -200,7 +339,8 @@ def read_log(
         If the log holds several runs (an OptiOdom session): use :func:`read_logs`.
     """
     runs = read_logs([path], robot, topics=topics, counter_bits=counter_bits,
-                     ground_truth=ground_truth, check=check, split_gaps=split_gaps)
+                     ground_truth=ground_truth, check=check, split_gaps=split_gaps,
+                     pose_frame=pose_frame)
     if len(runs) != 1:
         raise InputError(f"{path}: holds {len(runs)} runs, expected one; use read_logs")
     return runs[0]

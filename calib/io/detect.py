@@ -10,6 +10,8 @@ format modules' own constants.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from pathlib import Path
 
 from calib._typing import PathLike
@@ -18,7 +20,8 @@ from calib.io.csv_io import ENCODERS, IMU, RECORD
 from calib.io.mcap_io import MCAP_MAGIC
 from calib.io.optiodom import METADATA_FILE, RUN_FILE
 
-__all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "detect_format", "log_footprint"]
+__all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "bags_in", "detect_format", "expand_logs",
+           "log_footprint"]
 
 #: Formats :func:`detect_format` tells apart.
 FORMATS = ("mcap", "rosbag2", "optiodom", "csv")
@@ -67,7 +70,8 @@ def detect_format(path: PathLike) -> str:
             )
         raise LogFormatError(
             f"{p}: not a log folder: expected metadata.yaml (rosbag2), <id>_metadata.csv "
-            "(OptiOdom session) or encoders.csv (CSV)"
+            "(OptiOdom session), encoders.csv (CSV), or bags (.mcap or .db3 files, rosbag2 "
+            "folders) in it"
         )
     if p.stat().st_size == 0:
         raise LogFormatError(f"{p}: empty file; expected an MCAP file, a CSV or an OptiOdom run")
@@ -90,6 +94,39 @@ def detect_format(path: PathLike) -> str:
         f"{p}: unknown log format: expected .mcap, .db3, a rosbag2 folder, an OptiOdom session "
         "folder or run file, or a CSV folder with encoders.csv"
     )
+
+
+def bags_in(folder: PathLike) -> list[Path]:
+    """The bags a folder holds that is not itself a log: its ``.mcap`` and ``.db3`` files and
+    its rosbag2 subfolders (``metadata.yaml``), sorted by name; empty for anything else."""
+    p = Path(folder)
+    if not p.is_dir() or (p / ROSBAG2_METADATA).is_file() or (p / ENCODERS).is_file() or any(
+            METADATA_FILE.match(f.name) for f in p.iterdir()):
+        return []
+    return sorted(f for f in p.iterdir()
+                  if (f.is_file() and f.suffix in (".mcap", ".db3"))
+                  or (f.is_dir() and (f / ROSBAG2_METADATA).is_file()))
+
+
+def expand_logs(paths: PathLike | Iterable[PathLike]) -> list[Path]:
+    """The logs of ``paths``, a folder of bags (:func:`bags_in`) replaced by its bags.
+
+    Parameters
+    ----------
+    paths : path-like or iterable of path-like
+
+    Returns
+    -------
+    list of Path
+        In the order given, each folder's bags sorted by name; other paths as they are (their
+        format is :func:`detect_format`'s to judge).
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    out: list[Path] = []
+    for path in paths:
+        out += bags_in(path) or [Path(path)]
+    return out
 
 
 def log_footprint(path: PathLike) -> tuple[list[Path], list[Path]]:

@@ -8,11 +8,20 @@ rosbags type store and CDR messages serialised by it; no message definition is t
 
 Streams (CONVENTIONS section 3): ``sensor_msgs/msg/JointState`` on the joints topic (position =
 ticks x 2pi / ticks_per_rev in the counter's sign, ``header.stamp`` the sample time),
-``geometry_msgs/msg/PoseStamped`` on the pose topic (yaw from the quaternion; z, roll, pitch
-dropped), optional ``sensor_msgs/msg/Imu`` (``angular_velocity.z``), and on output
-``nav_msgs/msg/Odometry`` on ``/odom`` with ``tf2_msgs/msg/TFMessage`` (odom -> base_link) on
-``/tf`` at the same stamps. A writer also stores an ``omnical`` metadata record
-(run name, wheel names, ticks_per_rev, the run's meta) that the reader uses when present.
+ground truth on the pose topic as ``geometry_msgs/msg/PoseStamped``,
+``geometry_msgs/msg/PoseWithCovarianceStamped``, ``geometry_msgs/msg/TransformStamped``,
+``nav_msgs/msg/Odometry`` (its pose; Gazebo's ground-truth plugin, many mocap drivers) or
+``tf2_msgs/msg/TFMessage`` (``/tf``, as vicon_bridge publishes it: the ``PARENT:CHILD`` pair of
+``pose_frame``, or the one child frame that moves; :data:`GROUND_TRUTH_TYPES`), yaw from the
+quaternion, z, roll and pitch dropped; optional ``sensor_msgs/msg/Imu``
+(``angular_velocity.z``), and on output ``nav_msgs/msg/Odometry`` on ``/odom`` with
+``tf2_msgs/msg/TFMessage`` (odom -> base_link) on ``/tf`` at the same stamps. A writer also
+stores an ``omnical`` metadata record (run name, wheel names, ticks_per_rev, the run's meta)
+that the reader uses when present.
+
+Joint states with velocities only (no positions; some drivers) are integrated to wheel angles
+with the trapezoidal rule (the velocity is the rate at its stamp), with a warning: positions,
+where the driver can publish them, are better.
 
 Stamps, the time origin and that record come from :mod:`calib.io.records`, quaternion/yaw from
 :mod:`calib.se2`, the ``/odom`` track from :mod:`calib.odometry.track`.
@@ -63,10 +72,15 @@ from calib.runlog import RunLog
 from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
 
 __all__ = [
+    "GROUND_TRUTH_TYPES",
     "MCAP_MAGIC",
     "TYPESTORE",
     "infer_ticks_per_rev",
+    "integrate_rates",
+    "list_topics",
+    "parse_pose_frame",
     "read_mcap",
+    "topic_choices",
     "write_mcap",
     "write_odometry_mcap",
 ]
@@ -79,6 +93,20 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 IMU = "sensor_msgs/msg/Imu"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
+
+#: The message types a ground-truth (pose) topic may have.
+GROUND_TRUTH_TYPES = (POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY, TRANSFORM_STAMPED, TF_MESSAGE)
+#: The types each stream key accepts.
+STREAM_TYPES = {"joints": (JOINT_STATE,), "pose": GROUND_TRUTH_TYPES, "imu": (IMU,)}
+#: The flag that picks each stream's topic.
+TOPIC_FLAGS = {"joints": "--joints-topic", "pose": "--pose-topic", "imu": "--imu-topic"}
+
+#: A ``/tf`` child frame counts as moving when it travels more than this (m) from its first
+#: pose or turns more than :data:`MOVING_RAD` (rad): a mocap body that only jitters does not.
+MOVING_M = 0.01
+MOVING_RAD = 0.02
 
 #: Topic of the odom -> base_link transforms written beside an odometry track.
 TF_TOPIC = "/tf"
@@ -117,6 +145,8 @@ def read_mcap(
     robot: Robot | None = None,
     *,
     topics: Mapping[str, str] | None = None,
+    pose_frame: str | None = None,
+    require_pose: bool = False,
 ) -> RunLog:
     """Read one run from a bare ``.mcap`` (or ``.db3``) file or a rosbag2 folder.
 
@@ -132,6 +162,13 @@ def read_mcap(
         Topic overrides (``joints``, ``pose``, ``imu``); a topic named here must be in the log.
         Otherwise only the joints topic is required and a missing pose or IMU topic is noted in
         ``meta["missing_topics"]``.
+    pose_frame : str, optional
+        ``PARENT:CHILD``: the transform taken as ground truth when the pose topic is
+        ``tf2_msgs/msg/TFMessage``. Without it the one child frame that moves (beyond
+        :data:`MOVING_M` / :data:`MOVING_RAD`) is taken and named in ``meta["notes"]``.
+    require_pose : bool
+        The pose topic must be there (the ground truth is needed; its absence is an error
+        naming the topic looked for and the topics present).
 
     Returns
     -------
@@ -144,7 +181,8 @@ def read_mcap(
         Empty, truncated or corrupt file; a topic of the wrong type; NaN values.
     MissingTopicError
         The joints topic (or a topic named in ``topics``) is absent or empty; the message lists
-        the topics found.
+        the topics found. A ``/tf`` ground truth without the ``pose_frame`` pair, or with
+        several moving child frames and no ``pose_frame`` (the message lists them).
     WheelMismatchError
         A wheel of the robot is not among the joint names.
     RobotMismatchError
@@ -159,11 +197,12 @@ def read_mcap(
     if kind == "mcap":
         _check_mcap_file(p)
     names = _topic_names(robot, topics)
-    required = {"joints", *(topics or {})}
+    required = {"joints", *(topics or {}), *(("pose",) if require_pose else ())}
+    frame = parse_pose_frame(pose_frame) if pose_frame is not None else None
     record = _read_record(p) if kind == "mcap" else None
     try:
         with AnyReader([p], default_typestore=TYPESTORE) as reader:
-            return _read_run(reader, p, kind, robot, names, required, record)
+            return _read_run(reader, p, kind, robot, names, required, record, frame)
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{src}: corrupt {kind} log ({exc}); expected a readable ROS 2 "
                              "bag with CDR messages") from exc
@@ -176,6 +215,105 @@ def _topic_names(robot: Robot | None, topics: Mapping[str, str] | None) -> dict[
         names.update(joints=robot.topics.joints, pose=robot.topics.pose, imu=robot.topics.imu)
     names.update(topics or {})
     return names
+
+
+def parse_pose_frame(spec: str) -> tuple[str, str]:
+    """``PARENT:CHILD`` (``--pose-frame``) as two frame ids without leading slashes.
+
+    Raises
+    ------
+    InputError
+        Unless it is two non-empty frame ids around one colon.
+    """
+    parts = str(spec).split(":")
+    if len(parts) != 2 or not all(_frame(x) for x in parts):
+        raise InputError(f"--pose-frame must be PARENT:CHILD (two frame ids, such as "
+                         f"world:robot), got {spec!r}")
+    return _frame(parts[0]), _frame(parts[1])
+
+
+def _frame(frame_id: str) -> str:
+    """A tf frame id as tf2 compares it (no leading slash, no surrounding blanks)."""
+    return str(frame_id).strip().lstrip("/")
+
+
+def list_topics(path: PathLike) -> list[dict[str, Any]]:
+    """The topics of a bag with their type and message count, sorted by topic.
+
+    Parameters
+    ----------
+    path : path-like
+        A bare ``.mcap`` or ``.db3`` file or a rosbag2 folder.
+
+    Returns
+    -------
+    list of dict
+        ``{"topic", "type", "count"}`` each.
+
+    Raises
+    ------
+    LogFormatError
+        For a file that cannot be opened as a bag.
+    """
+    p = Path(path)
+    if p.is_file() and p.suffix != ".db3":
+        _check_mcap_file(p)
+    try:
+        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+            return _listing(reader)
+    except _READ_ERRORS as exc:
+        raise LogFormatError(f"{p}: corrupt log ({exc}); expected a readable ROS 2 bag with CDR "
+                             "messages") from exc
+
+
+def _listing(reader: AnyReader) -> list[dict[str, Any]]:
+    found: dict[str, list[Any]] = {}
+    for c in reader.connections:
+        entry = found.setdefault(c.topic, [c.msgtype, 0])
+        entry[1] += int(c.msgcount)
+    return [{"topic": t, "type": v[0], "count": v[1]} for t, v in sorted(found.items())]
+
+
+def topic_choices(topics: Sequence[Mapping[str, Any]], names: Mapping[str, str] | None = None,
+                  robot: Robot | None = None) -> dict[str, dict[str, Any]]:
+    """Which topic a read would take for each stream, and the other topics that could serve.
+
+    Parameters
+    ----------
+    topics : sequence of mapping
+        :func:`list_topics` of a bag.
+    names : mapping, optional
+        Topic overrides (``joints``, ``pose``, ``imu``).
+    robot : Robot, optional
+        Its topic names (below the overrides, above the defaults).
+
+    Returns
+    -------
+    dict
+        Per stream key: ``topic`` (the name looked for), ``type`` (its type in the bag, or
+        None when absent), ``used`` (whether it is there with messages of an accepted type),
+        ``accepted`` (the types the stream takes), ``candidates`` (other topics with messages
+        of an accepted type) and ``flag`` (the option that picks another topic).
+    """
+    want = _topic_names(robot, names)
+    by_topic = {str(t["topic"]): t for t in topics}
+    out: dict[str, dict[str, Any]] = {}
+    for key, accepted in STREAM_TYPES.items():
+        t = by_topic.get(want[key])
+        used = t is not None and int(t["count"]) > 0 and t["type"] in accepted
+        cands = [str(x["topic"]) for x in topics if x["type"] in accepted and int(x["count"]) > 0
+                 and x["topic"] != want[key]]
+        out[key] = {"topic": want[key], "type": None if t is None else t["type"], "used": used,
+                    "accepted": list(accepted), "candidates": cands, "flag": TOPIC_FLAGS[key]}
+    return out
+
+
+def _hint(choice: Mapping[str, Any]) -> str:
+    """``; topics of an accepted type: /a, /b (pick one with --pose-topic)`` or empty."""
+    if not choice["candidates"]:
+        return ""
+    return (f"; topics of a type it takes: {', '.join(choice['candidates'])} (pick one with "
+            f"{choice['flag']})")
 
 
 def _check_mcap_file(p: Path) -> None:
@@ -218,38 +356,49 @@ def _stamp_ns(stamp: Any) -> int:
 
 def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
               names: Mapping[str, str], required: set[str],
-              record: dict[str, Any] | None) -> RunLog:
+              record: dict[str, Any] | None, frame: tuple[str, str] | None) -> RunLog:
     src = str(p)
-    found: dict[str, list[Any]] = {}
-    for c in reader.connections:
-        entry = found.setdefault(c.topic, [c.msgtype, 0])
-        entry[1] += int(c.msgcount)
-    listing = ", ".join(f"{t} ({v[0]}, {v[1]} messages)" for t, v in sorted(found.items()))
+    topics = _listing(reader)
+    found = {str(t["topic"]): (str(t["type"]), int(t["count"])) for t in topics}
+    listing = ", ".join(f"{t['topic']} ({t['type']}, {t['count']} messages)" for t in topics)
     listing = listing or "none"
-    expected = {"joints": JOINT_STATE, "pose": POSE_STAMPED, "imu": IMU}
+    choices = topic_choices(topics, names)
     missing: list[str] = []
     selected: dict[str, str] = {}  # topic -> key
     for key in ("joints", "pose", "imu"):
         topic = names[key]
+        accepted = STREAM_TYPES[key]
         if topic not in found or found[topic][1] == 0:
             if key in required:
                 what = "no messages on" if topic in found else "no topic"
                 raise MissingTopicError(
-                    f"{src}: {what} {topic!r} ({expected[key]}) in the log; topics found: "
-                    f"{listing}; set the topic with --{key}-topic or the robot file's topics"
+                    f"{src}: {what} {topic!r} ({' or '.join(accepted)}) in the log; topics "
+                    f"found: {listing}{_hint(choices[key])}; set the topic with "
+                    f"{TOPIC_FLAGS[key]} or the robot file's topics"
                 )
             missing.append(topic)
             continue
-        if found[topic][0] != expected[key]:
+        if found[topic][0] not in accepted:
             raise LogFormatError(
-                f"{src}: topic {topic!r} has type {found[topic][0]}, expected {expected[key]}"
+                f"{src}: topic {topic!r} has type {found[topic][0]}, expected "
+                f"{' or '.join(accepted)}{_hint(choices[key])}"
             )
         selected[topic] = key
     counts = {key: found[topic][1] for topic, key in selected.items()}
+    notes: list[str] = []
+    pose_type = found[names["pose"]][0] if "pose" in counts else None
+    pair: tuple[str, str] | None = None
+    if pose_type == TF_MESSAGE:
+        pair, counts["pose"], note = _pick_tf_pair(reader, src, names["pose"], frame)
+        if note:
+            notes.append(note)
 
     joints = _JointReader(src, names["joints"], robot, counts["joints"])
+    where_pose = f"message {{}} on {names['pose']}"
+    if pair is not None:
+        where_pose += f" ({pair[0]} -> {pair[1]})"
     gt = StreamBuffer(3, counts.get("pose", 0), what="ground-truth", source=src,
-                      where=f"message {{}} on {names['pose']}")
+                      where=where_pose)
     gyro = StreamBuffer(1, counts.get("imu", 0), what="gyro", source=src,
                         where=f"message {{}} on {names['imu']}")
     index = {"joints": 0, "pose": 0, "imu": 0}
@@ -258,31 +407,12 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         key = selected[conn.topic]
         index[key] += 1
         k = index[key]
-        try:
-            msg: Any = reader.deserialize(raw, conn.msgtype)
-        except _DECODE_ERRORS as exc:
-            raise LogFormatError(
-                f"{src}: message {k} on {conn.topic} cannot be decoded as {conn.msgtype} ({exc})"
-            ) from exc
+        msg = _decode(reader, conn, raw, k, src)
         if key == "joints":
             joints.add(msg, k)
         elif key == "pose":
-            q = msg.pose.orientation
-            quat = (float(q.x), float(q.y), float(q.z), float(q.w))
-            xy = (float(msg.pose.position.x), float(msg.pose.position.y))
-            if not all(math.isfinite(v) for v in (*quat, *xy)):
-                raise LogFormatError(
-                    f"{src}: ground-truth value NaN or infinite at message {k} on {conn.topic}; "
-                    "expected finite numbers"
-                )
-            try:
-                yaw = yaw_from_quaternion(*quat)
-            except ValueError as exc:
-                raise LogFormatError(
-                    f"{src}: message {k} on {conn.topic} has a zero quaternion; expected a unit "
-                    "quaternion"
-                ) from exc
-            gt.append(_stamp_ns(msg.header.stamp), (*xy, yaw), k)
+            for stamp, position, q in _ground_truth_poses(msg, conn.msgtype, pair):
+                gt.append(stamp, _planar_pose(position, q, src, k, conn.topic), k)
         else:
             gyro.append(_stamp_ns(msg.header.stamp), (float(msg.angular_velocity.z),), k)
 
@@ -298,6 +428,11 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         tpr, tpr_source = float(robot.ticks_per_rev), f"robot {robot.name!r}"
     elif record is not None and record["ticks_per_rev"]:
         tpr, tpr_source = float(record["ticks_per_rev"]), "omnical record of the file"
+    elif joints.velocity_only:
+        raise LogFormatError(
+            f"{src}: the joint states on {names['joints']} carry velocities only, which hold no "
+            "tick resolution; pass a robot (--robot) with ticks_per_rev"
+        )
     else:
         if pos.shape[0] < 2 or not np.any(np.ptp(pos, axis=0) > 0):
             raise LogFormatError(
@@ -308,9 +443,17 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         tpr_source = (f"inferred from the quantisation step of the joint positions "
                       f"(2pi/{tpr:g} rad)")
     pos *= tpr / (2.0 * np.pi)  # in place: no copies of the largest array beyond the result
-    ticks = np.rint(pos)
     worst = 0.0
-    if ticks.size:
+    if joints.velocity_only:
+        ticks = pos  # integrated rates: fractional ticks, rounding would only add noise
+        notes.append(
+            f"{src}: the joint states on {names['joints']} carry velocities only: the wheel "
+            "angles are integrated from them (trapezoidal rule), which drifts with their noise "
+            "and stamp jitter; joint positions, where the driver can publish them, are better"
+        )
+    else:
+        ticks = np.rint(pos)
+    if ticks.size and not joints.velocity_only:
         np.subtract(pos, ticks, out=pos)
         worst = float(np.abs(pos, out=pos).max())
         del pos
@@ -322,14 +465,19 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
     heading = np.unwrap(gt_v[:, 2]) if gt_v.shape[0] else gt_v[:, 2]
     gt_pose = np.column_stack([gt_v[:, 0], gt_v[:, 1], heading])
     if names["pose"] in missing:
-        warnings.append(f"no ground truth: no messages on {names['pose']}")
+        warnings.append(f"no ground truth: no messages on {names['pose']}"
+                        f"{_hint(choices['pose'])}")
+    warnings += notes
     meta: dict[str, Any] = {
         **rec_meta,
         "format": kind,
-        "topics": [{"topic": t, "type": v[0], "count": v[1]} for t, v in sorted(found.items())],
+        "topics": topics,
         "ticks_per_rev_source": tpr_source,
         "warnings": warnings,
         "missing_topics": missing,
+        "notes": notes,
+        "ground_truth_source": {"topic": names["pose"], "type": pose_type,
+                                **({"frames": list(pair)} if pair else {})},
     }
     if worst > TICK_RESIDUAL_WARN:
         meta["tick_residual"] = worst
@@ -354,6 +502,108 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
     return run
 
 
+def _decode(reader: AnyReader, conn: Any, raw: bytes, k: int, src: str) -> Any:
+    """Message ``k`` on ``conn`` deserialised, or a LogFormatError naming it."""
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except _DECODE_ERRORS as exc:
+        raise LogFormatError(
+            f"{src}: message {k} on {conn.topic} cannot be decoded as {conn.msgtype} ({exc})"
+        ) from exc
+
+
+def _planar_pose(position: Any, q: Any, src: str, k: int, topic: str) -> tuple[float, ...]:
+    """``(x, y, yaw)`` of a position and a quaternion message, checked finite and non-zero."""
+    quat = (float(q.x), float(q.y), float(q.z), float(q.w))
+    xy = (float(position.x), float(position.y))
+    if not all(math.isfinite(v) for v in (*quat, *xy)):
+        raise LogFormatError(
+            f"{src}: ground-truth value NaN or infinite at message {k} on {topic}; "
+            "expected finite numbers"
+        )
+    try:
+        yaw = yaw_from_quaternion(*quat)
+    except ValueError as exc:
+        raise LogFormatError(
+            f"{src}: message {k} on {topic} has a zero quaternion; expected a unit quaternion"
+        ) from exc
+    return (*xy, yaw)
+
+
+def _ground_truth_poses(msg: Any, msgtype: str, pair: tuple[str, str] | None
+                        ) -> list[tuple[int, Any, Any]]:
+    """``(stamp_ns, position, quaternion)`` of a ground-truth message of any accepted type.
+
+    A ``TFMessage`` gives its transforms of the ``pair`` (parent, child), usually one or none.
+    """
+    if msgtype == POSE_STAMPED:
+        return [(_stamp_ns(msg.header.stamp), msg.pose.position, msg.pose.orientation)]
+    if msgtype in (POSE_COV_STAMPED, ODOMETRY):
+        pose = msg.pose.pose
+        return [(_stamp_ns(msg.header.stamp), pose.position, pose.orientation)]
+    if msgtype == TRANSFORM_STAMPED:
+        tr = msg.transform
+        return [(_stamp_ns(msg.header.stamp), tr.translation, tr.rotation)]
+    return [(_stamp_ns(t.header.stamp), t.transform.translation, t.transform.rotation)
+            for t in msg.transforms
+            if (_frame(t.header.frame_id), _frame(t.child_frame_id)) == pair]
+
+
+def _pick_tf_pair(reader: AnyReader, src: str, topic: str, frame: tuple[str, str] | None
+                  ) -> tuple[tuple[str, str], int, str]:
+    """The ``(parent, child)`` transform on ``topic`` that is the ground truth.
+
+    One pass over the topic counts the transforms of every pair and how far each child moves
+    from its first pose. ``frame`` must be among them; without it the one moving pair is taken.
+
+    Returns
+    -------
+    pair : (str, str)
+    count : int
+        Its transforms (the ground truth's sample count).
+    note : str
+        Which pair was taken and why (empty when ``frame`` named it).
+
+    Raises
+    ------
+    MissingTopicError
+        If ``frame`` is not on the topic, or no pair or several pairs move (naming them all).
+    """
+    stats: dict[tuple[str, str], list[Any]] = {}  # pair -> [count, first (x, y, yaw), moved]
+    conns = [c for c in reader.connections if c.topic == topic]
+    for k, (conn, _t, raw) in enumerate(reader.messages(connections=conns), start=1):
+        for t in _decode(reader, conn, raw, k, src).transforms:
+            pair = (_frame(t.header.frame_id), _frame(t.child_frame_id))
+            pose = _planar_pose(t.transform.translation, t.transform.rotation, src, k, topic)
+            entry = stats.setdefault(pair, [0, pose, False])
+            entry[0] += 1
+            if not entry[2]:
+                first = entry[1]
+                turn = abs((pose[2] - first[2] + math.pi) % (2 * math.pi) - math.pi)
+                entry[2] = (math.hypot(pose[0] - first[0], pose[1] - first[1]) > MOVING_M
+                            or turn > MOVING_RAD)
+    pairs = ", ".join(f"{a}:{b} ({v[0]} transforms{', moving' if v[2] else ''})"
+                      for (a, b), v in sorted(stats.items())) or "none"
+    if frame is not None:
+        if frame not in stats:
+            raise MissingTopicError(
+                f"{src}: no transform {frame[0]} -> {frame[1]} on {topic}; the transforms there "
+                f"(PARENT:CHILD): {pairs}; pick one with --pose-frame"
+            )
+        return frame, int(stats[frame][0]), ""
+    moving = sorted(pair for pair, v in stats.items() if v[2])
+    if len(moving) != 1:
+        what = "no transform that moves" if not moving else "several moving transforms"
+        raise MissingTopicError(
+            f"{src}: {what} on {topic}, so the ground truth is ambiguous; transforms there "
+            f"(PARENT:CHILD): {pairs}; name the mocap body's with --pose-frame PARENT:CHILD"
+        )
+    pair = moving[0]
+    return pair, int(stats[pair][0]), (
+        f"{src}: ground truth from {topic}: the transform {pair[0]} -> {pair[1]}, the only one "
+        "that moves (another one: --pose-frame PARENT:CHILD)")
+
+
 class _JointReader:
     """Joint states to wheel positions: picks the wheels by name in every message."""
 
@@ -363,6 +613,8 @@ class _JointReader:
         self.robot = robot
         self.buf: StreamBuffer | None = None
         self._index: dict[tuple[str, ...], list[int]] = {}
+        #: Whether the messages carry velocities only (set by the first message).
+        self.velocity_only = False
 
     def _resolve(self, names: tuple[str, ...], k: int) -> list[int]:
         if not self.wheel_names:
@@ -391,10 +643,23 @@ class _JointReader:
         if idx is None:
             idx = self._index[names] = self._resolve(names, k)
         position = msg.position
-        if len(position) != len(names):
+        velocity_only = len(position) == 0 and len(msg.velocity) == len(names) > 0
+        if self.buf is None:
+            self.velocity_only = velocity_only
+        elif velocity_only != self.velocity_only:
+            had = "velocities only" if self.velocity_only else "positions"
+            raise LogFormatError(
+                f"{self.src}: message {k} on {self.topic} has {len(position)} positions and "
+                f"{len(msg.velocity)} velocities, the messages before it {had}; expected one "
+                "kind throughout"
+            )
+        if velocity_only:
+            position = msg.velocity
+        elif len(position) != len(names):
             raise LogFormatError(
                 f"{self.src}: message {k} on {self.topic} has {len(names)} names but "
-                f"{len(position)} positions; expected one position per joint"
+                f"{len(position)} positions; expected one position (or, without positions, "
+                "one velocity) per joint"
             )
         if self.buf is None:
             self.buf = StreamBuffer(len(self.wheel_names), self.capacity, what="encoder",
@@ -402,9 +667,35 @@ class _JointReader:
         self.buf.append(_stamp_ns(msg.header.stamp), [float(position[i]) for i in idx], k)
 
     def arrays(self) -> tuple[IntArray, Array]:
+        """Stamps (ns) and wheel angles (rad): the positions, or the integrated velocities."""
         if self.buf is None or self.buf.n == 0:
             raise MissingTopicError(f"{self.src}: no joint states on {self.topic}")
-        return self.buf.arrays()
+        t_ns, v = self.buf.arrays()
+        if self.velocity_only:
+            v = integrate_rates(t_ns, v)
+        return t_ns, v
+
+
+def integrate_rates(t_ns: IntArray, rates: Array) -> Array:
+    """Angles from rates at their stamps by the trapezoidal rule, zero at the first stamp.
+
+    Parameters
+    ----------
+    t_ns : ndarray of int64, shape (N,)
+        Stamps in ns, increasing.
+    rates : ndarray, shape (N, n)
+        Rates in rad/s at those stamps.
+
+    Returns
+    -------
+    ndarray, shape (N, n)
+        Angles in rad.
+    """
+    out = np.zeros_like(rates, dtype=float)
+    if rates.shape[0] > 1:
+        dt = np.diff(t_ns).astype(float) / NS_PER_S
+        np.cumsum(0.5 * (rates[1:] + rates[:-1]) * dt[:, None], axis=0, out=out[1:])
+    return out
 
 
 def infer_ticks_per_rev(positions: Array, source: str = "<log>",
