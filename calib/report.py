@@ -33,6 +33,43 @@ from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
 
 
+def clock_offset_lines(fit: Mapping[str, Any], covariance_order: Sequence[str] = (),
+                       covariance: Any = None) -> list[str]:
+    """The fitted clock offsets in words, one line per run (empty without them).
+
+    The offset is ``encoder time = mocap time + offset`` (CONVENTIONS; ``fit["clock_offsets_s"]``):
+    a positive offset means the encoder stamps are late, and subtracting it from them puts the
+    encoders on the mocap clock.
+
+    Parameters
+    ----------
+    fit : mapping
+        A calibration's ``fit`` section.
+    covariance_order : sequence of str
+        Its covariance's entry names; ``clock_<k>`` (s) gives the k-th run's std.
+    covariance : ndarray, shape (P, P), optional
+
+    Returns
+    -------
+    list of str
+    """
+    offsets = fit.get("clock_offsets_s") or {}
+    out = []
+    for k, (name, value) in enumerate(offsets.items(), start=1):
+        ms = float(value) * 1e3
+        std = ""
+        key = f"clock_{k}"
+        if covariance is not None and key in covariance_order:
+            i = list(covariance_order).index(key)
+            std = f" +- {np.sqrt(float(np.asarray(covariance)[i, i])) * 1e3:.2f}"
+        when = "later" if ms >= 0 else "earlier"
+        out.append(f"clock offset of {name}: {ms:+.2f}{std} ms: its encoder stamps are "
+                   f"{abs(ms):.2f} ms {when} than the mocap's for the same instant (encoder time "
+                   f"= mocap time + offset; subtract it from the encoder stamps to put them on "
+                   f"the mocap clock)")
+    return out
+
+
 def pyplot() -> Any:
     """:mod:`matplotlib.pyplot` on the file-only Agg backend."""
     # Imported on first use: matplotlib would add 0.4 s to every start of the command line.

@@ -103,6 +103,7 @@ def write_ros_bag(
     velocities: bool = False,
     gt_shift_ns: np.ndarray | None = None,
     odom_tf: bool = False,
+    joints_topic: str = "/joint_states",
 ) -> Path:
     """Write ``run`` as a rosbag2 bag folder with rosbags' Writer.
 
@@ -126,6 +127,8 @@ def write_ros_bag(
         Added to each ground-truth stamp (ns).
     odom_tf : bool
         Also an ``odom -> base_link`` transform that moves (a second moving child on ``/tf``).
+    joints_topic : str
+        The joint states' topic.
     """
     assert run.ticks_per_rev is not None
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
@@ -142,7 +145,7 @@ def write_ros_bag(
     empty = np.zeros(0)
     static = _transform("world", "table", stamp(int(gt_ns[0])), 1.0, 2.0, (0.0, 0.0, 0.0, 1.0))
     with Writer(path, version=9, storage_plugin=plugin) as w:
-        joints = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
+        joints = w.add_connection(joints_topic, "sensor_msgs/msg/JointState", typestore=TS)
         gt = w.add_connection(gt_topic, gt_type, typestore=TS)
         i = j = 0
         while i < enc_ns.size or j < gt_ns.size:

@@ -38,7 +38,9 @@ from calib.cli.common import (
 from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.errors import EstimateUnreliable
 from calib.estimate import calibrate
-from calib.report import write_report
+from calib.io.api import require_ground_truth
+from calib.recording import recording_advice
+from calib.report import clock_offset_lines, write_report
 
 #: The flags that fix the noise levels instead of estimating them.
 NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg")
@@ -76,11 +78,16 @@ def run(args: argparse.Namespace) -> int:
         robot, runs = load_logs(args)
         progress.log(f"calibrate: read {len(runs)} runs")
         runs, options = fix_ground_truth(args, runs, options, progress.log)
+        require_ground_truth(runs)
         options = replace(options, marker_offset=marker_default(args, runs))
         result = calibrate(runs, robot, options, args.estimator, progress.log)
         if not result.reliable:
-            raise EstimateUnreliable("the logs cannot determine the calibration: "
-                                     + "; ".join(result.messages))
+            ident = result.identifiability
+            why = result.messages or ["the fit is unreliable"]
+            # the advice before the further reasons: a long message is cut at its end
+            raise EstimateUnreliable("; ".join(
+                [f"the logs cannot determine the calibration: {why[0]}",
+                 recording_advice(ident.names, ident.std_natural), *why[1:]]))
         result.calibration.write(cal_path)
         if report is not None:
             written = write_report(report, runs, robot, result.calibration.robot,
@@ -97,4 +104,6 @@ def run(args: argparse.Namespace) -> int:
                 f"{w.name}: skew {w.skew_deg:+.4f} +- {s['skew_deg']:.4f} deg, "
                 f"r {w.radius_m * 1e3:.4f} +- {s['radius_m'] * 1e3:.4f} mm, "
                 f"L {w.arm_m * 1e3:.3f} +- {s['arm_m'] * 1e3:.3f} mm\n")
+        for line in clock_offset_lines(c.fit, c.covariance_order, c.covariance):
+            sys.stdout.write(line + "\n")
     return 0

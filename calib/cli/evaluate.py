@@ -27,6 +27,7 @@ from calib.cli.common import (
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import write_tum
+from calib.io.api import require_ground_truth
 from calib.robot import PRESETS, Calibration, MocapExtrinsic, load_robot
 
 _COLS = (("final_position_m", "final m"), ("max_position_m", "max m"),
@@ -67,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     with guarded_outputs(inputs) as outputs:
         folder = outputs.folder(args.tum) if args.tum else None
         robot, runs = load_logs(args)
+        require_ground_truth(runs)
         robots = {"calibrated": robot}
         extrinsics = {"calibrated": mocap_extrinsic(args.robot)}
         if args.baseline:
