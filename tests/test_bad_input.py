@@ -322,7 +322,12 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], code: int, pattern: str)
     return lines[0]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: ``info`` lists a bag whose joints topic is not the default one instead of refusing it
+#: (tests/test_cli_rosbags.py); the other commands refuse it.
+INFO_CASES = [c for c in CASES if c.id != "missing-joints-topic"]
+
+
+@pytest.mark.parametrize("case", INFO_CASES, ids=[c.id for c in INFO_CASES])
 def test_info_exits_2_with_one_line(case: Case, tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     path, _, extra = _build(case, tmp_path)

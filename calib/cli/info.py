@@ -1,6 +1,9 @@
 """``omnical info LOG... [--robot R] [--json]``: what is in a log, run by run.
 
-For every log: its format and (MCAP) topics with type and message count; for every run: wheel
+For every log: its format and (MCAP) topics with type and message count, and for a bag the topic
+each stream (joints, ground truth, gyro) would be read from, or, where that is not in the bag,
+the topics of a type that would do with the flag that picks one; a bag without the joints
+topic is listed so, not refused (unless ``--joints-topic`` named it). For every run: wheel
 names, duration, each stream's sample count, median rate, largest gap and number of gaps longer
 than twice the median period, the span where encoders and ground truth overlap, and the tick
 resolution with where it came from (robot, file metadata, or inferred). A table on stdout, or
@@ -31,7 +34,9 @@ from calib.cli.common import (
     robot_for_log,
 )
 from calib.estimate.problem import gyro_gap_index
-from calib.io import DERIVED_META, read_logs
+from calib.io import DERIVED_META, detect_format, read_logs
+from calib.io.detect import expand_logs
+from calib.io.mcap_io import list_topics, topic_choices
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
 from calib.runlog import RunLog
@@ -127,16 +132,40 @@ def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
     }
 
 
-def summarise_log(path: str, runs: Sequence[RunLog], robot: Robot | None = None
-                  ) -> dict[str, Any]:
-    """The ``info`` summary of one log with its runs (:func:`summarise_run`)."""
+def summarise_log(path: str, runs: Sequence[RunLog], robot: Robot | None = None,
+                  streams: dict[str, Any] | None = None, fmt: str | None = None,
+                  topics: Sequence[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The ``info`` summary of one log with its runs (:func:`summarise_run`).
+
+    ``streams`` is a bag's :func:`calib.io.mcap_io.topic_choices`; ``fmt`` and ``topics`` stand
+    in for the runs' own when there are none (a bag without its joints topic).
+    """
     first = runs[0].meta if runs else {}
-    return {
+    out = {
         "path": path,
-        "format": first.get("format", "unknown"),
-        "topics": first.get("topics", []),
+        "format": first.get("format", fmt or "unknown"),
+        "topics": first.get("topics", list(topics or [])),
         "runs": [summarise_run(r, robot) for r in runs],
     }
+    if streams is not None:
+        out["streams"] = streams
+    return out
+
+
+def stream_lines(streams: dict[str, Any]) -> list[str]:
+    """What each stream of a bag would be read from, or what could serve and its flag."""
+    lines = []
+    for key, c in streams.items():
+        if c["used"]:
+            lines.append(f"    {key:<6}  {c['topic']} ({c['type']})")
+            continue
+        why = ("not in the log" if c["type"] is None else
+               f"{c['type']}, not {' or '.join(c['accepted'])}" if c["type"] not in c["accepted"]
+               else "no messages")
+        pick = (f"; could be {', '.join(c['candidates'])} (pick with {c['flag']} TOPIC)"
+                if c["candidates"] else "")
+        lines.append(f"    {key:<6}  {c['topic']}: {why}{pick}")
+    return lines
 
 
 def _f(x: Any, fmt: str) -> str:
@@ -157,6 +186,9 @@ def format_table(logs: Sequence[dict[str, Any]]) -> str:
             width = max(len(t["topic"]) for t in log["topics"])
             for t in log["topics"]:
                 lines.append(f"    {t['topic']:<{width}}  {t['type']:<32} {t['count']:>8} msgs")
+        if log.get("streams"):
+            lines.append("  reads:")
+            lines += stream_lines(log["streams"])
         for key, label in (("wheel_names", "wheels"), ("ticks_per_rev", "ticks/rev")):
             values = {repr(r[key]) for r in runs}
             if len(values) == 1 and runs:
@@ -210,8 +242,19 @@ def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
     given = robot_argument(args)
     robot = robot_for_log(args, path)
-    runs = read_logs([path], robot, check=False, split_gaps=False, **log_read_options(args))
-    out = summarise_log(path, runs, robot)
+    options = log_read_options(args)
+    fmt = detect_format(path)
+    streams = topics = None
+    runs: list[RunLog] = []
+    if fmt in ("mcap", "rosbag2"):
+        topics = list_topics(path)
+        streams = topic_choices(topics, options["topics"], robot)
+    if streams is None or streams["joints"]["used"] or args.joints_topic:
+        runs = read_logs([path], robot, check=False, split_gaps=False, **options)
+    out = summarise_log(path, runs, robot, streams, fmt, topics)
+    if streams is not None and not runs:
+        out["notes"] = [f"no runs read: the joints topic {streams['joints']['topic']} is not in "
+                        "the log; pick the joint states with --joints-topic TOPIC"]
     out["units_checked_with"] = None if robot is None else (
         robot.name if given is not None else f"{robot.name} (the session's own metadata)")
     if robot is None and any(r.has_ground_truth for r in runs):
@@ -221,7 +264,7 @@ def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical info``."""
-    logs = [_summary(args, str(path)) for path in args.logs]
+    logs = [_summary(args, str(path)) for path in expand_logs(args.logs)]
     if args.json:
         emit_json({"logs": logs})
     else:
