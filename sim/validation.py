@@ -240,6 +240,9 @@ class Scenario:
         White relative slip std per 1 kHz integration step (the estimator assumes it too).
     wheel_walk : float
         Additive wheel-angle random walk, rad/sqrt(s) (the estimator assumes it too).
+    encoder_jitter_ms : float
+        Timing jitter of each wheel's reading against its stamp, ms (the estimator assumes it
+        too, :attr:`calib.estimate.noise.NoiseModel.stamp_jitter_s`).
     slip_burst_rate_hz, burst_slip_sigma : float
         Slip bursts (not in the estimator's noise model).
     models : tuple of str
@@ -277,6 +280,7 @@ class Scenario:
     slip_burst_rate_hz: float = 0.0
     burst_slip_sigma: float = 0.3
     wheel_walk: float = 0.0
+    encoder_jitter_ms: float = 0.0
     models: tuple[ModelName, ...] = ("shared", "per-wheel")
     estimator: EstimatorName = "graph"
     estimate_marker: bool = False
@@ -347,7 +351,8 @@ class Scenario:
     def noise_model(self) -> NoiseModel:
         """The noise model the estimators assume: the scenario's own white noise."""
         return NoiseModel(self.mocap_noise_mm * 1e-3, self.mocap_noise_deg, self.slip_sigma,
-                          wheel_walk=self.wheel_walk)
+                          wheel_walk=self.wheel_walk,
+                          stamp_jitter_s=self.encoder_jitter_ms * 1e-3)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain mapping (the fields a scenario file holds)."""
@@ -361,7 +366,7 @@ _SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
 _NUMBER_FIELDS = ("duration_s", "held_out_s", "skew_max_deg", "radius_frac", "arm_frac",
                   "marker_offset_mm", "marker_yaw_deg", "mocap_rate_hz", "mocap_noise_mm",
                   "mocap_noise_deg", "encoder_rate_hz", "slip_sigma", "slip_burst_rate_hz",
-                  "burst_slip_sigma", "wheel_walk")
+                  "burst_slip_sigma", "wheel_walk", "encoder_jitter_ms")
 _POSITIVE_FIELDS = ("duration_s", "held_out_s", "mocap_rate_hz", "mocap_noise_mm",
                     "mocap_noise_deg", "encoder_rate_hz")
 
@@ -498,7 +503,8 @@ def draw_robot(scenario: Scenario, nominal: Robot, rng: np.random.Generator) -> 
 
 def _sensors(scenario: Scenario) -> tuple[SensorSettings, SlipSettings]:
     sensors = SensorSettings(
-        encoder=EncoderSettings(rate_hz=scenario.encoder_rate_hz),
+        encoder=EncoderSettings(rate_hz=scenario.encoder_rate_hz,
+                                jitter_s=scenario.encoder_jitter_ms * 1e-3),
         mocap=MocapSettings(rate_hz=scenario.mocap_rate_hz,
                             sigma_pos_m=scenario.mocap_noise_mm * 1e-3,
                             sigma_yaw_deg=scenario.mocap_noise_deg))
@@ -604,6 +610,7 @@ def run_robot(scenario: Scenario, seed: int, index: int,
             calibrated[key] = result.calibration
             noise = result.calibration.noise
             if scenario.estimate_noise and noise is not None and noise.estimated:
+                row[f"{key}_noise_jitter_ms"] = float(noise.stamp_jitter_ms or 0.0)
                 row[f"{key}_noise_slip"] = float(noise.slip or 0.0)
                 row[f"{key}_noise_wheel_walk"] = float(noise.wheel_walk or 0.0)
                 row[f"{key}_noise_mocap_mm"] = float(noise.mocap_sigma_mm or 0.0)

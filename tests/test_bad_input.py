@@ -284,10 +284,15 @@ CASES = [
          LogFormatError, r"needs its session metadata S1_metadata.csv beside it"),
     Case("not-a-log-folder", lambda tmp: _plain(tmp), LogFormatError,
          r"not a log folder: expected metadata.yaml \(rosbag2\), <id>_metadata.csv"),
-    Case("ground-truth-for-an-mcap",
+    Case("missing-ground-truth-for-an-mcap",
          lambda tmp: (good_mcap(tmp / "g.mcap"), {"ground_truth": tmp / "x.tum"},
                       ["--ground-truth", str(tmp / "x.tum")]),
-         InputError, r"a separate ground-truth file applies to CSV logs only, this is mcap"),
+         LogError, r"x.tum: no such ground-truth file"),
+    Case("ground-truth-for-an-optiodom-session",
+         lambda tmp: (_optiodom(tmp, RUN_COLS), {"ground_truth": tmp / "x.tum"},
+                      ["--ground-truth", str(tmp / "x.tum")]),
+         InputError, r"a separate ground-truth file applies to CSV logs and bags, not to an "
+         r"OptiOdom session"),
     Case("no-such-path", lambda tmp: _plain(tmp / "missing.mcap"), LogError,
          r"missing.mcap: no such file or folder"),
 ]
@@ -317,7 +322,12 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], code: int, pattern: str)
     return lines[0]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: ``info`` lists a bag whose joints topic is not the default one instead of refusing it
+#: (tests/test_cli_rosbags.py); the other commands refuse it.
+INFO_CASES = [c for c in CASES if c.id != "missing-joints-topic"]
+
+
+@pytest.mark.parametrize("case", INFO_CASES, ids=[c.id for c in INFO_CASES])
 def test_info_exits_2_with_one_line(case: Case, tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     path, _, extra = _build(case, tmp_path)

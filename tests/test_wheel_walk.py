@@ -209,5 +209,6 @@ def test_describe_noise_names_both_wheel_terms_with_units():
 
 def test_the_real_like_scenario_estimates_the_noise():
     sc = load_scenario("real-like")
-    assert sc.estimate_noise and sc.wheel_walk == pytest.approx(0.066)
-    assert sc.noise_model().wheel_walk == pytest.approx(0.066)
+    assert sc.estimate_noise and sc.wheel_walk == pytest.approx(0.05)
+    assert sc.noise_model().wheel_walk == pytest.approx(0.05)
+    assert sc.noise_model().stamp_jitter_s == pytest.approx(2.5e-3)
