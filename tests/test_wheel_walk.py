@@ -212,3 +212,75 @@ def test_the_real_like_scenario_estimates_the_noise():
     assert sc.estimate_noise and sc.wheel_walk == pytest.approx(0.05)
     assert sc.noise_model().wheel_walk == pytest.approx(0.05)
     assert sc.noise_model().stamp_jitter_s == pytest.approx(2.5e-3)
+
+
+# ---------------------------------------------------------------- the stamp jitter
+def _jitter_logs(jitter_s: float, seed: int = 21, n_runs: int = 3, duration_s: float = 60.0):
+    from sim.sensors import EncoderSettings
+    rng = np.random.default_rng(seed)
+    truth = shared_truth(NOMINAL, rng)
+    sensors = SensorSettings(encoder=EncoderSettings(rate_hz=25.0, jitter_s=jitter_s),
+                             mocap=MocapSettings(rate_hz=25.0, sigma_pos_m=0.3e-3,
+                                                 sigma_yaw_deg=0.2))
+    logs = []
+    for k in range(n_runs):
+        motion = exciting(rng, duration_s=duration_s, max_speed_mps=1.0, max_yaw_rate_radps=3.0,
+                          max_accel_mps2=3.0)
+        logs.append(simulate_run(NOMINAL, truth, motion, duration_s, rng, sensors,
+                                 SlipSettings(slip_sigma=0.3, wheel_walk=0.066),
+                                 name=f"sim{k}").log)
+    return truth, logs
+
+
+def test_stamp_basis_is_the_pose_offset_of_a_late_wheel_reading():
+    """Reading wheel i d seconds late moves its angle by omega_i d; through the nominal forward
+    matrix and the heading that is the pose offset the basis predicts."""
+    truth, logs = _jitter_logs(0.0, n_runs=1, duration_s=10.0)
+    run = prepare_runs(logs, truth, EstimationOptions())[0][0]
+    basis = run.stamp_basis
+    assert basis.shape == (run.n_poses, 3, 3)
+    k, i, d = 120, 1, 1e-4
+    rate = np.gradient(run.enc_phi[:, i], run.enc_t)
+    dphi = np.zeros(3)
+    dphi[i] = np.interp(run.gt_t[k], run.enc_t, rate) * d
+    body = run.nominal_forward @ dphi
+    c, s = np.cos(run.gt_pose[k, 2]), np.sin(run.gt_pose[k, 2])
+    world = np.array([c * body[0] - s * body[1], s * body[0] + c * body[1], body[2]])
+    np.testing.assert_allclose(basis[k][:, i] * d, world, rtol=1e-12, atol=1e-15)
+    noise = NoiseModel(0.3e-3, 0.2, 0.3, stamp_jitter_s=2e-3)
+    cov = noise.prior_covariance(basis)
+    np.testing.assert_allclose(cov[k] - np.diag(noise.mocap_sigmas() ** 2),
+                               4e-6 * basis[k] @ basis[k].T, rtol=1e-12, atol=1e-18)
+
+
+def test_simulated_encoder_jitter_has_the_set_level():
+    from sim.sensors import EncoderSettings
+    rng = np.random.default_rng(2)
+    truth = shared_truth(NOMINAL, rng)
+    motion = exciting(np.random.default_rng(3), duration_s=20.0, max_speed_mps=1.0)
+    runs = {}
+    for jit in (0.0, 3e-3):
+        s = SensorSettings(encoder=EncoderSettings(rate_hz=25.0, jitter_s=jit,
+                                                   random_phase=False))
+        runs[jit] = simulate_run(NOMINAL, truth, motion, 20.0, np.random.default_rng(4), s,
+                                 name="j").log
+    d = (runs[3e-3].ticks - runs[0.0].ticks) * (2 * np.pi / truth.ticks_per_rev)
+    rate = np.gradient(runs[0.0].ticks * (2 * np.pi / truth.ticks_per_rev), runs[0.0].enc_t,
+                       axis=0)
+    fast = np.abs(rate) > 2.0
+    z = d[fast] / (rate[fast] * 3e-3)
+    assert np.std(z) == pytest.approx(1.0, abs=0.15)  # ticks quantise the small shifts a bit
+
+
+@pytest.mark.slow
+def test_variance_components_recover_a_planted_stamp_jitter():
+    truth, logs = _jitter_logs(4e-3)
+    runs, layout = prepare_runs(logs, truth, EstimationOptions())
+    est = estimate_noise(runs, layout, truth.params("shared"), NOMINAL.beta, NoiseModel(),
+                         max_iterations=80, tol=1e-3)
+    assert est.converged
+    n = est.noise
+    assert n.stamp_jitter_s / 4e-3 == pytest.approx(1.0, abs=0.15)
+    assert n.wheel_walk / 0.066 == pytest.approx(1.0, abs=0.15)
+    assert n.slip_sigma / 0.3 == pytest.approx(1.0, abs=0.3)
+    assert n.sigma_pos_m / 0.3e-3 == pytest.approx(1.0, abs=0.15)
