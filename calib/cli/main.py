@@ -1,9 +1,11 @@
 """Entry point of ``omnical``: builds the parser from the subcommand modules and maps errors.
 
 Exit codes (CONVENTIONS section 4): 0 success, 1 the estimate is unreliable, 2 bad input, 130
-interrupted (Ctrl-C), 70 an internal error. Errors are one line on stderr
-(``omnical: error: ...``), never a traceback; set ``OMNICAL_DEBUG=1`` to see the traceback of
-an unexpected internal error.
+interrupted (Ctrl-C), 143 terminated (SIGTERM), 70 an internal error. Errors are one line on
+stderr (``omnical: error: ...``), never a traceback; set ``OMNICAL_DEBUG=1`` to see the
+traceback of an unexpected internal error. A command given ``--json`` also prints
+``{"error": MESSAGE, "exit": CODE}`` on stdout when it fails, so that a script reading stdout
+gets the reason.
 
 Subcommands register themselves through ``register(subparsers)`` functions: those of ``calib``
 are listed here, others (the simulator's ``simulate`` and ``power``) come through the
@@ -15,7 +17,9 @@ and the plug-in loading (which take most of the first second), and answers
 ``omnical: interrupted`` with exit code 130. The handler also records that an interrupt came:
 an extension module whose import is interrupted raises ``ImportError: initialization failed``
 instead (pybind11 modules such as gtsam do), and any error after an interrupt is reported as the
-interrupt. This module imports only light modules at its top and :mod:`importlib.metadata`
+interrupt. SIGTERM is handled the same way (:class:`Terminated`, a ``KeyboardInterrupt``, so
+every output transaction removes what it staged) and answered ``omnical: terminated`` with exit
+code 143. This module imports only light modules at its top and :mod:`importlib.metadata`
 inside :func:`build_parser`. An interrupt that lands before :func:`main` runs, in the Python
 interpreter's own start-up (its ``site`` import), is a fatal error of the interpreter that no
 program can catch.
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import json
 import os
 import signal
 import sys
@@ -44,12 +49,30 @@ _CALIB_COMMANDS = ("info", "convert", "calibrate", "evaluate", "export", "odom")
 MAX_MESSAGE = 1000
 
 
+#: Exit codes of an interrupt (SIGINT) and of a termination request (SIGTERM: 128 + 15).
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like ``KeyboardInterrupt`` (whose cleanup it gets)."""
+
+
+class _UsageError(SystemExit):
+    """A usage error of the parser (exit code 2) that keeps its one-line message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(2)
+        self.message = message
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line and exit code 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(_one_line(f"{self.prog}: error: {message} (see --help)") + "\n")
-        raise SystemExit(2)
+        line = _one_line(f"{self.prog}: error: {message} (see --help)")
+        sys.stderr.write(line + "\n")
+        raise _UsageError(line)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -87,58 +110,70 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class _InterruptWatch:
-    """A SIGINT handler that raises ``KeyboardInterrupt`` as Python's does and remembers that it
-    fired; :meth:`restore` puts the previous handler back (for callers of :func:`main`)."""
+    """SIGINT and SIGTERM handlers that raise ``KeyboardInterrupt`` (SIGTERM: its subclass
+    :class:`Terminated`) as Python's SIGINT handler does and remember which fired;
+    :meth:`restore` puts the previous handlers back (for callers of :func:`main`)."""
 
     def __init__(self) -> None:
-        self.fired = False
-        self._previous: Any = None
-        with contextlib.suppress(ValueError):  # signal.signal works in the main thread only
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+        self.fired: int | None = None
+        self._previous: dict[int, Any] = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):  # signal.signal works in the main thread only
+                self._previous[sig] = signal.signal(sig, self._handle)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        self.fired = True
-        raise KeyboardInterrupt
+        self.fired = signum
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
     def restore(self, *, exiting: bool) -> None:
-        """Put the previous handler back, or with ``exiting`` (the program's own run, about
-        to exit) ignore further interrupts, so that one after the work is done is silent."""
-        if self._previous is not None:
-            with contextlib.suppress(ValueError, TypeError):
-                signal.signal(signal.SIGINT, signal.SIG_IGN if exiting else self._previous)
+        """Put the previous handlers back, or with ``exiting`` (the program's own run, about
+        to exit) ignore further signals, so that one after the work is done is silent."""
+        for sig, previous in self._previous.items():
+            if previous is not None:
+                with contextlib.suppress(ValueError, TypeError):
+                    signal.signal(sig, signal.SIG_IGN if exiting else previous)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``omnical`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
 
     Usage errors, ``--help`` and ``--version`` raise :class:`SystemExit` (with code 2 or 0),
-    as :mod:`argparse` does; everything else returns its code, an interrupt 130. Called with
-    ``argv=None`` (the ``omnical`` program) it leaves SIGINT ignored when it returns, as the
-    process is about to exit; otherwise it restores the caller's handler.
+    as :mod:`argparse` does; everything else returns its code, an interrupt 130, SIGTERM 143.
+    Called with ``argv=None`` (the ``omnical`` program) it leaves SIGINT and SIGTERM ignored
+    when it returns, as the process is about to exit; otherwise it restores the caller's
+    handlers.
     """
     watch = _InterruptWatch()
+    words = list(sys.argv[1:] if argv is None else argv)
+    wants_json = "--json" in words[: words.index("--")] if "--" in words else "--json" in words
     try:
-        return _main(argv, watch)
-    except KeyboardInterrupt:
-        return _interrupted()
+        return _main(argv, watch, wants_json)
+    except KeyboardInterrupt as exc:
+        return _interrupted(isinstance(exc, Terminated), wants_json)
+    except _UsageError as exc:
+        _json_error(wants_json, exc.message, 2)
+        raise
     finally:
         watch.restore(exiting=argv is None)
 
 
-def _main(argv: Sequence[str] | None, watch: _InterruptWatch) -> int:
+def _main(argv: Sequence[str] | None, watch: _InterruptWatch, wants_json: bool) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return 2
+        wants_json = bool(getattr(args, "json", False))
         with warnings.catch_warnings():
             _show_data_warnings(quiet=bool(getattr(args, "quiet", False)))
             return int(args.func(args) or 0)
     except Exception as exc:
-        if watch.fired:  # an interrupt that a library turned into another error
-            return _interrupted()
-        return _report(exc)
+        if watch.fired is not None:  # an interrupt that a library turned into another error
+            return _interrupted(watch.fired == signal.SIGTERM, wants_json)
+        message, code = _report(exc)
+        _json_error(wants_json, message, code)
+        return code
 
 
 def _show_data_warnings(*, quiet: bool) -> None:
@@ -162,25 +197,51 @@ def _show_data_warnings(*, quiet: bool) -> None:
     warnings.showwarning = show
 
 
-def _report(exc: Exception) -> int:
-    """Print the one line of an error and return its exit code."""
+def _report(exc: Exception) -> tuple[str, int]:
+    """Print the one line of an error; return that line and the exit code."""
     if isinstance(exc, OmnicalError):
-        _error(str(exc))
-        return exc.exit_code
+        return _error(str(exc)), exc.exit_code
     if isinstance(exc, OSError):
         name = f" {exc.filename}:" if getattr(exc, "filename", None) else ""
-        _error(f"{name} {exc.strerror or exc}".strip())
-        return 2
+        return _error(f"{name} {exc.strerror or exc}".strip()), 2
     if isinstance(exc, MemoryError):
-        _error("not enough memory for this input (try a shorter log or a smaller setting)")
-        return 2
+        return _error("not enough memory for this input (try a shorter log or a smaller "
+                      "setting)"), 2
+    if isinstance(exc, UnicodeError):
+        # A path or name with bytes that are not UTF-8 (held as surrogates) that a file or
+        # stream cannot take.
+        return _error(f"a path or name holds bytes that are not UTF-8{_bad_text(exc)}: "
+                      "rename it, or give it through a UTF-8 path"), 2
     # An internal bug: one line unless debugging is asked for.
     if os.environ.get("OMNICAL_DEBUG"):
         raise exc
-    sys.stderr.write(_one_line(
-        f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 for "
-        "details)") + "\n")
-    return 70
+    line = _one_line(f"omnical: internal error: {type(exc).__name__}: {exc} (OMNICAL_DEBUG=1 "
+                     "for details)")
+    sys.stderr.write(line + "\n")
+    return line, 70
+
+
+def _bad_text(exc: UnicodeError) -> str:
+    """`` (WORD)``: the word of a Unicode error's text that holds the bad character, shown
+    with escapes; empty if the error does not say."""
+    obj, start = getattr(exc, "object", None), getattr(exc, "start", None)
+    if not isinstance(obj, str) or not isinstance(start, int):
+        return ""
+    left = max(obj.rfind(c, 0, start) for c in " \n\t'\"") + 1
+    ends = [i for i in (obj.find(c, start) for c in " \n\t'\"") if i >= 0]
+    word = obj[left:min(ends) if ends else len(obj)]
+    shown = word.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return f" ({shown[:200]})"
+
+
+def _json_error(wanted: bool, line: str, code: int) -> None:
+    """With ``--json``, the error as ``{"error": ..., "exit": ...}`` on stdout."""
+    if not wanted:
+        return
+    message = line.split(": error: ", 1)[-1] if ": error: " in line else line
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.write(json.dumps({"error": message, "exit": code}) + "\n")
+        sys.stdout.flush()
 
 
 def _one_line(text: str) -> str:
@@ -189,19 +250,27 @@ def _one_line(text: str) -> str:
     return flat if len(flat) <= MAX_MESSAGE else flat[: MAX_MESSAGE - 3] + "..."
 
 
-def _error(message: str) -> None:
-    sys.stderr.write(_one_line(f"omnical: error: {message}") + "\n")
+def _error(message: str) -> str:
+    line = _one_line(f"omnical: error: {message}")
+    sys.stderr.write(line + "\n")
+    return line
 
 
-def _interrupted() -> int:
-    """Report an interrupt; a second Ctrl-C while doing so is ignored."""
-    previous = None
-    with contextlib.suppress(ValueError):  # signal.signal only works in the main thread
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sys.stderr.write("omnical: interrupted\n")
-    if previous is not None:
-        signal.signal(signal.SIGINT, previous)
-    return 130
+def _interrupted(terminated: bool = False, wants_json: bool = False) -> int:
+    """Report an interrupt (SIGTERM with ``terminated``); a second signal while doing so is
+    ignored."""
+    previous: dict[int, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):  # signal.signal only works in the main thread
+            previous[sig] = signal.signal(sig, signal.SIG_IGN)
+    word, code = ("terminated", EXIT_TERMINATED) if terminated else ("interrupted",
+                                                                     EXIT_INTERRUPTED)
+    sys.stderr.write(f"omnical: {word}\n")
+    _json_error(wants_json, word, code)
+    for signum, handler in previous.items():
+        if handler is not None:
+            signal.signal(signum, handler)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
