@@ -13,8 +13,11 @@ API
     staged and leaves the previous outputs untouched.
 ``safe_component(name)``
     A name read from a file (a run name) as one safe path component.
-``same_file(a, b)`` / ``is_within(path, folder)``
-    Path identity (``st_dev``/``st_ino`` when both exist, else resolved paths) and containment.
+``same_file(a, b)`` / ``is_within(path, folder)`` / ``resolved(path)``
+    Path identity (``st_dev``/``st_ino`` when both exist, else resolved paths) and containment;
+    a symbolic-link loop is bad input naming the path, wherever a path is resolved.
+``display_path(path)``
+    A path for messages and files: bytes that are not UTF-8 shown as ``\\xNN``.
 
 Temporary names are short (:data:`STAGE_PREFIX` + 8 characters + :data:`STAGE_SUFFIX`, 17 in
 all), so a target name of the file system's full 255 bytes still works: the staged file keeps the
@@ -24,6 +27,7 @@ target's own name inside a staging folder beside it.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import shutil
@@ -44,7 +48,9 @@ __all__ = [
     "STAGE_SUFFIX",
     "Outputs",
     "atomic_write",
+    "display_path",
     "is_within",
+    "resolved",
     "safe_component",
     "same_file",
 ]
@@ -93,24 +99,59 @@ def safe_component(name: object, *, fallback: str = "run",
     return text or fallback
 
 
+def resolved(path: PathLike) -> Path:
+    """``path`` with its symbolic links resolved (the part that exists; the rest as given).
+
+    Raises
+    ------
+    InputError
+        If resolving meets a symbolic-link loop (or the system refuses to resolve it), naming
+        the path.
+    """
+    p = Path(path)
+    loop = InputError(f"{p}: a symbolic-link loop (too many levels of symbolic links); not a "
+                      "usable path")
+    try:
+        out = p.resolve()
+        os.stat(p)
+    except RuntimeError:  # Python before 3.13: "Symlink loop from ..."
+        raise loop from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise loop from None
+        if exc.errno not in (errno.ENOENT, errno.ENOTDIR):
+            raise InputError(f"{p}: cannot resolve the path ({exc.strerror or exc})") from None
+    return out
+
+
 def same_file(a: PathLike, b: PathLike) -> bool:
     """Whether two paths name the same file or folder.
 
     Both existing: same device and inode (hard links, symbolic links and other spellings
-    count as the same). Otherwise: the same resolved path.
+    count as the same). Otherwise: the same resolved path (:func:`resolved`, which names a
+    symbolic-link loop as bad input).
     """
     pa, pb = Path(a), Path(b)
     try:
         sa, sb = pa.stat(), pb.stat()
     except OSError:
-        return pa.resolve() == pb.resolve()
+        return resolved(pa) == resolved(pb)
     return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
 
 
 def is_within(path: PathLike, folder: PathLike) -> bool:
     """Whether ``path`` is ``folder`` or lies below it (symbolic links resolved)."""
-    p, f = Path(path).resolve(), Path(folder).resolve()
+    p, f = resolved(path), resolved(folder)
     return p == f or f in p.parents
+
+
+def display_path(path: PathLike) -> str:
+    """``path`` as text any stream or UTF-8 file takes: bytes that are not UTF-8 (which Python
+    holds as surrogates) are shown as ``\\xNN`` escapes."""
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 # ============================================================================ single files
@@ -144,12 +185,23 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
         keep = stat.S_IMODE(target.stat().st_mode)
     except OSError:
         keep = _new_file_mode()
-    fd, tmp = tempfile.mkstemp(prefix=STAGE_PREFIX, suffix=STAGE_SUFFIX, dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=STAGE_PREFIX, suffix=STAGE_SUFFIX, dir=folder)
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write into the folder {folder} "
+                         f"({exc.strerror or exc})") from None
     try:
         os.chmod(tmp, keep)
         with os.fdopen(fd, mode) as fh:
             yield fh
         os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if exc.filename not in (None, tmp, str(target)):
+            raise  # another file's error, raised inside the block
+        # The disk filled up, or the file system refused: name the file the user knows.
+        raise InputError(f"{target}: {exc.strerror or exc}; nothing was written") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -279,6 +331,7 @@ class Outputs:
     def _check_target(self, target: Path, kind: str) -> None:
         if self._done:
             raise RuntimeError("this Outputs transaction is already finished")
+        resolved(target)  # a symbolic-link loop on the way is bad input, named
         if kind == "file" and target.name in ("", ".", ".."):
             raise InputError(f"{target}: not a usable file name")
         for other in self._staged:
@@ -334,6 +387,11 @@ class Outputs:
         text = str(exc)
         if isinstance(exc, OSError) and exc.filename:
             text = f"{exc.filename}: {exc.strerror or exc}"
+        elif isinstance(exc, OSError) and self._staged:
+            # No file named (a full disk seen by a writer's own buffer): name the outputs.
+            names = ", ".join(str(item.target) for item in self._staged)
+            return InputError(f"{names}: {exc.strerror or exc} while writing; nothing was "
+                              "written")
         new = text
         for item in self._staged:
             new = new.replace(str(item.path), str(item.target))
