@@ -14,7 +14,8 @@ Every subcommand module imports its shared pieces from here and never from anoth
   input (exit 2, one line naming the flag) before any work;
 - :func:`command_inputs`, :func:`check_outputs` and :func:`guarded_outputs`: what a command
   reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
-  none and never over an input; :func:`check_memory` for commands whose size the user sets;
+  none and never over an input; :func:`check_memory` (of :mod:`calib.budget`, where the
+  capabilities check the sizes a user sets) for commands whose size the user sets;
 - :func:`emit_json` and :class:`Progress`.
 """
 
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -32,6 +32,8 @@ from typing import Any
 from calib._files import Outputs
 from calib._json import to_json_types
 from calib._typing import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
+from calib.budget import available_memory as available_memory
+from calib.budget import check_memory as check_memory
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.estimate.api import dense_ground_truth
@@ -98,14 +100,29 @@ def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str]
     return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0", at_most)
 
 
+def topic_name(flag: str) -> Callable[[str], str]:
+    """An argparse ``type`` for a topic flag: a non-empty name without blanks (an empty one
+    would silently mean the default topic)."""
+    def convert(text: str) -> str:
+        if not text.strip() or any(c.isspace() for c in text):
+            raise InputError(f"{flag} must be a topic name such as /imu, got {text!r}")
+        return text
+
+    convert.__name__ = f"topic_for_{flag.lstrip('-').replace('-', '_')}"
+    return convert
+
+
 # ---------------------------------------------------------------------- logs and robots
 def add_read_options(p: argparse.ArgumentParser) -> None:
     """The reader options every command that reads logs shares (robot, topics, counters)."""
     p.add_argument("--robot", metavar="R",
                    help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
-    p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
-    p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
-    p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")
+    p.add_argument("--joints-topic", metavar="TOPIC", type=topic_name("--joints-topic"),
+                   help="JointState topic (/joint_states)")
+    p.add_argument("--pose-topic", metavar="TOPIC", type=topic_name("--pose-topic"),
+                   help="PoseStamped topic (/mocap/pose)")
+    p.add_argument("--imu-topic", metavar="TOPIC", type=topic_name("--imu-topic"),
+                   help="Imu topic (/imu)")
     p.add_argument("--counter-bits", type=int, choices=(16, 32),
                    help="unwrap CSV tick counters of this width")
     p.add_argument("--ground-truth", metavar="TUM", help="TUM ground truth of a CSV log")
@@ -296,59 +313,6 @@ def check_outputs(inputs: tuple[Sequence[PathLike], Sequence[PathLike]],
     guard = guarded_outputs(inputs)
     for path, kind in outputs:
         guard.check(path, kind)
-
-
-def available_memory() -> int | None:
-    """Bytes of memory this process may still allocate, if the system says.
-
-    The smaller of ``MemAvailable`` (``/proc/meminfo``, else ``os.sysconf`` free pages) and the
-    room left under a cgroup v2 memory limit.
-    """
-    avail: int | None = None
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except (OSError, ValueError, IndexError):
-        pass
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            avail = None
-    try:
-        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
-        used = int(Path("/sys/fs/cgroup/memory.current").read_text().strip())
-        if limit != "max":
-            room = max(int(limit) - used, 0)
-            avail = room if avail is None else min(avail, room)
-    except (OSError, ValueError):
-        pass
-    return avail
-
-
-def _bytes(n: float) -> str:
-    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
-        if n >= size:
-            return f"{n / size:.3g} {unit}"
-    return f"{n / 1024:.3g} KiB"
-
-
-def check_memory(needed_bytes: float, what: str) -> None:
-    """Refuse work that will not fit in memory, before it starts.
-
-    Raises
-    ------
-    InputError
-        If ``needed_bytes`` exceeds the memory available (:func:`available_memory`), naming
-        both sizes.
-    """
-    avail = available_memory()
-    if avail is not None and needed_bytes > avail:
-        raise InputError(f"{what} needs about {_bytes(needed_bytes)} of memory, more than the "
-                         f"{_bytes(avail)} available")
 
 
 def emit_json(obj: Any) -> None:
