@@ -61,10 +61,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
+from calib import kinematics
 from calib._typing import Array
+from calib.budget import check_count, check_memory
 from calib.errors import EstimateUnreliable, InputError
 from calib.estimate import EstimationOptions, NoiseModel, cramer_rao_bound
-from calib.estimate.problem import as_fixes
+from calib.estimate.identifiability import natural_scale
+from calib.estimate.problem import Layout, as_fixes
 from calib.robot import Robot
 from calib.runlog import RunLog
 from sim.dynamic import DynamicParams
@@ -88,6 +91,112 @@ DEFAULT_EXTENT_M = {"mocap": 1.5, "fixes": 4.0}
 
 #: Report units of the shared model's parameters: name -> (unit suffix, factor from rad / m).
 _UNITS = {"skew": ("deg", math.degrees(1.0)), "radius": ("m", 1.0), "arm": ("m", 1.0)}
+
+
+# --------------------------------------------------------------------------- ranges
+#: Sane range ``(least, most)`` of every size and noise level a plan takes, in the units of its
+#: field (the flags of ``omnical plan`` use the same): beyond them a plan either cannot be
+#: computed (a relative slip of 1e6 makes the bound singular) or would take the machine's
+#: memory and hours (a 1e9 s motion, a million runs) before it says anything useful.
+PLAN_RANGES: dict[str, tuple[float, float]] = {
+    "max_wheel_speed_radps": (1e-2, 1e4),
+    "max_accel_mps2": (1e-3, 1e3),
+    "max_extent_m": (0.1, 100.0),
+    "slip_sigma": (0.0, 1.0),
+    "mocap_sigma_pos_m": (1e-7, 1.0),
+    "mocap_sigma_yaw_deg": (1e-6, 90.0),
+    "fix_sigma_pos_m": (1e-7, 1.0),
+    "fix_sigma_yaw_deg": (1e-6, 90.0),
+    "encoder_rate_hz": (1.0, 10_000.0),
+    "mocap_rate_hz": (1.0, 10_000.0),
+    "gyro_rate_hz": (1.0, 10_000.0),
+    "gyro_sigma_radps": (1e-7, 10.0),
+    "duration_s": (1.0, 3600.0),
+    "max_duration_s": (1.0, 86_400.0),
+}
+#: Most runs of a fixes plan, and bounds the optimiser may compute.
+MAX_RUNS = 64
+MAX_EVALS = 10_000
+
+
+def check_range(key: str, value: float, name: str | None = None, scale: float = 1.0) -> None:
+    """Refuse a plan setting outside :data:`PLAN_RANGES` (or not a finite number).
+
+    Parameters
+    ----------
+    key : str
+        A key of :data:`PLAN_RANGES`.
+    value : float
+        In the field's unit.
+    name : str, optional
+        How the message names it (default ``key``; the command line passes its flag).
+    scale : float
+        The message's unit in the field's (1000 for a flag in mm of a field in m).
+
+    Raises
+    ------
+    InputError
+    """
+    lo, hi = PLAN_RANGES[key]
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(
+        value) and lo <= value <= hi
+    if not ok:
+        shown = f"{value * scale:g}" if isinstance(value, (int, float)) else repr(value)
+        raise InputError(f"{name or key} must be between {lo * scale:g} and {hi * scale:g}, "
+                         f"got {shown}")
+
+
+#: Memory of a bound, per second of planned motion (measured: a 60 s mocap plan peaks at
+#: 290 MB with the interpreter, numpy, scipy and gtsam; rounded up): per ground-truth sample
+#: (mocap), per encoder and gyro sample, and the 200 Hz noise-free integration.
+BYTES_PER_MOCAP_SAMPLE = 4096
+BYTES_PER_SENSOR_SAMPLE = 1024
+BYTES_PER_PLANNED_S = 16 * 1024
+
+
+def plan_memory(reference: str, motion_s: float, noise: PlanNoise) -> float:
+    """Bytes the bounds of ``motion_s`` seconds of planned motion need (all runs together)."""
+    check_reference(reference)
+    per_s = noise.encoder_rate_hz * BYTES_PER_SENSOR_SAMPLE + BYTES_PER_PLANNED_S
+    if reference == "mocap":
+        per_s += noise.mocap_rate_hz * BYTES_PER_MOCAP_SAMPLE
+    if noise.gyro:
+        per_s += noise.gyro_rate_hz * BYTES_PER_SENSOR_SAMPLE
+    return float(motion_s) * per_s
+
+
+def check_plan_size(reference: str, duration_s: float, noise: PlanNoise, *, n_runs: int = 1,
+                    max_evals: int = 300, max_duration_s: float | None = None) -> None:
+    """Refuse a plan too large to compute, before any of it starts.
+
+    Parameters
+    ----------
+    reference : {"mocap", "fixes"}
+    duration_s : float
+        Mocap: the excitation; fixes: the longest run, s (within :data:`PLAN_RANGES`).
+    noise : PlanNoise
+        Its rates set the samples per second.
+    n_runs : int
+        Fixes: the runs (at most :data:`MAX_RUNS`).
+    max_evals : int
+        Bounds the optimiser may compute (at most :data:`MAX_EVALS`).
+    max_duration_s : float, optional
+        With a target: the longest total motion it may lengthen the plan to.
+
+    Raises
+    ------
+    InputError
+        A size out of range, or bounds that need more memory than this machine has.
+    """
+    check_range("duration_s", duration_s, "the duration (s)")
+    check_count(max_evals, MAX_EVALS, "the bounds the optimiser may compute")
+    runs = 1 if reference == "mocap" else int(n_runs)
+    check_count(runs, MAX_RUNS, "the number of runs")
+    motion = duration_s * runs
+    if max_duration_s is not None:
+        check_range("max_duration_s", max_duration_s, "the longest plan for the target (s)")
+        motion = max(motion, max_duration_s)
+    check_memory(plan_memory(reference, motion, noise), f"a bound of {motion:g} s of motion")
 
 
 # --------------------------------------------------------------------------- limits
@@ -118,6 +227,7 @@ class PlanLimits:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"limit {key} must be positive and finite, got {v!r}")
+            check_range(key, v, f"limit {key}")
 
 
 def omr4_drive_limits(robot: Robot, params: DynamicParams | None = None) -> tuple[float, float]:
@@ -156,10 +266,13 @@ def robot_limits(robot: Robot, max_wheel_speed_radps: float | None = None,
     InputError
         If a limit is not positive, or missing for a robot without a drive-train model.
     """
-    for v, flag in ((max_wheel_speed_radps, "--max-wheel-speed"), (max_accel_mps2, "--max-accel"),
-                    (max_extent_m, "--max-extent")):
+    for v, flag, key in ((max_wheel_speed_radps, "--max-wheel-speed", "max_wheel_speed_radps"),
+                         (max_accel_mps2, "--max-accel", "max_accel_mps2"),
+                         (max_extent_m, "--max-extent", "max_extent_m")):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{flag} must be positive, got {v!r}")
+        if v is not None:
+            check_range(key, v, flag)
     given = [v for v in (max_wheel_speed_radps, max_accel_mps2) if v is not None]
     if len(given) == 2:
         assert max_wheel_speed_radps is not None and max_accel_mps2 is not None
@@ -292,8 +405,10 @@ class PlanNoise:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{key} must be positive and finite, got {v!r}")
+            check_range(key, v)
         if not (math.isfinite(self.slip_sigma) and self.slip_sigma >= 0):
             raise InputError(f"slip_sigma must be >= 0, got {self.slip_sigma!r}")
+        check_range("slip_sigma", self.slip_sigma)
 
     @property
     def gyro(self) -> bool:
@@ -684,11 +799,49 @@ def plan_bound(robot: Robot, runs: Sequence[PlannedRun], noise: PlanNoise, refer
     pairs = [noise_free_run(robot, r, noise, reference, step_hz) for r in runs]
     logs, poses = [p[0] for p in pairs], [p[1] for p in pairs]
     options = noise.options(reference)
-    if reference == "mocap":
-        cov, names = cramer_rao_bound(logs, robot, options, poses)
-    else:
-        cov, names = fixes_bound(logs, robot, options, poses)
+    try:
+        if reference == "mocap":
+            cov, names = cramer_rao_bound(logs, robot, options, poses)
+        else:
+            cov, names = fixes_bound(logs, robot, options, poses)
+    except np.linalg.LinAlgError as exc:
+        raise EstimateUnreliable(f"the bound of these runs is singular ({exc}): this motion "
+                                 "and noise cannot determine the calibration") from None
     return model_block(cov, names) if model_only else (cov, names)
+
+
+#: A plan whose predicted std of a parameter exceeds this many natural units (0.01 rad of
+#: skew, 1 % of radius or arm: :mod:`calib.estimate.identifiability`) cannot determine the
+#: calibration. Looser than calibrate's one unit: a plan of two short runs (skews to about
+#: 3 units) is still a plan to lengthen, while a degenerate one is off by 1000s of units.
+MAX_NATURAL_STD = 10.0
+
+
+def check_determined(plan: Plan) -> None:
+    """Refuse a plan that cannot determine the calibration (exit code 1).
+
+    Raises
+    ------
+    EstimateUnreliable
+        If a parameter's predicted std exceeds :data:`MAX_NATURAL_STD` natural units, naming
+        each such parameter with its std.
+    """
+    layout = Layout(kinematics.ParamModel.named("shared", plan.robot.n_wheels), False, 0, ())
+    if tuple(layout.names) != tuple(plan.names):
+        raise InputError(f"a plan of the shared model's parameters, got {plan.names}")
+    scale = natural_scale(layout, plan.robot.params("shared"))
+    std = plan.std
+    bad = [(n, s, u) for n, s, u in zip(plan.names, std, scale, strict=True)
+           if not (np.isfinite(s) and s <= MAX_NATURAL_STD * u)]
+    if not bad:
+        return
+    report = plan.std_report()
+    shown = ", ".join(f"{k} {v:.3g}" for k, v in report.items()
+                      if k.rsplit("_", 1)[0] in {n for n, _, _ in bad})
+    raise EstimateUnreliable(
+        f"this {plan.reference} plan cannot determine the calibration: predicted std {shown} "
+        f"(more than {MAX_NATURAL_STD:g} natural units: 0.01 rad of skew, 1 % of radius or "
+        "arm); check --max-extent, the limits and the noise")
 
 
 #: Name prefixes of the bound's entries that are not calibration parameters.
@@ -948,7 +1101,7 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
                noise: PlanNoise | None = None, rng: np.random.Generator | None = None, *,
                max_evals: int = 300, restarts: int = 1,
                search_duration_s: float | None = None, baseline: bool = True,
-               log: Callable[[str], None] = lambda m: None) -> Plan:
+               determined: bool = True, log: Callable[[str], None] = lambda m: None) -> Plan:
     """Plan one mocap excitation of ``duration_s`` that minimises the bound within the limits.
 
     The search vector is the pattern of :func:`pattern_waypoints` (its rotation, then a step
@@ -976,12 +1129,21 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
     baseline : bool
         Also bound ``exciting`` (drawn from ``rng``) at the same duration, for
         :meth:`Plan.ratio_to_baseline`.
+    determined : bool
+        Refuse a plan that cannot determine the calibration (:func:`check_determined`).
     log : callable
         Receives progress lines.
 
     Returns
     -------
     Plan
+
+    Raises
+    ------
+    InputError
+        For a plan too large to compute (:func:`check_plan_size`).
+    EstimateUnreliable
+        With ``determined``, for a plan that cannot determine the calibration.
     """
     noise = noise or PlanNoise()
     check_gyro("mocap", noise)
@@ -989,6 +1151,7 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
     d = _positive_duration(duration_s)
     d_search = min(d, 60.0) if search_duration_s is None else _positive_duration(
         search_duration_s)
+    check_plan_size("mocap", max(d, d_search), noise, max_evals=max_evals)
 
     def runs_for(x: Array, dur: float) -> tuple[PlannedRun, ...]:
         rot, rows = _mocap_pattern(x)
@@ -1013,8 +1176,10 @@ def plan_mocap(robot: Robot, duration_s: float, limits: PlanLimits,
     base: dict[str, Any] = {}
     if baseline:
         base = baseline_bound(robot, exciting(rng, d), d, noise)
-    return Plan("mocap", robot, runs, limits, noise, cov, names, x, base,
-                evals + len(starts))
+    plan = Plan("mocap", robot, runs, limits, noise, cov, names, x, base, evals + len(starts))
+    if determined:
+        check_determined(plan)
+    return plan
 
 
 def baseline_bound(robot: Robot, trajectory: Trajectory, duration_s: float,
@@ -1030,7 +1195,7 @@ def baseline_bound(robot: Robot, trajectory: Trajectory, duration_s: float,
 def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
                noise: PlanNoise | None = None, rng: np.random.Generator | None = None, *,
                max_evals: int = 300, restarts: int = 1, compare_without_gyro: bool = True,
-               log: Callable[[str], None] = lambda m: None) -> Plan:
+               determined: bool = True, log: Callable[[str], None] = lambda m: None) -> Plan:
     """Plan ``n_runs`` open runs between pose fixes that minimise the bound within the limits.
 
     Parameters
@@ -1051,6 +1216,8 @@ def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
         the plan ``noise.without_gyro()`` gives), for :meth:`Plan.ratio_to_no_gyro`. With
         it the plan takes about twice as long (a bound with the gyro costs about 1.6x one
         without).
+    determined : bool
+        Refuse a plan that cannot determine the calibration (:func:`check_determined`).
     log : callable
 
     Returns
@@ -1066,6 +1233,7 @@ def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
     if int(n_runs) != n_runs or n_runs < 2:
         raise InputError(f"the number of runs must be an integer >= 2, got {n_runs!r}")
     run_s = _positive_duration(max_run_s)
+    check_plan_size("fixes", run_s, noise, n_runs=int(n_runs), max_evals=max_evals)
     rng_without = copy.deepcopy(rng) if noise.gyro and compare_without_gyro else None
 
     def runs_for(x: Array) -> tuple[PlannedRun, ...]:
@@ -1092,9 +1260,13 @@ def plan_fixes(robot: Robot, n_runs: int, max_run_s: float, limits: PlanLimits,
     if rng_without is not None:
         log("plan: the same search without the gyro, to compare")
         without = plan_fixes(robot, n_runs, max_run_s, limits, noise.without_gyro(),
-                             rng_without, max_evals=max_evals, restarts=restarts, log=log)
-    return Plan("fixes", robot, runs, limits, noise, cov, names, x.reshape(-1, 2), {}, evals,
+                             rng_without, max_evals=max_evals, restarts=restarts,
+                             determined=False, log=log)
+    plan = Plan("fixes", robot, runs, limits, noise, cov, names, x.reshape(-1, 2), {}, evals,
                 gyro, without)
+    if determined:
+        check_determined(plan)
+    return plan
 
 
 def replan_duration(plan: Plan, duration_s: float) -> Plan:

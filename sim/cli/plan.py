@@ -10,8 +10,10 @@ Into PLAN_DIR (created, or merged into) go ``run_NN.waypoints.txt`` (``x y v ome
 follow, TUM at 100 Hz), ``plan.png`` and ``plan.json`` (the predicted standard deviation of
 every parameter): all of them or none. With ``--target-std`` (e.g. ``skew_deg=0.01,
 radius_m=2e-6``) the motion is lengthened until the bound meets the target and the time needed
-is printed. Exit 0 on success, 1 if the target needs more than ``--max-duration``, 2 on bad
-input.
+is printed. Exit 0 on success, 1 if the plan cannot determine the calibration (a predicted
+std beyond 10 natural units: 0.01 rad of skew, 1 % of radius or arm) or the target needs more
+than ``--max-duration``, 2 on bad input (every flag within its range, and a plan too large
+for this machine's memory refused before it starts).
 
 With ``--reference fixes --gyro`` the runs also log a yaw-rate gyro (``--gyro-noise`` per
 sample at ``--gyro-rate``), as ``omnical calibrate --reference fixes --gyro`` uses it: the runs
@@ -35,14 +37,19 @@ from typing import Any
 
 import numpy as np
 
+from calib.budget import check_count
 from calib.cli.common import Progress, command_inputs, emit_json, guarded_outputs
 from calib.cli.fixes import DEFAULT_GYRO_NOISE_RADPS
 from calib.errors import InputError
 from calib.robot import load_robot
 from sim.plan import (
     DEFAULT_EXTENT_M,
+    MAX_EVALS,
+    MAX_RUNS,
     Plan,
     PlanNoise,
+    check_plan_size,
+    check_range,
     check_reference,
     parse_target,
     plan_fixes,
@@ -74,7 +81,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="lengthen the motion until the predicted std meets e.g. "
                              "skew_deg=0.01,radius_m=2e-6 (keys skew_deg, skew_<i>_deg, "
                              "radius_m, arm_m); prints the time needed")
-    p.add_argument("--max-wheel-speed", type=float, metavar="RADPS",
+    p.add_argument("--max-wheel-speed", type=float,
+                   metavar="RADPS",
                    help="peak wheel speed, rad/s (default: the robot's drive train)")
     p.add_argument("--max-accel", type=float, metavar="MPS2",
                    help="peak acceleration (centre, and L times the yaw acceleration), m/s^2 "
@@ -88,36 +96,58 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="seed of the optimiser's restarts and the exciting baseline (0)")
     p.add_argument("--evals", type=int, default=300, metavar="N",
                    help="bounds the optimiser may compute (default 300)")
-    p.add_argument("--max-duration", type=float, default=1800.0, metavar="S",
+    p.add_argument("--max-duration", type=float,
+                   default=1800.0, metavar="S",
                    help="with --target-std: longest total motion to plan, s (1800)")
     p.add_argument("-o", "--output", required=True, metavar="PLAN_DIR",
                    help="folder for the plan (created if missing)")
     p.add_argument("--json", action="store_true", help="print the plan summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     n = p.add_argument_group("noise the bound assumes")
-    n.add_argument("--fix-sigma-mm", type=float, default=2.0,
+    n.add_argument("--fix-sigma-mm", type=float,
+                   default=2.0,
                    help="fixes: position noise of a fix per axis, mm (2)")
-    n.add_argument("--fix-sigma-deg", type=float, default=0.5,
+    n.add_argument("--fix-sigma-deg", type=float,
+                   default=0.5,
                    help="fixes: heading noise of a fix, deg (0.5)")
-    n.add_argument("--mocap-sigma-mm", type=float, default=0.5,
+    n.add_argument("--mocap-sigma-mm", type=float,
+                   default=0.5,
                    help="mocap: position noise per axis, mm (0.5)")
-    n.add_argument("--mocap-sigma-deg", type=float, default=0.1,
+    n.add_argument("--mocap-sigma-deg", type=float,
+                   default=0.1,
                    help="mocap: yaw noise, deg (0.1)")
     n.add_argument("--slip", type=float, default=0.01, metavar="SIGMA",
                    help="relative white wheel slip per 1 ms (0.01)")
-    n.add_argument("--encoder-rate", type=float, default=100.0, metavar="HZ",
+    n.add_argument("--encoder-rate", type=float,
+                   default=100.0, metavar="HZ",
                    help="encoder rate (100)")
-    n.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ",
+    n.add_argument("--mocap-rate", type=float, default=100.0,
+                   metavar="HZ",
                    help="mocap rate (100)")
     n.add_argument("--gyro", action="store_true",
                    help="fixes: the runs also log a yaw-rate gyro, used between the fixes "
                         "(calibrate --reference fixes --gyro); prints what it buys")
-    n.add_argument("--gyro-noise", type=float, metavar="RADPS",
+    n.add_argument("--gyro-noise", type=float,
+                   metavar="RADPS",
                    help=f"with --gyro: white noise std of a gyro sample, rad/s "
                         f"({DEFAULT_GYRO_NOISE_RADPS:g})")
     n.add_argument("--gyro-rate", type=float, metavar="HZ",
                    help=f"with --gyro: gyro sample rate, Hz ({DEFAULT_GYRO_RATE_HZ:g})")
     p.set_defaults(func=run)
+
+
+#: The flags checked against :data:`sim.plan.PLAN_RANGES`: flag, field, the flag's unit in
+#: the field's (1000: mm of a field in m).
+_RANGED_FLAGS = (("--duration", "duration_s", 1.0), ("--max-duration", "max_duration_s", 1.0),
+                 ("--max-wheel-speed", "max_wheel_speed_radps", 1.0),
+                 ("--max-accel", "max_accel_mps2", 1.0), ("--max-extent", "max_extent_m", 1.0),
+                 ("--fix-sigma-mm", "fix_sigma_pos_m", 1e3),
+                 ("--fix-sigma-deg", "fix_sigma_yaw_deg", 1.0),
+                 ("--mocap-sigma-mm", "mocap_sigma_pos_m", 1e3),
+                 ("--mocap-sigma-deg", "mocap_sigma_yaw_deg", 1.0),
+                 ("--slip", "slip_sigma", 1.0), ("--encoder-rate", "encoder_rate_hz", 1.0),
+                 ("--mocap-rate", "mocap_rate_hz", 1.0), ("--gyro-noise", "gyro_sigma_radps", 1.0),
+                 ("--gyro-rate", "gyro_rate_hz", 1.0))
 
 
 def _positive(value: float | None, flag: str) -> None:
@@ -149,9 +179,10 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
     Raises
     ------
     InputError
-        On bad arguments (exit code 2).
+        On bad arguments, or a plan too large to compute (exit code 2).
     EstimateUnreliable
-        If the target needs more than ``--max-duration`` (exit code 1).
+        If the plan cannot determine the calibration, or the target needs more than
+        ``--max-duration`` (exit code 1).
     """
     check_reference(args.reference)
     for value, flag in ((args.duration, "--duration"), (args.max_extent, "--max-extent"),
@@ -161,6 +192,12 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if args.evals < 1:
         raise InputError(f"--evals must be >= 1, got {args.evals}")
+    check_count(args.evals, MAX_EVALS, "--evals")
+    check_count(args.runs, MAX_RUNS, "--runs")
+    for flag, key, scale in _RANGED_FLAGS:
+        value = getattr(args, flag.lstrip("-").replace("-", "_"))
+        if value is not None and math.isfinite(value) and value > 0:  # else "must be positive"
+            check_range(key, value / scale, flag, scale)
     gyro_sigma, gyro_rate = _gyro_flags(args)
     target = parse_target(args.target_std) if args.target_std is not None else None
     robot = load_robot(args.robot)
@@ -174,6 +211,8 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
                       gyro_rate_hz=gyro_rate)
     rng = np.random.default_rng(args.seed)
     duration = args.duration if args.duration is not None else DEFAULT_DURATION_S
+    check_plan_size(args.reference, duration, noise, n_runs=args.runs, max_evals=args.evals,
+                    max_duration_s=args.max_duration if target is not None else None)
     log(f"plan: {args.reference} plan for {robot.name}: wheel speed <= "
         f"{limits.max_wheel_speed_radps:.2f} rad/s, acceleration <= "
         f"{limits.max_accel_mps2:.3f} m/s^2, extent <= {limits.max_extent_m:g} m "
