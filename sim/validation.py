@@ -32,7 +32,11 @@ import hashlib
 import json
 import logging
 import math
+import os
+import signal
+import socket
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -46,7 +50,7 @@ from scipy.optimize import least_squares
 
 import calib
 from calib import kinematics
-from calib._files import atomic_write
+from calib._files import atomic_write, is_within, same_file
 from calib._json import to_json_types
 from calib._typing import (
     ESTIMATOR_NAMES,
@@ -56,6 +60,7 @@ from calib._typing import (
     ModelName,
     PathLike,
 )
+from calib.budget import check_count, check_memory
 from calib.demo import evaluate_robots, filter_track_at_truth
 from calib.errors import InputError, OmnicalError, RobotFileError
 from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
@@ -285,6 +290,9 @@ class Scenario:
             if v < 0 or (key in _POSITIVE_FIELDS and v == 0):
                 raise InputError(f"scenario {self.name!r}: {key} must be "
                                  f"{'> 0' if key in _POSITIVE_FIELDS else '>= 0'}, got {v!r}")
+            if key in MAX_FIELDS and v > MAX_FIELDS[key]:
+                raise InputError(f"scenario {self.name!r}: {key} must be at most "
+                                 f"{MAX_FIELDS[key]:g}, got {v!r}")
         for key in ("trajectory", "held_out_trajectory"):
             if getattr(self, key) not in TRAJECTORY_NAMES:
                 raise InputError(f"scenario {self.name!r}: {key} must be one of "
@@ -355,6 +363,14 @@ _NUMBER_FIELDS = ("duration_s", "held_out_s", "skew_max_deg", "radius_frac", "ar
                   "burst_slip_sigma")
 _POSITIVE_FIELDS = ("duration_s", "held_out_s", "mocap_rate_hz", "mocap_noise_mm",
                     "mocap_noise_deg", "encoder_rate_hz")
+#: Largest value of a size field of a scenario (rates in Hz, lengths in s): beyond them a robot
+#: is not a calibration run any more, and its memory would be that of a whole machine. Within
+#: them :func:`robot_memory` still checks the memory a batch needs before it starts.
+MAX_FIELDS = {"mocap_rate_hz": 10_000.0, "encoder_rate_hz": 10_000.0,
+              "slip_burst_rate_hz": 1_000.0, "duration_s": 86_400.0, "held_out_s": 86_400.0}
+#: Most robots per sweep point, and tasks (robots of every point) in one batch.
+MAX_ROBOTS = 100_000
+MAX_TASKS = 1_000_000
 
 
 def scenario_names() -> tuple[str, ...]:
@@ -681,8 +697,13 @@ class Task:
 
     @property
     def file_name(self) -> str:
-        """The robot's row file under ``RESULTS_DIR/robots/``."""
-        return f"p{self.point:03d}-r{self.robot:06d}.json"
+        """The robot's row file under ``RESULTS_DIR/robots/`` (:func:`row_file_name`)."""
+        return row_file_name(self.point, self.robot)
+
+
+def row_file_name(point: int, robot: int) -> str:
+    """The row file of robot ``robot`` of sweep point ``point``: ``pPPP-rRRRRRR.json``."""
+    return f"p{point:03d}-r{robot:06d}.json"
 
 
 #: Files of a results folder.
@@ -694,9 +715,69 @@ RESULTS_CSV = "results.csv"
 
 
 def batch_tasks(scenario: Scenario, n_robots: int) -> list[Task]:
-    """Every robot of every sweep point, point-major."""
+    """Every robot of every sweep point, point-major.
+
+    Raises
+    ------
+    InputError
+        For more than :data:`MAX_ROBOTS` robots a point or :data:`MAX_TASKS` in all (checked
+        before any task is built).
+    """
+    check_batch_size(scenario, n_robots)
     return [Task(k, value, point, i) for k, (value, point) in enumerate(scenario.points)
             for i in range(n_robots)]
+
+
+def check_batch_size(scenario: Scenario, n_robots: int) -> None:
+    """Refuse a batch of more than :data:`MAX_ROBOTS` robots a point or :data:`MAX_TASKS` tasks.
+
+    Raises
+    ------
+    InputError
+    """
+    check_count(n_robots, MAX_ROBOTS, "robots (per sweep point)")
+    check_count(n_robots * len(scenario.points), MAX_TASKS,
+                f"robots times sweep points ({len(scenario.points)})")
+
+
+#: Memory of one robot of a batch, measured (peak resident size of ``validate --workers 1``,
+#: 30-150 s runs at 100-400 Hz, then rounded up by about half): per ground-truth sample and per
+#: encoder sample of the calibration and held-out runs, per second of simulated motion (the
+#: 1 kHz integration), and the interpreter with numpy, scipy and gtsam loaded.
+BYTES_PER_MOCAP_SAMPLE = 4096
+BYTES_PER_ENCODER_SAMPLE = 1024
+BYTES_PER_SIMULATED_S = 16 * 1024
+BYTES_PER_PROCESS = 400 * 2**20
+
+
+def robot_memory(scenario: Scenario) -> float:
+    """Bytes one robot of ``scenario`` needs at the most (the largest over its sweep points),
+    without the :data:`BYTES_PER_PROCESS` of the process that computes it."""
+    need = 0.0
+    for _, point in scenario.points:
+        seconds = point.duration_s + point.held_out_s
+        need = max(need, seconds * (point.mocap_rate_hz * BYTES_PER_MOCAP_SAMPLE
+                                    + point.encoder_rate_hz * BYTES_PER_ENCODER_SAMPLE
+                                    + BYTES_PER_SIMULATED_S))
+    return need
+
+
+def check_batch_memory(scenario: Scenario, n_tasks: int, workers: int) -> None:
+    """Refuse a batch whose robots would not fit in this machine's memory, before it starts.
+
+    Each of ``min(workers, n_tasks)`` local worker processes holds one robot at a time (and a
+    process of its own beyond the first).
+
+    Raises
+    ------
+    InputError
+        Naming the need and the memory available (:func:`calib.budget.check_memory`).
+    """
+    procs = max(1, min(int(workers), int(n_tasks)))
+    need = procs * robot_memory(scenario) + (procs - 1) * BYTES_PER_PROCESS
+    check_memory(need, f"one robot of scenario {scenario.name!r} "
+                       f"({procs} at a time)" if procs > 1 else
+                 f"one robot of scenario {scenario.name!r}")
 
 
 def run_task(task: Task, seed: int) -> dict[str, Any]:
@@ -769,23 +850,117 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
+#: Seconds to wait for a Dask scheduler to answer before the batch is refused.
+CONNECT_TIMEOUT_S = 5.0
+#: Address schemes of a Dask scheduler omnical can reach (TLS needs a security configuration
+#: that omnical does not take; ``inproc://`` lives in one process only).
+SCHEDULER_SCHEMES = ("tcp",)
+
+
 def parse_scheduler(text: str) -> tuple[str, int | str]:
     """``local:K`` as ``("local", K)``, an address ``tcp://HOST:PORT`` as ``("address", it)``.
 
     Raises
     ------
     InputError
-        For anything else.
+        For anything else: another scheme (``tls://`` needs a security configuration,
+        ``inproc://`` is one process's own, ``http://`` is the dashboard, not the scheduler), a
+        missing host or a port that is not 1-65535.
     """
     if text.startswith("local:"):
         k = text.partition(":")[2]
         if not k.isdigit() or int(k) < 1:
             raise InputError(f"--scheduler: local:K needs a worker count K >= 1, got {text!r}")
+        check_count(int(k), MAX_LOCAL_WORKERS, "--scheduler local:K workers")
         return "local", int(k)
-    if "://" in text and text.split("://", 1)[1]:
-        return "address", text
-    raise InputError(f"--scheduler: expected local:K or an address such as tcp://HOST:8786, "
-                     f"got {text!r}")
+    scheme, sep, rest = text.partition("://")
+    if not sep or not rest:
+        raise InputError(f"--scheduler: expected local:K or an address such as "
+                         f"tcp://HOST:8786, got {text!r}")
+    if scheme not in SCHEDULER_SCHEMES:
+        why = {"tls": "TLS needs a security configuration that omnical does not take",
+               "inproc": "an in-process address is not reachable from this program",
+               "http": "that is the dashboard's address; the scheduler listens on tcp://",
+               "https": "that is the dashboard's address; the scheduler listens on tcp://"}
+        raise InputError(f"--scheduler {text}: {why.get(scheme, f'unknown scheme {scheme!r}')}"
+                         f"; give tcp://HOST:PORT or local:K")
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise InputError(f"--scheduler {text}: expected tcp://HOST:PORT with a port "
+                         "1-65535")
+    return "address", text
+
+
+def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Open (and close) a TCP connection to a ``tcp://HOST:PORT`` scheduler address: a refused
+    or unreachable address fails at once instead of after Dask's retries.
+
+    Raises
+    ------
+    InputError
+        Naming the address and why it cannot be reached.
+    """
+    kind, value = parse_scheduler(address)
+    if kind != "address":
+        return
+    host, _, port = str(value).partition("://")[2].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = (f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError)
+               else exc.strerror or str(exc))
+        raise InputError(f"--scheduler {address}: cannot connect to {host} port {port} "
+                         f"({why}); is the scheduler running there?") from None
+
+
+#: Most local worker processes (``--workers``, ``local:K``).
+MAX_LOCAL_WORKERS = 256
+
+
+def _worker_init() -> None:
+    """Initializer of a local worker process: it dies with the program that started it.
+
+    On Linux the kernel kills it when its parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``);
+    everywhere a daemon thread polls the parent's process id and ends the worker once the
+    parent is gone (``kill -9`` of the parent included). Ctrl-C at a terminal goes to the whole
+    process group: the worker ignores it and leaves the interrupt to its parent, which ends
+    its workers; SIGTERM ends the worker at once.
+    """
+    parent = os.getppid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            pr_set_pdeathsig = 1
+            libc.prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="omnical-parent-watch", daemon=True).start()
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (an interrupt or error in the parent), without
+    waiting for the robots they are computing."""
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(OSError, AttributeError, ValueError):
+            proc.terminate()
+    for proc in procs:
+        with contextlib.suppress(OSError, AttributeError, ValueError, AssertionError):
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.kill()
 
 
 OnRow = Callable[[Task, dict[str, Any]], None]
@@ -819,14 +994,15 @@ def execute(tasks: Sequence[Task], seed: int, on_row: OnRow, workers: int = 1,
             for task in tasks:
                 on_row(task, run_task(task, seed))
             return
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+        try:
             futures = {pool.submit(run_task, task, seed): task for task in tasks}
-            try:
-                for fut in as_completed(futures):
-                    on_row(futures[fut], fut.result())
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+            for fut in as_completed(futures):
+                on_row(futures[fut], fut.result())
+        except BaseException:
+            _stop_workers(pool)
+            raise
+        pool.shutdown(wait=True)
         return
     kind, value = parse_scheduler(scheduler)
     if distributed is None:
@@ -838,10 +1014,14 @@ def execute(tasks: Sequence[Task], seed: int, on_row: OnRow, workers: int = 1,
                 dashboard_address=None, silence_logs=logging.ERROR))
             client = stack.enter_context(distributed.Client(cluster))
         else:
+            probe_scheduler(str(value))
             try:
-                client = stack.enter_context(distributed.Client(str(value), timeout=30))
-            except (OSError, TimeoutError) as exc:
-                raise InputError(f"--scheduler {value}: cannot reach the cluster ({exc})") from None
+                client = stack.enter_context(distributed.Client(
+                    str(value), timeout=CONNECT_TIMEOUT_S))
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
+                raise InputError(f"--scheduler {value}: cannot reach a Dask scheduler at that "
+                                 f"address within {CONNECT_TIMEOUT_S:g} s "
+                                 f"({_one_line(exc)})") from None
         submitted = {}
         for task in tasks:
             remote = client.submit(run_task, task, seed, pure=False)
@@ -884,6 +1064,8 @@ def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: is a file; expected a results folder")
     record = _batch_record(scenario, seed)
+    if out.is_dir() and not resume and _unstarted_batch(out):
+        _remove_new_batch(out, created=False)  # a batch killed before its first robot
     if out.is_dir() and any(out.iterdir()):
         if not resume:
             raise InputError(f"{out}: results folder is not empty; pass --resume to continue "
@@ -892,7 +1074,11 @@ def prepare_results_dir(results_dir: PathLike, scenario: Scenario, seed: int,
             stored = json.loads((out / BATCH_FILE).read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise InputError(f"{out}: not a validate results folder (no readable {BATCH_FILE}: "
-                             f"{exc})") from None
+                             f"{_one_line(exc)})") from None
+        if not isinstance(stored, dict) or not isinstance(stored.get("scenario"), dict):
+            raise InputError(f"{out / BATCH_FILE}: not the record of a validate batch (expected "
+                             "a mapping with its scenario, seed and code); start a new results "
+                             "folder")
         if stored.get("seed") != seed:
             raise InputError(f"{out}: --resume with seed {seed}, but the batch was started with "
                              f"seed {stored.get('seed')}")
@@ -925,10 +1111,34 @@ def write_row(results_dir: PathLike, task: Task, row: Mapping[str, Any]) -> Path
     return path
 
 
+def read_row(path: PathLike) -> dict[str, Any]:
+    """One robot's row file, checked: a JSON mapping whose ``point`` and ``robot`` are those of
+    its file name (:attr:`Task.file_name`).
+
+    Raises
+    ------
+    InputError
+        For a file that is unreadable, truncated, empty or of another shape, naming it (delete
+        it to compute that robot again).
+    """
+    p = Path(path)
+    try:
+        row = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{p}: not a readable robot row ({_one_line(exc)}); delete it to "
+                         "compute that robot again") from None
+    ok = isinstance(row, dict) and all(
+        isinstance(row.get(k), int) and not isinstance(row.get(k), bool) and row[k] >= 0
+        for k in ("point", "robot"))
+    if not ok or p.name != row_file_name(row["point"], row["robot"]):
+        raise InputError(f"{p}: not the row of robot file {p.name} (expected a mapping with "
+                         "its point and robot); delete it to compute that robot again")
+    return row
+
+
 def read_rows(results_dir: PathLike) -> list[dict[str, Any]]:
-    """Every robot row of a results folder, ordered by sweep point then robot."""
-    rows = [json.loads(p.read_text(encoding="utf-8"))
-            for p in (Path(results_dir) / ROBOTS_DIR).glob("p*-r*.json")]
+    """Every robot row of a results folder (:func:`read_row`), ordered by point then robot."""
+    rows = [read_row(p) for p in (Path(results_dir) / ROBOTS_DIR).glob("p*-r*.json")]
     return sorted(rows, key=lambda r: (r["point"], r["robot"]))
 
 
@@ -1242,10 +1452,72 @@ class BatchResult:
     files: list[Path]
 
 
+def output_names(scenario: Scenario) -> list[str]:
+    """Names (relative to the results folder) of the files a batch of ``scenario`` writes
+    beside its ``robots/`` rows."""
+    names = [BATCH_FILE, SUMMARY_FILE, RESULTS_PARQUET, RESULTS_CSV, "index.html",
+             "normalised.png", "odometry.png"]
+    points = scenario.points
+    names += ["bound.png"] if scenario.sweep_parameter is None else \
+        [f"bound_p{k}.png" for k in range(len(points))] + [f"sweep_{scenario.sweep_parameter}.png"]
+    return names
+
+
+def check_inputs_outside(results_dir: PathLike, scenario: Scenario,
+                         inputs: Iterable[PathLike]) -> None:
+    """Refuse a batch whose results folder would write over one of its inputs.
+
+    An input (the scenario file) may lie in the results folder, but not where a batch writes:
+    ``robots/`` or a name of :func:`output_names`.
+
+    Raises
+    ------
+    InputError
+        Naming the input.
+    """
+    out = Path(results_dir)
+    targets = [out / n for n in output_names(scenario)]
+    for item in inputs:
+        f = Path(item)
+        if not f.exists():
+            continue
+        if is_within(f, out / ROBOTS_DIR) or any(same_file(f, t) for t in targets if
+                                                  t.exists()) or is_within(out, f):
+            raise InputError(f"{f}: is an input of this command, and the batch in {out} would "
+                             "write over it; move it out of the results folder")
+
+
+def _unstarted_batch(out: Path) -> bool:
+    """Whether ``out`` holds only what :func:`prepare_results_dir` writes before the first
+    robot (its record and an empty ``robots/``, as a batch killed by SIGKILL leaves them)."""
+    names = {p.name for p in out.iterdir() if not p.name.startswith(".omn-")}
+    robots = out / ROBOTS_DIR
+    return names == {BATCH_FILE, ROBOTS_DIR} and robots.is_dir() and not any(robots.iterdir())
+
+
+def _remove_new_batch(out: Path, created: bool) -> None:
+    """Remove what :func:`prepare_results_dir` made in a new results folder (its record and the
+    empty ``robots/``; the folder too if this batch created it), when no robot is done."""
+    robots = out / ROBOTS_DIR
+    if robots.is_dir() and not any(robots.iterdir()):
+        with contextlib.suppress(OSError):
+            robots.rmdir()
+    if not robots.exists():
+        with contextlib.suppress(OSError):
+            (out / BATCH_FILE).unlink()
+        for stray in out.glob(".omn-*.tmp"):
+            with contextlib.suppress(OSError):
+                stray.unlink()
+    if created:
+        with contextlib.suppress(OSError):
+            out.rmdir()
+
+
 def run_validation(scenario: Scenario, n_robots: int, seed: int, results_dir: PathLike, *,
                    workers: int = 1, scheduler: str | None = None, resume: bool = False,
                    progress: BatchProgress | None = None, quiet: bool = False,
-                   on_row: OnRow | None = None) -> BatchResult:
+                   on_row: OnRow | None = None, inputs: Iterable[PathLike] = ()
+                   ) -> BatchResult:
     """Run a validation batch into ``results_dir`` and write its table, summary, plots and page.
 
     Parameters
@@ -1267,6 +1539,9 @@ def run_validation(scenario: Scenario, n_robots: int, seed: int, results_dir: Pa
         Default: a bar on stderr unless ``quiet``.
     on_row : callable, optional
         Also called with each new row after it is written (tests use it to interrupt a batch).
+    inputs : iterable of path-like
+        Files the batch reads (its scenario file): none may be where the batch writes
+        (:func:`check_inputs_outside`).
 
     Returns
     -------
@@ -1275,8 +1550,11 @@ def run_validation(scenario: Scenario, n_robots: int, seed: int, results_dir: Pa
     Raises
     ------
     InputError
-        For bad counts, a results folder that is not empty without ``resume``, or one from
-        another scenario or seed with it.
+        For bad counts (beyond :data:`MAX_ROBOTS` and :data:`MAX_TASKS` too), robots that would
+        not fit in memory (:func:`check_batch_memory`), an input where the batch writes, a
+        results folder that is not empty without ``resume``, or one from another scenario or
+        seed with it. A batch that fails (or is interrupted) before its first robot is done
+        leaves no results folder behind (an existing folder as it was).
     """
     if isinstance(n_robots, bool) or not isinstance(n_robots, int) or n_robots < 1:
         raise InputError(f"robots must be a positive integer, got {n_robots!r}")
@@ -1284,19 +1562,36 @@ def run_validation(scenario: Scenario, n_robots: int, seed: int, results_dir: Pa
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     if scheduler is not None:
         parse_scheduler(scheduler)
+    check_batch_size(scenario, n_robots)
+    if scheduler is None:
+        check_count(workers, MAX_LOCAL_WORKERS, "workers")
+        check_batch_memory(scenario, n_robots * len(scenario.points), workers)
     out = Path(results_dir)
+    check_inputs_outside(out, scenario, inputs)
+    created = not out.exists()
+    fresh = created or (out.is_dir() and not any(out.iterdir()))
     done = prepare_results_dir(out, scenario, seed, resume)
-    tasks = batch_tasks(scenario, n_robots)
-    todo = [t for t in tasks if t.file_name not in done]
-    bar = progress or BatchProgress(len(tasks), len(tasks) - len(todo), quiet=quiet)
+    for name in sorted(done):
+        read_row(out / ROBOTS_DIR / name)  # each row whole and of its shape, before any work
+    written = 0
+    try:
+        tasks = batch_tasks(scenario, n_robots)
+        todo = [t for t in tasks if t.file_name not in done]
+        bar = progress or BatchProgress(len(tasks), len(tasks) - len(todo), quiet=quiet)
 
-    def keep(task: Task, row: dict[str, Any]) -> None:
-        write_row(out, task, row)
-        bar.advance(row_failed(row))
-        if on_row is not None:
-            on_row(task, row)
+        def keep(task: Task, row: dict[str, Any]) -> None:
+            nonlocal written
+            write_row(out, task, row)
+            written += 1
+            bar.advance(row_failed(row))
+            if on_row is not None:
+                on_row(task, row)
 
-    execute(todo, seed, keep, workers, scheduler)
+        execute(todo, seed, keep, workers, scheduler)
+    except BaseException:
+        if fresh and not written:
+            _remove_new_batch(out, created)
+        raise
     wanted = {t.file_name for t in tasks}
     rows = [r for r in read_rows(out)
             if Task(r["point"], None, scenario, r["robot"]).file_name in wanted]

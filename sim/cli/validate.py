@@ -9,7 +9,13 @@ the same seed whatever the workers or the scheduler. A batch that was interrupte
 with --resume (same scenario and seed); a robot whose calibration fails is recorded with its
 reason.
 
-Exit codes: 0 done, 2 bad input (scenario, options, a non-empty RESULTS_DIR without --resume).
+Every size is checked before the batch starts: a scenario's rates and lengths against their
+limits, the robots (at most 100000 a point) and the memory the robots need on this machine.
+A batch that fails or is interrupted before its first robot is done leaves no RESULTS_DIR
+behind; the worker processes end with the program (also when it is killed).
+
+Exit codes: 0 done, 2 bad input (scenario, options, a non-empty RESULTS_DIR without --resume,
+a size that does not fit), 130 interrupted, 143 terminated.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from calib.cli.common import (
     positive_int,
 )
 from sim.validation import (
+    MAX_LOCAL_WORKERS,
+    MAX_ROBOTS,
     BatchResult,
     load_scenario,
     parse_scheduler,
@@ -45,12 +53,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="standard", metavar="FILE|NAME",
                    help=f"scenario YAML file or bundled name ({', '.join(scenario_names())}); "
                         "default standard")
-    p.add_argument("--robots", type=positive_int("--robots"), required=True, metavar="N",
-                   help="robots (per sweep point)")
+    p.add_argument("--robots", type=positive_int("--robots", MAX_ROBOTS), required=True,
+                   metavar="N", help="robots (per sweep point)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), required=True, metavar="S",
                    help="batch seed (robot i uses child i of SeedSequence(S))")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=positive_int("--workers"), metavar="K",
+    where.add_argument("--workers", type=positive_int("--workers", MAX_LOCAL_WORKERS), metavar="K",
                        help="local worker processes (default: the number of CPUs; 1 runs "
                             "in this process)")
     where.add_argument("--scheduler", metavar="local:K|ADDRESS",
@@ -79,8 +87,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     check_outputs(command_inputs((), (args.scenario,)), [(out, "folder")])
     workers = args.workers or os.cpu_count() or 1
+    scenario_file = [args.scenario] if Path(args.scenario).exists() else []
     result = run_validation(scenario, args.robots, args.seed, out, workers=workers,
-                            scheduler=args.scheduler, resume=args.resume, quiet=args.quiet)
+                            scheduler=args.scheduler, resume=args.resume, quiet=args.quiet,
+                            inputs=scenario_file)
     if not args.quiet:
         for line in headline(result):
             print(line, file=sys.stderr)
