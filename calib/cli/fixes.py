@@ -44,6 +44,7 @@ from dataclasses import replace
 from calib.cli.common import check_outputs, command_inputs, positive_float
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel
+from calib.estimate.options import MIN_GYRO_STEP_S
 from calib.estimate.problem import as_fixes
 from calib.io.fixes import apply_fixes, read_fixes
 from calib.runlog import RunLog
@@ -98,7 +99,8 @@ def add_fix_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gyro-noise", type=positive_float("--gyro-noise", 1e3), metavar="RADPS",
                    help=f"white noise std of a gyro sample, rad/s, default "
                         f"{DEFAULT_GYRO_NOISE_RADPS:g}")
-    g.add_argument("--gyro-step", type=positive_float("--gyro-step", 1e3), metavar="S",
+    g.add_argument("--gyro-step", type=positive_float("--gyro-step", 1e3,
+                                                      at_least=MIN_GYRO_STEP_S), metavar="S",
                    help=f"spacing of the pose variables the gyro ties between the fixes, s, "
                         f"default {DEFAULT_GYRO_STEP_S:g}")
     default = p.get_default("estimator")

@@ -15,7 +15,12 @@ from calib._typing import LOSS_NAMES, MODEL_CHOICES, LossName, ModelChoice
 from calib.errors import InputError
 from calib.estimate.noise import NoiseModel
 
-__all__ = ["EstimationOptions", "SolverParams"]
+__all__ = ["MIN_GYRO_STEP_S", "EstimationOptions", "SolverParams"]
+
+#: Shortest spacing of the gyro's pose variables (knots), s: a 1 kHz gyro's sample interval.
+#: Closer knots add variables but no information, and their number (the run's length over the
+#: step) sets the memory of the fit (:data:`calib.estimate.problem.BYTES_PER_KNOT`).
+MIN_GYRO_STEP_S = 1e-3
 
 
 @dataclass(frozen=True)
@@ -201,6 +206,10 @@ class EstimationOptions:
         if not (self.gyro_step_s > 0 and np.isfinite(self.gyro_step_s)):
             raise InputError(f"gyro_step_s must be a positive number of seconds, got "
                              f"{self.gyro_step_s}")
+        if self.gyro_step_s < MIN_GYRO_STEP_S:
+            raise InputError(f"gyro_step_s must be at least {MIN_GYRO_STEP_S:g} s (knots "
+                             f"closer than a 1 kHz gyro's samples add no information), got "
+                             f"{self.gyro_step_s:g}")
         if not (self.noise.gyro_sigma_radps > 0 and np.isfinite(self.noise.gyro_sigma_radps)):
             raise InputError(f"the gyro noise must be positive, got "
                              f"{self.noise.gyro_sigma_radps} rad/s")

@@ -24,6 +24,7 @@ import numpy as np
 
 from calib import kinematics, se2
 from calib._typing import Array, IntArray
+from calib.budget import check_memory
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.options import EstimationOptions
 from calib.robot import Robot
@@ -551,6 +552,11 @@ def prepare_runs(
     return data, layout
 
 
+#: Memory of one gyro knot in a fit (its pose variable, the gyro and odometry factors on each
+#: side, and their share of the solver's matrices), bytes: an upper estimate.
+BYTES_PER_KNOT = 16 * 1024
+
+
 def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: EstimationOptions,
                 ) -> tuple[list[RunData], tuple[bool, ...]]:
     """The prepared runs with their gyros (:meth:`RunData.with_gyro`), and which have one."""
@@ -560,6 +566,10 @@ def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: Estimation
             f"the gyro is used with pose fixes only (run {mocap[0]!r} has motion capture, "
             "which measures the heading already): declare the ground truth as fixes or drop "
             "the gyro")
+    knots = sum(float(d.gt_t[-1] - d.gt_t[0]) for d in data if d.gt_t.size >= 2)
+    knots /= options.gyro_step_s
+    check_memory(knots * BYTES_PER_KNOT, f"the gyro's pose variables every "
+                 f"{options.gyro_step_s:g} s ({knots:.3g} of them)")
     out, used = [], []
     for r, d in zip(runs, data, strict=True):
         g = None
