@@ -10,6 +10,7 @@ slip events.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -21,6 +22,7 @@ from calib.errors import InputError, WheelMismatchError
 from calib.odometry.ekf import OdometryConfig
 from calib.odometry.gyro import interval_rates
 from calib.odometry.track import OdometryTrack
+from calib.plausibility import DataWarning
 from calib.runlog import RunLog
 
 __all__ = [
@@ -205,6 +207,12 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
         Wheel names or count that differ from the robot's.
     InputError
         Fewer than two encoder samples.
+
+    Warns
+    -----
+    calib.plausibility.DataWarning
+        With a gyro configuration, for gyro samples none of which lies within the encoders'
+        span (the filter then runs on the encoders alone).
     """
     robot = config.robot
     if log.n_wheels != robot.n_wheels:
@@ -216,6 +224,15 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
     if log.enc_t.size < 2:
         raise InputError(f"{log.source}: the odometry needs at least 2 encoder samples, got "
                          f"{log.enc_t.size}")
+    if config.gyro is not None and log.gyro_t.size:
+        t0, t1 = float(log.enc_t[0]), float(log.enc_t[-1])
+        inside = (log.gyro_t > t0) & (log.gyro_t <= t1)
+        if not np.any(inside):
+            warnings.warn(
+                f"{log.source}: run {log.name!r}: none of its {log.gyro_t.size} gyro samples "
+                f"({float(log.gyro_t[0]):.3f}-{float(log.gyro_t[-1]):.3f} s) lies within the "
+                f"encoders' span ({t0:.3f}-{t1:.3f} s): the gyro is not used (another clock, "
+                "or the wrong log?)", DataWarning, stacklevel=2)
     return log
 
 
