@@ -592,24 +592,32 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, str]]:
     return out
 
 
-@pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
-def test_every_bad_input_gets_its_exit_code_and_one_line(
-        row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def check_row(row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """Run one row in-process and check its code, its one line and the untouched folder;
+    returns what it printed on stdout."""
     argv = row.setup(tmp_path)
     before = _snapshot(tmp_path)
     capsys.readouterr()
     code = main(argv)
-    err = capsys.readouterr().err
+    captured = capsys.readouterr()
+    err = captured.err
     assert "Traceback" not in err
     assert code == row.code, err
     if row.code == 0:
         assert err == "", err
-        return
+        return captured.out
     lines = err.splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith("omnical: error: "), lines[0]
     assert re.search(row.pattern, lines[0]), lines[0]
     assert _snapshot(tmp_path) == before, "a command that exits 2 must leave its files alone"
+    return captured.out
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
+def test_every_bad_input_gets_its_exit_code_and_one_line(
+        row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    check_row(row, tmp_path, capsys)
 
 
 @pytest.mark.parametrize("row", [r for r in ROWS if r.subprocess],
@@ -685,12 +693,16 @@ def test_a_failing_truth_write_leaves_no_log(tmp_path: Path, capsys: pytest.Capt
     assert list(tmp_path.iterdir()) == []
 
 
+def simulated_log(folder: Path, name: str, duration_s: float, seed: int) -> Path:
+    """``omnical simulate`` of OMR IV into ``folder/name``."""
+    assert main(["simulate", "--robot", "omr4", "--duration", f"{duration_s:g}", "--seed",
+                 str(seed), "-o", str(folder / name), "--quiet"]) == 0
+    return folder / name
+
+
 @pytest.fixture(scope="module")
 def sim_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("sim")
-    assert main(["simulate", "--robot", "omr4", "--duration", "20", "--seed", "3", "-o",
-                 str(folder / "sim.mcap"), "--quiet"]) == 0
-    return folder / "sim.mcap"
+    return simulated_log(tmp_path_factory.mktemp("sim"), "sim.mcap", 20, 3)
 
 
 def test_ctrl_c_during_the_report_leaves_no_calibration(
