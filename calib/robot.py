@@ -58,6 +58,10 @@ TICKS_PER_REV_RANGE = (1.0, 1e12)
 ANGLE_RANGE_DEG = 360.0
 OFFSET_RANGE_M = 1e3
 NOISE_MAX = {"slip": 10.0, "mocap_sigma_mm": 1e4, "mocap_sigma_deg": 360.0}
+#: Largest standard deviation of a skew (deg) a calibration may state, in ``std`` or on the
+#: diagonal of ``covariance``: skews are confined to +-45 deg, so a larger one says that nothing
+#: is known of the skew. A radius or an arm may not have a standard deviation above its value.
+MAX_SKEW_STD_DEG = 45.0
 
 #: Condition number of the wheel directions in natural units (:func:`direction_condition`)
 #: from which a robot counts as degenerate.
@@ -338,11 +342,13 @@ class Calibration:
         if not isinstance(model, str) or model not in kinematics.MODELS:
             raise RobotFileError(f"{source}: field 'model' must be one of "
                                  f"{list(kinematics.MODELS)}, got {_quote(model)}")
-        return cls(robot, model, _parse_std(data["wheels"], source),
-                   *_parse_covariance(data.get("covariance"), source),
-                   _parse_extrinsic(data.get("mocap_extrinsic"), source),
-                   _parse_fit(data.get("fit"), source),
-                   _parse_noise(data.get("noise"), source))
+        cal = cls(robot, model, _parse_std(data["wheels"], source),
+                  *_parse_covariance(data.get("covariance"), source),
+                  _parse_extrinsic(data.get("mocap_extrinsic"), source),
+                  _parse_fit(data.get("fit"), source),
+                  _parse_noise(data.get("noise"), source))
+        check_uncertainty(cal, source)
+        return cal
 
     def to_dict(self) -> dict[str, Any]:
         """The calibration as a ``omnical-calibration/1`` mapping (also the ``--json`` form)."""
@@ -367,6 +373,66 @@ class Calibration:
     def write(self, path: PathLike) -> None:
         """Write the calibration file, whole or not at all."""
         _write_yaml(path, self.to_dict())
+
+
+def check_uncertainty(calibration: Calibration, source: str = "<calibration>") -> None:
+    """Refuse standard deviations larger than the values they describe.
+
+    A radius or arm whose standard deviation (in ``std`` or from the diagonal of
+    ``covariance``) exceeds the radius or arm itself, or a skew whose standard deviation
+    exceeds :data:`MAX_SKEW_STD_DEG`, is not an uncertainty but a broken file (a covariance
+    scaled by 1e8 makes a 40 mm wheel's radius uncertain by 57 mm). Covariance entries other
+    than the model's ``skew_i``, ``radius[_i]`` and ``arm[_i]`` are not checked here.
+
+    Parameters
+    ----------
+    calibration : Calibration
+    source : str
+        The file, for the message.
+
+    Raises
+    ------
+    RobotFileError
+        Naming the first entry at fault, its standard deviation and its bound (units m, deg).
+    """
+    robot = calibration.robot
+    bounds = {"radius_m": robot.radius, "arm_m": robot.arm}
+    for i, s in enumerate(calibration.std or ()):
+        for key, sd in s.items():
+            if math.isnan(sd):  # absent from the file
+                continue
+            what = f"{source}: wheels[{i}].std: field '{key}' is {sd:g}"
+            problem = _std_problem(key, sd, float(bounds[key][i]) if key in bounds else None)
+            if problem:
+                raise RobotFileError(f"{what} {problem}")
+    if calibration.covariance is None:
+        return
+    diag = np.diag(calibration.covariance)
+    n = robot.n_wheels
+    for name, var in zip(calibration.covariance_order, diag, strict=True):
+        m = re.fullmatch(r"(skew|radius|arm)(?:_([1-9][0-9]*))?", name)
+        if m is None or (m.group(2) is not None and int(m.group(2)) > n):
+            continue
+        key = {"skew": "skew_deg", "radius": "radius_m", "arm": "arm_m"}[m.group(1)]
+        value = None
+        if key in bounds:
+            b = bounds[key]
+            value = float(b.min() if m.group(2) is None else b[int(m.group(2)) - 1])
+        sd = math.sqrt(float(var)) if var >= 0 else math.nan
+        problem = _std_problem(key, sd, value)
+        if problem:
+            raise RobotFileError(f"{source}: covariance entry '{name}' has a standard "
+                                 f"deviation of {sd:.3g} {problem}")
+
+
+def _std_problem(key: str, sd: float, value: float | None) -> str | None:
+    """Why ``sd`` (m or deg) cannot be the std of the wheel field ``key``, or None."""
+    if key == "skew_deg":
+        return (None if sd <= MAX_SKEW_STD_DEG
+                else f"deg, more than the {MAX_SKEW_STD_DEG:g} deg a calibrated skew may have")
+    what = key.removesuffix("_m")
+    assert value is not None
+    return None if sd <= value else f"m, more than the {what} itself ({value:g} m)"
 
 
 def load_robot(spec: PathLike) -> Robot:
@@ -723,6 +789,36 @@ def _parse_fit(fit: Any, source: str) -> dict[str, Any]:
     return dict(fit)
 
 
+def noise_level_problem(key: str, value: Any) -> str | None:
+    """Why ``value`` cannot be the noise level ``key`` of a calibration's ``noise`` section.
+
+    The one rule for a noise level, whether it comes from a file or from a flag (``odom
+    --slip``, ``calibrate --slip`` ...): a finite number >= 0 and at most ``NOISE_MAX[key]``.
+
+    Parameters
+    ----------
+    key : str
+        ``slip`` (relative, per 1 ms), ``mocap_sigma_mm`` (mm) or ``mocap_sigma_deg`` (deg).
+    value : object
+
+    Returns
+    -------
+    str or None
+        ``must be a non-negative number`` or ``must be at most <bound>``; None when it is fine.
+    """
+    if not _is_number(value):
+        return "must be a non-negative number"
+    try:
+        x = float(value)
+    except OverflowError:  # an int beyond float range
+        x = math.inf
+    if not (math.isfinite(x) and x >= 0):
+        return "must be a non-negative number"
+    if x > NOISE_MAX[key]:
+        return f"must be at most {NOISE_MAX[key]:g}"
+    return None
+
+
 def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
     if noise is None:
         return None
@@ -730,12 +826,9 @@ def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
     values: dict[str, float | None] = {}
     for key in NOISE_FIELDS[:3]:
         v = n.get(key)
-        if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
-            raise RobotFileError(f"{source}: field 'noise.{key}' must be a non-negative "
-                                 f"number, got {_quote(v)}")
-        if v is not None and v > NOISE_MAX[key]:
-            raise RobotFileError(f"{source}: field 'noise.{key}' must be at most "
-                                 f"{NOISE_MAX[key]:g}, got {_quote(v)}")
+        problem = None if v is None else noise_level_problem(key, v)
+        if problem:
+            raise RobotFileError(f"{source}: field 'noise.{key}' {problem}, got {_quote(v)}")
         values[key] = None if v is None else float(v)
     return NoiseRecord(values["slip"], values["mocap_sigma_mm"], values["mocap_sigma_deg"],
                        _bool(n, "estimated", f"{source}: noise"))

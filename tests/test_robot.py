@@ -13,9 +13,12 @@ from calib.robot import (
     MocapExtrinsic,
     NoiseRecord,
     Robot,
+    Wheel,
+    check_uncertainty,
     direction_condition,
     load_robot,
     load_yaml,
+    noise_level_problem,
 )
 
 
@@ -186,6 +189,18 @@ def test_noise_record_round_trip(tmp_path):
     assert "mocap_sigma_deg" not in yaml.safe_load(path.read_text())["noise"]
 
 
+def _reads_or_refuses(tmp_path, d: dict, message: str | None):
+    """Write ``d`` as c.yaml; it must read (``message`` None) or be refused matching it."""
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(d))
+    if message is None:
+        Calibration.from_yaml(path)
+    else:
+        with pytest.raises(RobotFileError, match=message):
+            Calibration.from_yaml(path)
+    return path
+
+
 @pytest.mark.parametrize(("edit", "message"), [
     (lambda d: d["wheels"][0].update(skew=1.0), r"wheels\[0\]: unknown field 'skew'; did you "
                                                 r"mean 'skew_deg'\?"),
@@ -220,12 +235,106 @@ def test_noise_record_round_trip(tmp_path):
 def test_every_level_of_the_schema_is_checked(tmp_path, edit, message):
     d = Robot.nominal_omr4().to_dict()
     edit(d)
+    path = _reads_or_refuses(tmp_path, d, message)
+    if message is not None:
+        with pytest.raises(RobotFileError, match=message):
+            load_robot(path)  # a robot file is validated whole too
+
+
+# ---------------------------------------------------------------------- uncertainty bounds
+def _shared_with_covariance(scale: float) -> dict:
+    """A shared-model calibration whose covariance (skews 0.02 deg, radius 5.7 um, arm 30 um
+    sd) is multiplied by ``scale``."""
+    cal = Calibration(Robot.nominal_omr4(), "shared",
+                      covariance_order=("skew_1", "skew_2", "skew_3", "radius", "arm"),
+                      covariance=np.diag([4e-4, 4e-4, 4e-4, 5.7e-6**2, 3e-5**2]) * scale)
+    return cal.to_dict()
+
+
+@pytest.mark.parametrize(("scale", "message"), [
+    (1.0, None),
+    (1e6, None),  # radius sd 5.7 mm on a 40 mm wheel: poor, not absurd
+    # issue 18 item 3: radius sd 57 mm on a 40 mm wheel (and skews sd 200 deg)
+    (1e8, r"c\.yaml: covariance entry 'skew_1' has a standard deviation of 200 deg, more than "
+          r"the 45 deg a calibrated skew may have"),
+    (1e300, r"covariance entry 'skew_1' has a standard deviation of 2e\+148 deg"),
+])
+def test_a_covariance_larger_than_the_values_is_refused_naming_the_entry(tmp_path, scale,
+                                                                         message):
+    _reads_or_refuses(tmp_path, _shared_with_covariance(scale), message)
+
+
+@pytest.mark.parametrize(("name", "variance", "message"), [
+    ("radius", 0.04**2, None),  # a std equal to the value is the limit, accepted
+    ("radius", 0.057**2, r"covariance entry 'radius' has a standard deviation of 0\.057 m, "
+                         r"more than the radius itself \(0\.04 m\)"),
+    ("arm", 0.25**2, r"covariance entry 'arm' has a standard deviation of 0\.25 m, more than "
+                     r"the arm itself \(0\.2 m\)"),
+    ("skew_3", 45.0**2, None),
+    ("skew_3", 46.0**2, r"covariance entry 'skew_3' has a standard deviation of 46 deg"),
+])
+def test_each_covariance_entry_is_held_to_its_value(tmp_path, name, variance, message):
+    d = _shared_with_covariance(1.0)
+    order = d["covariance"]["order"]
+    d["covariance"]["matrix"][order.index(name)][order.index(name)] = variance
+    _reads_or_refuses(tmp_path, d, message)
+
+
+def test_per_wheel_covariance_entries_are_held_to_their_own_wheel(tmp_path):
+    robot = Robot.nominal_omr4()
+    wheels = tuple(w if i != 1 else Wheel(w.name, w.beta_deg, 1, 0.02, 0.2) for i, w in
+                   enumerate(robot.wheels))
+    names = tuple(f"{k}_{i}" for k in ("skew", "radius", "arm") for i in (1, 2, 3))
+    var = np.full(9, 1e-8)
+    var[names.index("radius_1")] = 0.03**2  # below wheel 1's 40 mm
+    cal = Calibration(Robot("r", 28000, wheels), "per-wheel", covariance_order=names,
+                      covariance=np.diag(var))
     path = tmp_path / "c.yaml"
-    path.write_text(yaml.safe_dump(d))
-    if message is None:
+    cal.write(path)
+    Calibration.from_yaml(path)
+    var[names.index("radius_2")] = 0.03**2  # above wheel 2's 20 mm
+    Calibration(cal.robot, "per-wheel", covariance_order=names,
+                covariance=np.diag(var)).write(path)
+    with pytest.raises(RobotFileError, match=r"'radius_2' has a standard deviation of 0\.03 m, "
+                                             r"more than the radius itself \(0\.02 m\)"):
         Calibration.from_yaml(path)
-        return
-    with pytest.raises(RobotFileError, match=message):
-        Calibration.from_yaml(path)
-    with pytest.raises(RobotFileError, match=message):
-        load_robot(path)  # a robot file is validated whole too
+
+
+@pytest.mark.parametrize(("std", "message"), [
+    ({"radius_m": 0.04, "arm_m": 0.2, "skew_deg": 45.0}, None),
+    ({"radius_m": 0.057}, r"wheels\[1\]\.std: field 'radius_m' is 0\.057 m, more than the "
+                          r"radius itself \(0\.04 m\)"),
+    ({"arm_m": 0.3}, r"wheels\[1\]\.std: field 'arm_m' is 0\.3 m, more than the arm itself"),
+    ({"skew_deg": 90.0}, r"wheels\[1\]\.std: field 'skew_deg' is 90 deg, more than the 45 deg"),
+])
+def test_a_std_larger_than_its_value_is_refused_naming_the_wheel(tmp_path, std, message):
+    d = Robot.nominal_omr4().to_dict()
+    for w in d["wheels"]:
+        w["std"] = {"radius_m": 1e-5, "arm_m": 1e-4, "skew_deg": 0.01}
+    d["wheels"][1]["std"].update(std)
+    _reads_or_refuses(tmp_path, d, message)
+
+
+def test_check_uncertainty_refuses_what_code_builds_too():
+    """A Calibration built in code (no file) meets the same rule, NaN and inf included."""
+    robot = Robot.nominal_omr4()
+    order = ("skew_1", "skew_2", "skew_3", "radius", "arm")
+    for bad in (np.inf, np.nan, 0.05**2):
+        cov = np.diag([1e-4, 1e-4, 1e-4, bad, 1e-8])
+        with pytest.raises(RobotFileError, match="covariance entry 'radius'"):
+            check_uncertainty(Calibration(robot, covariance_order=order, covariance=cov))
+    check_uncertainty(Calibration(robot, covariance_order=order,
+                                  covariance=np.diag([1e-4, 1e-4, 1e-4, 1e-10, 1e-8])))
+
+
+@pytest.mark.parametrize(("key", "value", "problem"), [
+    ("slip", 0.0, None), ("slip", 10.0, None), ("slip", 10.000001, "must be at most 10"),
+    ("slip", 1e6, "must be at most 10"), ("slip", -1e-9, "must be a non-negative number"),
+    ("slip", float("nan"), "must be a non-negative number"), ("slip", "0.1", "non-negative"),
+    ("slip", True, "non-negative"), ("slip", 10**400, "non-negative"),
+    ("mocap_sigma_mm", 1e4, None), ("mocap_sigma_mm", 1.1e4, "must be at most 10000"),
+    ("mocap_sigma_deg", 360, None), ("mocap_sigma_deg", 361, "must be at most 360"),
+])
+def test_one_rule_for_a_noise_level(key, value, problem):
+    got = noise_level_problem(key, value)
+    assert (got is None) if problem is None else (got is not None and problem in got)

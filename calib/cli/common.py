@@ -10,7 +10,8 @@ Every subcommand module imports its shared pieces from here and never from anoth
 - :func:`add_estimation_arguments` and :func:`estimation_options`: the parameter model, back
   end, noise model and robust loss of the estimators;
 - the option types :func:`positive_int`, :func:`nonnegative_int`, :func:`positive_float`,
-  :func:`nonnegative_float` and :func:`finite_float` (each for one flag): a bad value is bad
+  :func:`nonnegative_float` and :func:`finite_float` (each for one flag), and
+  :func:`noise_level` (a noise level, by the calibration file's rule): a bad value is bad
   input (exit 2, one line naming the flag) before any work;
 - :func:`command_inputs`, :func:`check_outputs` and :func:`guarded_outputs`: what a command
   reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
@@ -37,7 +38,7 @@ from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.estimate.api import dense_ground_truth
 from calib.io import detect_format, read_logs, read_optiodom_robot
 from calib.io.detect import log_footprint
-from calib.robot import Robot, load_robot
+from calib.robot import Robot, load_robot, noise_level_problem
 from calib.runlog import RunLog
 
 #: Help of the LOG arguments of the commands that read logs.
@@ -96,6 +97,26 @@ def positive_float(flag: str, at_most: float | None = None,
 def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str], float]:
     """An argparse ``type`` for ``flag``: a finite number >= 0."""
     return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0", at_most)
+
+
+def noise_level(flag: str, key: str, *, positive: bool = False) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``, a noise level: the calibration file's rule for
+    ``noise.<key>`` (:func:`calib.robot.noise_level_problem`), and > 0 with ``positive``."""
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text) + 0.0
+        except ValueError:
+            value = math.nan
+        problem = noise_level_problem(key, value)
+        if positive and (value == 0 or not math.isfinite(value) or value < 0):
+            problem = "must be positive (a finite number > 0)"
+        if problem:
+            raise InputError(f"{flag} {problem}, got {text!r}")
+        return value
+
+    convert.__name__ = f"noise_level_for_{flag.lstrip('-').replace('-', '_')}"
+    return convert
 
 
 # ---------------------------------------------------------------------- logs and robots
@@ -181,13 +202,17 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                         help="take the mocap body as the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
-    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
+    # These land in the calibration's noise section: they obey its bounds.
+    p.add_argument("--mocap-sigma-mm",
+                   type=noise_level("--mocap-sigma-mm", "mocap_sigma_mm", positive=True),
                    default=noise.sigma_pos_m * 1e3,
                    help="mocap position noise std (mm), default %(default)g")
-    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg", 1e3),
+    p.add_argument("--mocap-sigma-deg",
+                   type=noise_level("--mocap-sigma-deg", "mocap_sigma_deg", positive=True),
                    default=noise.sigma_yaw_deg,
                    help="mocap yaw noise std (deg), default %(default)g")
-    p.add_argument("--slip", type=positive_float("--slip", 1e3), default=noise.slip_sigma,
+    p.add_argument("--slip", type=noise_level("--slip", "slip", positive=True),
+                   default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
     p.add_argument("--loss", choices=LOSS_NAMES, default=opts.loss,

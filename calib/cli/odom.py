@@ -39,7 +39,7 @@ from calib.cli.common import (
     emit_json,
     guarded_outputs,
     log_read_options,
-    nonnegative_float,
+    noise_level,
 )
 from calib.errors import InputError
 from calib.io import read_logs, write_odometry
@@ -52,7 +52,7 @@ from calib.odometry import (
     covariance_6x6,
     run_odometry,
 )
-from calib.robot import Calibration, Robot, load_robot
+from calib.robot import NOISE_MAX, Calibration, Robot, load_robot
 from calib.runlog import RunLog
 
 #: Suffix of an odometry MCAP file; an ``-o`` without it is a folder.
@@ -78,8 +78,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "with several runs)")
     p.add_argument("--tum", metavar="FILE",
                    help="also write the track as a TUM file (a folder for several runs)")
-    p.add_argument("--slip", type=nonnegative_float("--slip"), default=None,
-                   help="relative white wheel slip per 1 ms (std); default the calibration's "
+    p.add_argument("--slip", type=noise_level("--slip", "slip"), default=None,
+                   help=f"relative white wheel slip per 1 ms (std, 0 to {NOISE_MAX['slip']:g}, "
+                        "as the calibration file's noise.slip); default the calibration's "
                         "noise.slip, else the filter's default")
     p.add_argument("--no-consider", action="store_true",
                    help="take the calibrated robot as exact (ignore its covariance)")
