@@ -71,7 +71,22 @@ pose
     the heading turns body errors into both odom axes.
 
 z, roll and pitch (which a planar controller never estimates) get :data:`UNUSED_VARIANCE`, so
-no entry is zero (robot_localization clamps zero variances to 1e-9 and then trusts them).
+no entry is zero (robot_localization clamps zero variances to 1e-9 and then trusts them). An x,
+y or yaw variance that is not finite and below it, or a pose yaw sd above
+:data:`MAX_POSE_YAW_STD_RAD`, is refused (:class:`~calib.errors.InputError`), not written.
+
+The parameter file (:func:`parameter_file`)
+-------------------------------------------
+One node, under the controller's node key (:func:`calib.ros_names.node_key`: ``name``, or
+``/namespace/name`` for a namespaced controller, or ``/**/name``), whose ``ros__parameters``
+hold ``type`` (:data:`CONTROLLER_TYPE`, which ``ros2 control load_controller NAME FILE`` and the
+spawner read from the file; without it ``controller_manager`` says "The 'type' param was not
+defined") and the controller's parameters, written by the YAML serializer. Above them, ``#``
+comment lines with every non-printable character escaped: the source, the node key and how the
+tools find it, the ``update_rate`` assumed (``--rate-hz``), the joints to reverse, the leftover
+and the warnings. Wheel names must be relative ROS names (:func:`calib.ros_names.check_joint_name`).
+When the fitted controller misses the calibrated velocity by more than
+:data:`LEFTOVER_WARN_FRACTION` of the speed (RMS over the motions), the fit warns in words.
 """
 
 from __future__ import annotations
@@ -82,19 +97,23 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
+import yaml
 from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
-from calib import kinematics, se2
+from calib import __version__, kinematics, se2
 from calib._typing import Array, IntArray
 from calib.errors import InputError
-from calib.robot import Calibration, Robot
+from calib.robot import Calibration, Robot, check_uncertainty
+from calib.ros_names import NodeKey, check_joint_name, comment_text, node_key
 from calib.runlog import RunLog
 
 __all__ = [
     "CONTROLLER_TYPE",
     "DEFAULT_CONTROLLER_NAME",
     "EXPORTERS",
+    "LEFTOVER_WARN_FRACTION",
+    "MAX_POSE_YAW_STD_RAD",
     "TARGETS",
     "UNUSED_VARIANCE",
     "ControllerFit",
@@ -112,6 +131,7 @@ __all__ = [
     "joint_mapping",
     "motion_from_run",
     "parameter_covariance",
+    "parameter_file",
     "reference_motion",
 ]
 
@@ -123,6 +143,12 @@ CONTROLLER_TYPE = "omni_wheel_drive_controller/OmniWheelDriveController"
 UNUSED_VARIANCE = 1e6
 #: How far (deg) the nominal drive directions may be from even spacing.
 EVEN_SPACING_TOL_DEG = 1.0
+#: Largest pose yaw standard deviation the export writes (rad): beyond half a turn the heading
+#: is unknown and the variance means nothing.
+MAX_POSE_YAW_STD_RAD = math.pi
+#: RMS velocity error of the fitted controller, as a fraction of the RMS speed, above which
+#: the export warns that the controller's model cannot follow the calibration.
+LEFTOVER_WARN_FRACTION = 0.05
 
 
 # ------------------------------------------------------------------ the controller's model
@@ -383,7 +409,8 @@ class ExportOptions:
     Attributes
     ----------
     controller_name : str
-        Key of the parameter file's node.
+        The controller's node name, optionally namespaced (``/robot1/omni_controller``,
+        ``/**/omni_controller``; see :func:`calib.ros_names.node_key`).
     rate_hz : float
         The controller's update rate in Hz (sets the period of the increments and the
         quantisation noise).
@@ -409,8 +436,12 @@ class ExportOptions:
                 raise InputError(f"{name} must be a positive number, got {v!r}")
         if self.slip is not None and not (math.isfinite(self.slip) and self.slip >= 0):
             raise InputError(f"slip must be a non-negative number, got {self.slip!r}")
-        if not self.controller_name or any(c in self.controller_name for c in " :/{}[]#"):
-            raise InputError(f"controller name {self.controller_name!r} is not a ROS node name")
+        node_key(self.controller_name)  # raises for a name that breaks ROS's rules
+
+    @property
+    def node(self) -> NodeKey:
+        """The controller's node as the parameter file addresses it."""
+        return node_key(self.controller_name)
 
 
 @dataclass(frozen=True)
@@ -435,11 +466,22 @@ class OmniWheelDriveParams:
     twist_variance: tuple[float, ...]
 
     def ros_parameters(self, controller_name: str = DEFAULT_CONTROLLER_NAME) -> dict[str, Any]:
-        """The ROS 2 parameter file mapping ``{controller_name: {ros__parameters: {...}}}``.
+        """The ROS 2 parameter file mapping ``{key: {ros__parameters: {...}}}``.
 
-        Every number is a Python float, so ROS reads each as a double.
+        ``key`` is the controller's node key (:func:`calib.ros_names.node_key`: the name, or
+        ``/namespace/name``); ``type`` is :data:`CONTROLLER_TYPE`, which
+        ``ros2 control load_controller`` and the spawner read from the file. Every number is a
+        Python float, so ROS reads each as a double.
+
+        Raises
+        ------
+        InputError
+            A controller name or a wheel name that breaks ROS's naming rules.
         """
-        return {controller_name: {"ros__parameters": {
+        for name in self.wheel_names:
+            check_joint_name(name)
+        return {node_key(controller_name).key: {"ros__parameters": {
+            "type": CONTROLLER_TYPE,
             "wheel_names": list(self.wheel_names),
             "wheel_offset": float(self.wheel_offset_rad),
             "robot_radius": float(self.robot_radius_m),
@@ -519,6 +561,68 @@ class ControllerFit:
         }
 
 
+def parameter_file(fit: ControllerFit, controller_name: str = DEFAULT_CONTROLLER_NAME, *,
+                   source: str = "", robot_name: str = "") -> str:
+    """The text of the ROS 2 parameter file: a comment header, then the YAML of the parameters.
+
+    The parameters are written by the YAML serializer; the header's lines are ``# `` comments
+    whose every non-printable character (line breaks, tabs ...) is escaped
+    (:func:`calib.ros_names.comment_text`), so no name or path can end a comment. The header
+    says where the file came from, how ``controller_manager``'s tools find the node key, the
+    ``update_rate`` the fit and the covariances assumed, the joints to reverse, the leftover
+    and any warning.
+
+    Parameters
+    ----------
+    fit : ControllerFit
+    controller_name : str
+        The controller's node name, optionally namespaced (:func:`calib.ros_names.node_key`).
+    source : str, optional
+        The calibration file, for the header.
+    robot_name : str, optional
+        The calibration's robot name, for the header.
+
+    Returns
+    -------
+    str
+        Parses (``yaml.safe_load``) as one mapping with exactly one key, the node key.
+
+    Raises
+    ------
+    InputError
+        A controller or wheel name that breaks ROS's naming rules.
+    """
+    node = node_key(controller_name)
+    params = fit.params.ros_parameters(controller_name)
+    rate = float(fit.covariance_parts["rate_hz"])
+    s = fit.leftover_summary
+    where = "the calibration logs" if fit.motion_source == "logs" else "a reference motion"
+    origin = f" from {source}" if source else ""
+    robot = f" (robot {robot_name})" if robot_name else ""
+    lines = [
+        f"omni_wheel_drive_controller parameters exported by omnical {__version__}{origin}"
+        f"{robot}.",
+        f"Node {node.key}, type {CONTROLLER_TYPE} (set below): {node.load_hint()}.",
+        f"update_rate assumed: {rate:g} Hz (the controller_manager's update_rate, or this "
+        f"controller's own): the fit and the covariances are for that period; export again with"
+        f" --rate-hz if the controller updates at another rate.",
+        "Joints to reverse for this controller (URDF joint axis and hardware interface sign): "
+        + (", ".join(fit.reversed_joints) or "none"),
+        f"Leftover against the full calibration on {where}: mean final position "
+        f"{s['mean_final_position_m']:.4g} m (max {s['max_final_position_m']:.4g} m), mean final "
+        f"heading {s['mean_final_heading_deg']:.4g} deg.",
+        *(f"warning: {w}" for w in fit.warnings),
+    ]
+    header = "".join(f"# {comment_text(line)}\n" for line in lines)
+    body = yaml.safe_dump(params, sort_keys=False, default_flow_style=None, width=100,
+                          allow_unicode=False)
+    text = header + body
+    parsed = yaml.safe_load(text)
+    if parsed != params or list(parsed) != [node.key]:  # pragma: no cover - a bug, not input
+        raise AssertionError("the parameter file does not read back as its one node")
+    return text
+
+
 def _check_motions(motions: Sequence[Motion], n: int) -> None:
     if not motions:
         raise InputError("the export needs at least one motion (logs or a reference motion)")
@@ -571,6 +675,7 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
     opts = options or ExportOptions()
     robot = calibration.robot
     mapping = joint_mapping(robot)
+    check_uncertainty(calibration)
     n = robot.n_wheels
     _check_motions(motions, n)
     warnings: list[str] = []
@@ -601,6 +706,13 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
     err = (rates @ f_ctrl.T - xi_cal) * weight
     rms_err = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     rms_speed = float(np.sqrt(np.mean(np.sum((xi_cal * weight) ** 2, axis=1))))
+    if rms_err > LEFTOVER_WARN_FRACTION * rms_speed:
+        warnings.append(
+            f"the controller's model misses the calibrated velocity by "
+            f"{100 * rms_err / rms_speed:.1f} % of the speed (RMS {rms_err * 1e3:.1f} mm/s of "
+            f"{rms_speed * 1e3:.1f} mm/s), more than {100 * LEFTOVER_WARN_FRACTION:g} %: it "
+            f"cannot express this calibration's unequal skews, radii or arms, and its odometry "
+            f"and commands will be off by about that much")
 
     # What the model drops, wheel by wheel.
     dropped = []
@@ -710,6 +822,8 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
         twist_variance=(float(twist[0]), float(twist[1]), big, big, big, float(twist[2])),
     )
 
+    _check_variances(params, cov_source)
+
     def parts(v: Array) -> list[float]:
         return [float(x) for x in v]
 
@@ -735,8 +849,34 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
     )
 
 
+def _check_variances(params: OmniWheelDriveParams, cov_source: str) -> None:
+    """Refuse a pose or twist variance of x, y or yaw that is not finite and below
+    :data:`UNUSED_VARIANCE` (what the file says of the axes a planar robot never measures), and
+    a pose yaw standard deviation above :data:`MAX_POSE_YAW_STD_RAD` (no heading known)."""
+    axes = ("x", "y", "z", "roll", "pitch", "yaw")
+    why = (f"the calibration's uncertainty ({cov_source}), its slip or the horizon is too large "
+           "to give the controller a covariance")
+    for kind, values, units in (("pose", params.pose_variance, ("m^2", "rad^2")),
+                                ("twist", params.twist_variance, ("m^2/s^2", "rad^2/s^2"))):
+        for k in (0, 1, 5):
+            v = values[k]
+            if not (math.isfinite(v) and v < UNUSED_VARIANCE):
+                unit = units[1] if k == 5 else units[0]
+                raise InputError(f"the exported {kind} variance of {axes[k]} would be {v:.3g} "
+                                 f"{unit}, not below the {UNUSED_VARIANCE:g} written for the axes "
+                                 f"a planar robot never measures: {why}")
+    yaw = params.pose_variance[5]
+    if yaw > MAX_POSE_YAW_STD_RAD**2:
+        raise InputError(f"the exported pose variance of yaw would be {yaw:.3g} rad^2 (sd "
+                         f"{math.degrees(math.sqrt(yaw)):.0f} deg), more than a heading can be "
+                         f"uncertain ({math.degrees(MAX_POSE_YAW_STD_RAD):.0f} deg sd): {why}")
+
+
 def _check_omni_wheel_drive(calibration: Calibration) -> None:
     joint_mapping(calibration.robot)
+    for w in calibration.robot.wheels:
+        check_joint_name(w.name, "wheel name (a joint of wheel_names)")
+    check_uncertainty(calibration)
 
 
 def _export_omni_wheel_drive(calibration: Calibration, runs: Sequence[RunLog],

@@ -21,7 +21,7 @@ import yaml
 
 import calib.cli.main as cli_main
 from calib import kinematics, se2
-from calib.errors import InputError
+from calib.errors import InputError, RobotFileError
 from calib.export import (
     UNUSED_VARIANCE,
     ExportOptions,
@@ -197,8 +197,9 @@ def test_exported_file_drives_the_controller_exactly(robot, reversed_joints, tmp
     params = yaml.safe_load(out.read_text())["omni_wheel_drive_controller"]["ros__parameters"]
     assert params == doc["parameters"]["omni_wheel_drive_controller"]["ros__parameters"]
     assert sorted(doc["reversed_joints"]) == sorted(reversed_joints)
-    assert set(params) == {"wheel_names", "wheel_offset", "robot_radius", "wheel_radius",
+    assert set(params) == {"type", "wheel_names", "wheel_offset", "robot_radius", "wheel_radius",
                            "diagonal_covariance"}
+    assert params["type"] == "omni_wheel_drive_controller/OmniWheelDriveController"
     assert all(isinstance(params[k], float) for k in ("wheel_offset", "robot_radius",
                                                       "wheel_radius"))
 
@@ -447,3 +448,168 @@ def test_cli_subprocess_with_logs(optiodom_dir, tmp_path):
     assert doc["leftover"]["summary"]["mean_final_position_m"] > 1e-3
     assert yaml.safe_load(out.read_text())["omni_wheel_drive_controller"]["ros__parameters"][
         "wheel_names"] == ["wheel_1", "wheel_2", "wheel_3"]
+
+
+# ------------------------------------------------------------------ the file against the controller
+#: What ``omni_wheel_drive_controller`` declares, read from ros-controls/ros2_controllers
+#: snapshot 94e74de (2026-08-18), ``omni_wheel_drive_controller/src/
+#: omni_wheel_drive_controller_parameters.yaml`` (generate_parameter_library): the parameters
+#: without a ``default_value``, which the controller cannot configure without, with their type
+#: and validation ...
+REQUIRED = {
+    "wheel_offset": ("double", None),
+    "wheel_names": ("string_array", "not_empty<>"),
+    "robot_radius": ("double", "gt<>: [0.0]"),
+    "wheel_radius": ("double", "gt<>: [0.0]"),
+}
+#: ... the parameters with a default (``diagonal_covariance.pose`` and ``.twist`` are
+#: ``double_array`` of six) ...
+OPTIONAL = {"tf_frame_prefix_enable", "tf_frame_prefix", "odom_frame_id", "base_frame_id",
+            "diagonal_covariance", "open_loop", "position_feedback", "enable_odom_tf",
+            "cmd_vel_timeout"}
+#: ... and ``type``, which controller_manager needs to load it (ros-controls/ros2_control
+#: 53b9999, ``controller_manager/src/controller_manager.cpp``: "The 'type' param was not
+#: defined"), with the class name of ``omni_wheel_drive_controller/omni_wheel_drive_plugin.xml``.
+PLUGIN = "omni_wheel_drive_controller/OmniWheelDriveController"
+
+
+def _check_against_definition(params: dict) -> None:
+    assert params["type"] == PLUGIN
+    for key, (kind, rule) in REQUIRED.items():
+        assert key in params, key
+        value = params[key]
+        if kind == "double":
+            assert isinstance(value, float), (key, value)
+        else:
+            assert isinstance(value, list) and all(isinstance(v, str) for v in value)
+        if rule == "not_empty<>":
+            assert value
+        if rule == "gt<>: [0.0]":
+            assert value > 0.0
+    assert set(params) <= set(REQUIRED) | OPTIONAL | {"type"}, set(params)
+    for kind in ("pose", "twist"):
+        cov = params["diagonal_covariance"][kind]
+        assert len(cov) == 6 and all(isinstance(v, float) and v > 0 for v in cov)
+
+
+def test_the_file_has_every_key_the_controllers_definition_requires(tmp_path, capsys):
+    cal_path = tmp_path / "cal.yaml"
+    Calibration(_skewed(Robot.nominal_omr4(), [0.3, -0.2, 0.1]), std=_std(3)).write(cal_path)
+    out = tmp_path / "params.yaml"
+    doc = _run_export(cal_path, out, capsys=capsys)
+    parsed = yaml.safe_load(out.read_text())
+    assert list(parsed) == ["omni_wheel_drive_controller"]
+    assert list(parsed["omni_wheel_drive_controller"]) == ["ros__parameters"]
+    _check_against_definition(parsed["omni_wheel_drive_controller"]["ros__parameters"])
+    assert doc["controller_type"] == PLUGIN
+
+
+def test_the_check_against_the_definition_can_fail():
+    good = {"type": PLUGIN, "wheel_offset": 0.0, "wheel_names": ["a", "b", "c"],
+            "robot_radius": 0.2, "wheel_radius": 0.04,
+            "diagonal_covariance": {"pose": [1.0] * 6, "twist": [1.0] * 6}}
+    _check_against_definition(good)
+    for broken in ({k: v for k, v in good.items() if k != "type"},
+                   {k: v for k, v in good.items() if k != "wheel_radius"},
+                   {**good, "robot_radius": 0.0}, {**good, "wheel_names": []},
+                   {**good, "pose_covariance_diagonal": [0.0] * 6}, {**good, "wheel_offset": 0}):
+        with pytest.raises((AssertionError, KeyError)):
+            _check_against_definition(broken)
+
+
+@pytest.mark.parametrize(("name", "key"), [
+    ("/robot1/omni_controller", "/robot1/omni_controller"),
+    ("robot1/omni_controller", "/robot1/omni_controller"),
+    ("/**/omni_controller", "/**/omni_controller"),
+    ("omni_controller", "omni_controller"),
+])
+def test_namespaced_controller_names_become_their_node_key(name, key, tmp_path, capsys):
+    cal_path = tmp_path / "cal.yaml"
+    Calibration(Robot.nominal_omr4(), std=_std(3)).write(cal_path)
+    out = tmp_path / "params.yaml"
+    doc = _run_export(cal_path, out, "--controller-name", name, capsys=capsys)
+    text = out.read_text()
+    parsed = yaml.safe_load(text)
+    assert list(parsed) == [key] and doc["node_key"] == key
+    _check_against_definition(parsed[key]["ros__parameters"])
+    assert list(doc["parameters"]) == [key]
+    assert f"# Node {key}, type {PLUGIN}" in text
+
+
+def test_the_update_rate_assumed_is_said_in_the_file_and_the_summary(tmp_path, capsys):
+    cal_path = tmp_path / "cal.yaml"
+    Calibration(Robot.nominal_omr4(), std=_std(3)).write(cal_path)
+    out = tmp_path / "params.yaml"
+    assert cli_main.main(["export", str(cal_path), "--to", TARGET, "-o", str(out),
+                          "--rate-hz", "250", "--horizon-s", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "update_rate assumed: 250 Hz" in err
+    header = [line for line in out.read_text().splitlines() if line.startswith("#")]
+    assert any(line.startswith("# update_rate assumed: 250 Hz (the controller_manager's "
+                               "update_rate") for line in header), header
+    doc = _run_export(cal_path, tmp_path / "q.yaml", "--rate-hz", "250", "--horizon-s", "2",
+                      capsys=capsys)
+    assert doc["update_rate_hz"] == 250.0
+
+
+# ------------------------------------------------------------------ warnings and refusals
+def test_a_controller_that_misses_the_velocity_is_warned_about_in_words():
+    """Issue 18 item 7: 30 deg skews leave the controller about a third off: said, with the %."""
+    robot = _skewed(Robot.nominal_omr4(), [30.0, -30.0, 0.0])
+    fit = export(Calibration(robot, std=_std(3)), TARGET,
+                 options=ExportOptions(horizon_s=2.0))
+    share = 100 * fit.rms_velocity_error_m_s / fit.rms_speed_m_s
+    assert share > 25
+    words = [w for w in fit.warnings if "misses the calibrated velocity" in w]
+    assert len(words) == 1
+    assert f"by {share:.1f} % of the speed" in words[0] and "more than 5 %" in words[0]
+    small = export(Calibration(_skewed(Robot.nominal_omr4(), [0.5, -0.3, 0.2]), std=_std(3)),
+                   TARGET, options=ExportOptions(horizon_s=2.0))
+    assert 0 < small.rms_velocity_error_m_s < 0.05 * small.rms_speed_m_s
+    assert not [w for w in small.warnings if "misses" in w]
+
+
+def test_the_warning_reaches_stderr_and_the_file(tmp_path, capsys):
+    cal_path = tmp_path / "cal.yaml"
+    Calibration(_skewed(Robot.nominal_omr4(), [30.0, -30.0, 0.0]), std=_std(3)).write(cal_path)
+    out = tmp_path / "params.yaml"
+    assert cli_main.main(["export", str(cal_path), "--to", TARGET, "-o", str(out), "--json",
+                          "--horizon-s", "2"]) == 0
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("export: warning: the controller's model "
+                                                   "misses the calibrated velocity by ")
+    assert any("misses" in w for w in json.loads(captured.out)["warnings"])
+    assert "# warning: the controller's model misses" in out.read_text()
+
+
+@pytest.mark.parametrize(("std", "horizon_s", "message", "fine"), [
+    # at the reader's limits (radius and arm sd = the value, skews 45 deg): no heading is left;
+    # fine with a tenth of that uncertainty
+    ({"radius_m": 0.04, "arm_m": 0.2, "skew_deg": 45.0}, 5.0,
+     r"pose variance of yaw would be 50\.4 rad\^2 \(sd 407 deg\), more than a heading can be "
+     r"uncertain \(180 deg sd\)", (0.1, 5.0)),
+    # a long horizon takes the pose variance beyond the unused axes' 1e6; fine over 10 s
+    ({"radius_m": 0.002, "arm_m": 1e-5, "skew_deg": 0.001}, 3000.0,
+     r"pose variance of x would be .* m\^2, not below the 1e\+06 written for the axes a planar "
+     r"robot never measures", (1.0, 10.0)),
+])
+def test_absurd_covariances_are_refused_not_written(std, horizon_s, message, fine):
+    robot = Robot.nominal_omr4()
+
+    def fit(scale: float, horizon: float) -> None:
+        cal = Calibration(robot, std=tuple({k: v * scale for k, v in std.items()}
+                                           for _ in range(3)))
+        motions = reference_motion(robot, 0.5, 1.0, horizon, 20.0)[:4]
+        fit_omni_wheel_drive(cal, motions, ExportOptions(rate_hz=20.0, horizon_s=horizon))
+
+    with pytest.raises(InputError, match=message):
+        fit(1.0, horizon_s)
+    fit(*fine)
+
+
+def test_a_calibration_built_in_code_meets_the_readers_bounds():
+    robot = Robot.nominal_omr4()
+    cal = Calibration(robot, std=_std(3, 0.01, 0.05, 1e-4))  # radius sd 50 mm on 40 mm
+    with pytest.raises(RobotFileError, match=r"wheels\[0\]\.std: field 'radius_m' is 0\.05 m"):
+        export(cal, TARGET)

@@ -16,9 +16,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from calib import __version__
 from calib._files import atomic_write
 from calib.cli.common import (
     command_inputs,
@@ -35,6 +32,7 @@ from calib.export import (
     ExportOptions,
     check_exportable,
     export,
+    parameter_file,
 )
 from calib.io import read_logs
 from calib.robot import Calibration
@@ -54,7 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the calibration logs: fit and leftover on them (default: a reference "
                         "motion)")
     p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
-                   help=f"the controller's node name (default {DEFAULT_CONTROLLER_NAME})")
+                   help=f"the controller's node name, a ROS 2 node name, optionally namespaced "
+                        f"(/robot1/NAME, or /**/NAME for any namespace; written as that key); "
+                        f"default {DEFAULT_CONTROLLER_NAME}")
     p.add_argument("--rate-hz", type=positive_float("--rate-hz", 1e5, at_least=0.1), default=100.0,
                    help="the controller manager's update rate (Hz), default 100")
     p.add_argument("--horizon-s", type=positive_float("--horizon-s", 1e5), default=10.0,
@@ -69,26 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _header(fit: ControllerFit, source: str, robot_name: str, controller: str) -> str:
-    rev = ", ".join(fit.reversed_joints) or "none"
-    s = fit.leftover_summary
-    where = "the calibration logs" if fit.motion_source == "logs" else "a reference motion"
-    return (
-        f"# omni_wheel_drive_controller parameters exported by omnical {__version__} from "
-        f"{source} (robot {robot_name}).\n"
-        f"# controller_manager: ros__parameters: {controller}: type: {CONTROLLER_TYPE}\n"
-        f"# Joints to reverse for this controller (URDF joint axis and hardware interface "
-        f"sign): {rev}\n"
-        f"# Leftover against the full calibration on {where}: mean final position "
-        f"{s['mean_final_position_m']:.4g} m (max {s['max_final_position_m']:.4g} m), mean final "
-        f"heading {s['mean_final_heading_deg']:.4g} deg.\n"
-    )
-
-
-def _summary(fit: ControllerFit, out: Path) -> str:
+def _summary(fit: ControllerFit, out: Path, options: ExportOptions) -> str:
     p = fit.params
+    node = options.node
     lines = [
         f"export: wrote {out} (omni_wheel_drive_controller)",
+        f"  node {node.key}, type {CONTROLLER_TYPE}: {node.load_hint()}",
+        f"  update_rate assumed: {options.rate_hz:g} Hz (--rate-hz; the fit and the covariances "
+        "are for that period)",
         f"  wheel_names {list(p.wheel_names)}, wheel_offset {p.wheel_offset_rad:+.6f} rad "
         f"({math.degrees(p.wheel_offset_rad):+.3f} deg)",
         f"  robot_radius {p.robot_radius_m * 1e3:.3f} mm, wheel_radius "
@@ -140,18 +128,17 @@ def run(args: argparse.Namespace) -> int:
             reference_yaw_rate_rad_s=args.reference_yaw_rate)
         runs = read_logs(args.logs, calibration.robot) if args.logs else []
         fit = export(calibration, args.to, runs, options)
-        params = fit.params.ros_parameters(options.controller_name)
-        _write(staged, _header(fit, str(src), calibration.robot.name, options.controller_name),
-               params)
+        text = parameter_file(fit, options.controller_name, source=str(src),
+                              robot_name=calibration.robot.name)
+        with atomic_write(staged) as fh:
+            fh.write(text)
     if args.json:
-        doc: dict[str, Any] = {"output": str(out), **fit.as_dict(options.controller_name)}
+        doc: dict[str, Any] = {"output": str(out), "node_key": options.node.key,
+                               "update_rate_hz": options.rate_hz,
+                               **fit.as_dict(options.controller_name)}
         emit_json(doc)
+        for w in fit.warnings:
+            sys.stderr.write(f"export: warning: {w}\n")
     else:
-        sys.stderr.write(_summary(fit, out))
+        sys.stderr.write(_summary(fit, out, options))
     return 0
-
-
-def _write(out: Path, header: str, params: dict[str, Any]) -> None:
-    with atomic_write(out) as fh:
-        fh.write(header)
-        yaml.safe_dump(params, fh, sort_keys=False, default_flow_style=None, width=100)
