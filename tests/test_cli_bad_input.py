@@ -592,15 +592,27 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, str]]:
     return out
 
 
-@pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
-def test_every_bad_input_gets_its_exit_code_and_one_line(
-        row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    argv = row.setup(tmp_path)
+def run_in_process(setup: Callable[[Path], list[str]], tmp_path: Path,
+                   capsys: pytest.CaptureFixture[str]
+                   ) -> tuple[int, pytest.CaptureResult[str], dict[str, tuple[int, str]]]:
+    """Build a row's files, snapshot the folder, run :func:`main` in-process (no traceback).
+
+    Returns the exit code, what it printed and the snapshot from before it ran.
+    """
+    argv = setup(tmp_path)
     before = _snapshot(tmp_path)
     capsys.readouterr()
     code = main(argv)
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    return code, captured, before
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
+def test_every_bad_input_gets_its_exit_code_and_one_line(
+        row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, captured, before = run_in_process(row.setup, tmp_path, capsys)
+    err = captured.err
     assert code == row.code, err
     if row.code == 0:
         assert err == "", err
