@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from _pytest.capture import CaptureResult
 from test_plausibility import moving_run, scaled
 
 from calib.cli.main import main
@@ -594,7 +595,7 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, str]]:
 
 def run_in_process(setup: Callable[[Path], list[str]], tmp_path: Path,
                    capsys: pytest.CaptureFixture[str]
-                   ) -> tuple[int, pytest.CaptureResult[str], dict[str, tuple[int, str]]]:
+                   ) -> tuple[int, CaptureResult[str], dict[str, tuple[int, str]]]:
     """Build a row's files, snapshot the folder, run :func:`main` in-process (no traceback).
 
     Returns the exit code, what it printed and the snapshot from before it ran.

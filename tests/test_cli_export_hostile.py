@@ -69,6 +69,13 @@ def _skews(*skews: float) -> Callable[[dict], None]:
     return edit
 
 
+def _at_the_readers_limits(d: dict) -> None:
+    """Every std as large as the reader accepts (radius and arm sd = the value, skews 45 deg)."""
+    for w in d["wheels"]:
+        w["std"].update(radius_m=0.04, arm_m=0.2, skew_deg=45.0)
+    d.pop("covariance")
+
+
 def _odom(*extra: str, edit: Callable[[dict], None] | None = None
           ) -> Callable[[Path], list[str]]:
     return lambda t: ["odom", str(mcap(t)), "--robot", str(robot_yaml(t, edit)), "-o",
@@ -99,7 +106,7 @@ class Row:
     setup: Callable[[Path], list[str]]
     code: int
     pattern: str | None
-    check: Callable[[Path], None] | None = None
+    check: Callable[[Path], object] | None = None
 
 
 def _evil_header(t: Path) -> None:
@@ -180,9 +187,7 @@ ROWS = [
         r"wheels\[1\]\.std: field 'skew_deg' is 50 deg, more than the 45 deg a calibrated skew "
         r"may have$"),
     Row("export-pose-variance-beyond-any-heading",
-        _named(lambda d: [w["std"].update(radius_m=0.04, arm_m=0.2, skew_deg=45.0)
-                          for w in d["wheels"]] and d.pop("covariance"),
-               "--horizon-s", "5", "--rate-hz", "20"), 2,
+        _named(_at_the_readers_limits, "--horizon-s", "5", "--rate-hz", "20"), 2,
         r"the exported pose variance of yaw would be .* rad\^2 \(sd \d+ deg\), more than a "
         r"heading can be uncertain \(180 deg sd\)"),
     Row("odom-covariance-scaled-1e8", _odom(edit=_scale_covariance(1e8)), 2,
