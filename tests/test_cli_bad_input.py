@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from _pytest.capture import CaptureResult
 from test_plausibility import moving_run, scaled
 
 from calib.cli.main import main
@@ -592,16 +593,27 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, str]]:
     return out
 
 
-def check_row(row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
-    """Run one row in-process and check its code, its one line and the untouched folder;
-    returns what it printed on stdout."""
-    argv = row.setup(tmp_path)
+def run_in_process(setup: Callable[[Path], list[str]], tmp_path: Path,
+                   capsys: pytest.CaptureFixture[str]
+                   ) -> tuple[int, CaptureResult[str], dict[str, tuple[int, str]]]:
+    """Build a row's files, snapshot the folder, run :func:`main` in-process (no traceback).
+
+    Returns the exit code, what it printed and the snapshot from before it ran.
+    """
+    argv = setup(tmp_path)
     before = _snapshot(tmp_path)
     capsys.readouterr()
     code = main(argv)
     captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    return code, captured, before
+
+
+def check_row(row: Row, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """Run one row in-process and check its code, its one line and the untouched folder;
+    returns what it printed on stdout."""
+    code, captured, before = run_in_process(row.setup, tmp_path, capsys)
     err = captured.err
-    assert "Traceback" not in err
     assert code == row.code, err
     if row.code == 0:
         assert err == "", err
