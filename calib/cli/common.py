@@ -241,7 +241,7 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                    default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
-    p.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk", 10),
+    p.add_argument("--wheel-walk", type=noise_level("--wheel-walk", "wheel_walk"),
                    default=noise.wheel_walk, metavar="RAD_PER_SQRT_S",
                    help="additive wheel-angle random walk (std per sqrt(s)), default "
                         "%(default)g; any noise flag fixes the levels instead of estimating them")

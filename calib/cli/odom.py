@@ -82,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"relative white wheel slip per 1 ms (std, 0 to {NOISE_MAX['slip']:g}, "
                         "as the calibration file's noise.slip); default the calibration's "
                         "noise.slip, else the filter's default")
-    p.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk"), default=None,
+    p.add_argument("--wheel-walk", type=noise_level("--wheel-walk", "wheel_walk"), default=None,
                    metavar="RAD_PER_SQRT_S",
                    help="additive wheel-angle random walk (std per sqrt(s)); default the "
                         "calibration's noise.wheel_walk, else 0")
