@@ -17,9 +17,8 @@ import pytest
 
 from calib.estimate import EstimationOptions, SolverParams, api, calibrate, graph
 from calib.estimate.api import initial_guess
-from calib.estimate.graph import residual_scale, scaled_noise
 from calib.estimate.lsq import Objective, _Projected, least_squares_pass
-from calib.estimate.noise import NoiseModel
+from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.problem import prepare_runs
 from calib.io import read_logs, read_optiodom_robot
 from calib.robot import Robot

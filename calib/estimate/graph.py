@@ -26,15 +26,9 @@ import gtsam
 import numpy as np
 
 from calib._typing import Array, IntArray, LossName
-from calib.errors import EstimateUnreliable, EstimationError
+from calib.errors import EstimateUnreliable
 from calib.estimate.consistency import run_scales
-from calib.estimate.noise import (
-    NoiseModel,
-    describe_noise,
-    residual_scale,
-    scaled_noise,
-    whiten,
-)
+from calib.estimate.noise import NoiseModel, describe_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
@@ -48,7 +42,7 @@ from calib.estimate.terms import (
     retract,
     right_chart,
 )
-from calib.estimate.variance import estimate_noise
+from calib.estimate.variance import next_noise
 
 CAL = gtsam.symbol("c", 0)
 #: Poses per proxy of the calibration variable (see :func:`_gaussian_graph`).
@@ -327,40 +321,6 @@ def gtsam_reason(exc: BaseException) -> str:
     return " ".join(first.split()) or type(exc).__name__
 
 
-#: Variance-component updates of the noise in the first phase settle when no level changes by
-#: more than this (relative): the next update would not move the fit.
-NOISE_SETTLED = 0.05
-
-
-def _next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
-                noise: NoiseModel, options: EstimationOptions, lin: _Linear,
-                dof: int) -> NoiseModel:
-    """The first phase's next noise levels (``noise`` itself when they have settled).
-
-    Dense mocap: the variance components at the current fit
-    (:func:`calib.estimate.variance.estimate_noise`: slip, wheel walk and mocap levels each from
-    its own residual class), settled when no level moves by :data:`NOISE_SETTLED`. Pose fixes,
-    knots or a gyro (which the components do not model), or components that cannot be
-    estimated: every level scaled by one robust factor (:func:`scaled_noise`, never below the
-    configured levels).
-    """
-    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
-        try:
-            est = estimate_noise(runs, layout, p, beta, noise).noise
-        except EstimationError:
-            pass
-        else:
-            old = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
-                            noise.sigma_yaw_deg, noise.stamp_jitter_s])
-            new = np.array([est.slip_sigma, est.wheel_walk, est.sigma_pos_m,
-                            est.sigma_yaw_deg, est.stamp_jitter_s])
-            moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
-            return est if bool(np.any(moved)) else noise
-    norms = np.concatenate(lin.odo_norms + lin.moc_norms)
-    scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
-    return scaled_noise(noise, options.noise, scale, dof, options.solver.noise_significance)
-
-
 def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
@@ -491,7 +451,8 @@ def solve_graph(
             # The first phase has settled: do the residuals show the configured noise
             # levels? If not, go on at the levels they show.
             noise_updates += 1
-            new_noise = _next_noise(runs, layout, p, beta, noise, options, lin, dof)
+            norms = np.concatenate(lin.odo_norms + lin.moc_norms)
+            new_noise = next_noise(runs, layout, p, beta, noise, options, norms, dof)
             if new_noise != noise:
                 noise = new_noise
                 log(f"graph: noise from the residuals: {describe_noise(noise)}")

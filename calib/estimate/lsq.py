@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -20,13 +21,14 @@ from scipy.sparse.linalg import splu
 
 from calib._typing import Array, LossName
 from calib.estimate.consistency import run_scales
-from calib.estimate.noise import whiten
+from calib.estimate.noise import describe_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import base_poses, mocap_terms, odometry_terms, prior_weights
+from calib.estimate.variance import next_noise
 
 __all__ = ["Objective", "least_squares_pass", "pass_limit_message", "solve_lsq"]
 
@@ -348,6 +350,22 @@ def solve_lsq(
         proj.solve_poses(p)
         z = np.concatenate([p, proj.x])
         log(f"lsq: pass {k + 1} ({proj.loss}): cost {cost:.6g} after {used} iterations")
+        if k == 0 and options.estimate_noise:
+            # The noise the residuals show, as graph's first phase takes it (one rule).
+            odo, moc = obj.norms(z)
+            norms = np.concatenate(odo + moc)
+            n_dof = norms.size * 3 - layout.size - 3 * int(sum(obj.sizes)) - obj.n_empty_rows
+            noise = next_noise(runs, layout, p, beta, options.noise, options, norms, n_dof)
+            if noise != options.noise:
+                log(f"lsq: noise from the residuals: {describe_noise(noise)}")
+                options = replace(options, noise=noise)
+                scale_kept = obj.run_scale
+                obj = Objective(runs, layout, p, beta, options)
+                obj.run_scale = scale_kept
+                z = np.concatenate([p, obj.initial(p)[layout.size:]])
+                proj = _Projected(obj, z, options)
+                proj.solve_poses(p)
+                z = np.concatenate([p, proj.x])
         per_dof, dof = obj.run_dof_chi2(z)
         scale = run_scales(per_dof, options.run_outlier_ratio, dof)
         changed = bool(np.any(scale > obj.run_scale))
@@ -393,7 +411,7 @@ def solve_lsq(
         dof=r.size - obj.n_empty_rows - z.size, run_chi2=obj.run_chi2(z), run_scale=obj.run_scale,
         run_scores=run_scores, status=status, message=message, iterations=iterations,
         cost=cost, outlier_fraction=float(np.mean(np.abs(r) > options.robust_k)),
-        extra={"poses": obj.split(z)[1],
+        extra={"poses": obj.split(z)[1], "noise": options.noise,
                "outliers": outlier_report(runs, *obj.norms(z), options.robust_k)},
     )
     return finish("lsq", fit, runs, t_start, log)

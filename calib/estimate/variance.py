@@ -31,11 +31,12 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
-from calib.estimate.noise import NoiseModel
+from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
+from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odometry_terms
 
-__all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
+__all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
 
 #: Gauss-Newton pose steps at the start levels before the first variance-component iteration
 #: (the first step from the raw mocap poses is not yet at the optimum; later iterations start
@@ -431,3 +432,83 @@ def estimate_noise(
     red, chi = np.where(active, red, 0.0), np.where(active, chi, 0.0)
     return NoiseEstimate(noise, it, converged, dict(zip(CLASSES, map(float, red), strict=True)),
                          dict(zip(CLASSES, map(float, chi), strict=True)))
+
+
+#: Variance-component updates of the noise settle when no level changes by more than this
+#: (relative): the next update would not move the fit.
+NOISE_SETTLED = 0.05
+
+
+def _levels(noise: NoiseModel) -> Array:
+    """The classes' levels in :data:`CLASSES` order (slip, walk, mocap m and deg, jitter s)."""
+    return np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
+                     noise.sigma_yaw_deg, noise.stamp_jitter_s])
+
+
+def consistent_with(est: NoiseEstimate, configured: NoiseModel, significance: float) -> bool:
+    """Whether the components agree with the configured levels within ``significance`` sigmas.
+
+    A class's variance estimate has a relative standard deviation of about
+    ``sqrt(2 / redundancy)``; a class configured at 0 (no walk, no jitter) is consistent while
+    its redundancy is below ``2 significance^2`` (its estimate not distinguishable from 0) or
+    below :data:`FADING_SHARE` of its group's (wheels or priors: negligible).
+    On data that match the configured noise the fit then keeps the configured levels, as
+    :func:`calib.estimate.noise.scaled_noise` does for one common factor.
+    """
+    r = est.redundancy
+    group = {"slip": r["slip"] + r["wheel_walk"], "wheel_walk": r["slip"] + r["wheel_walk"]}
+    prior = r["mocap_position"] + r["mocap_yaw"] + r["stamp_jitter"]
+    for c, conf, lev in zip(CLASSES, _levels(configured), _levels(est.noise), strict=True):
+        red = r[c]
+        if red <= 0:
+            continue
+        if conf > 0 and abs((lev / conf) ** 2 - 1.0) > significance * np.sqrt(2.0 / red):
+            return False
+        # a term the configuration leaves out counts once it is significant and holds more
+        # than a negligible share of its group's variance (wheels, or the priors)
+        share = red / max(group.get(c, prior), 1e-300)
+        if conf == 0 and red > 2.0 * significance**2 and share > FADING_SHARE:
+            return False
+    return True
+
+
+def next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
+               noise: NoiseModel, options: EstimationOptions, norms: Array,
+               dof: int) -> NoiseModel:
+    """The noise levels a back end goes on with after its first phase has settled.
+
+    Dense mocap: the variance components at the current fit (:func:`estimate_noise`), or the
+    configured levels (``options.noise``) when the components agree with them
+    (:func:`consistent_with`); ``noise`` itself once no level moves by :data:`NOISE_SETTLED`.
+    Pose fixes, knots or a gyro (which the components do not model), or components that
+    cannot be estimated: every level scaled by one robust factor of the whitened factor norms
+    (:func:`calib.estimate.noise.scaled_noise`, never below the configured levels). ``graph``
+    and ``lsq`` share it, so both minimise the same objective.
+
+    Parameters
+    ----------
+    runs, layout, p, beta
+        The problem and the current full vector.
+    noise : NoiseModel
+        The levels of the current fit.
+    options : EstimationOptions
+        ``noise`` (the configured levels), ``robust_k`` and the solver's significance.
+    norms : ndarray, shape (F,)
+        Whitened norms of every factor at ``noise``.
+    dof : int
+        Residuals minus unknowns.
+    """
+    sp = options.solver
+    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
+        try:
+            est = estimate_noise(runs, layout, p, beta, noise)
+        except EstimationError:
+            pass
+        else:
+            if consistent_with(est, options.noise, sp.noise_significance):
+                return options.noise
+            old, new = _levels(noise), _levels(est.noise)
+            moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
+            return est.noise if bool(np.any(moved)) else noise
+    scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+    return scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
