@@ -418,6 +418,9 @@ class ExportOptions:
         Horizon of the pose covariance in s.
     slip : float or None
         Relative wheel slip std per 1 ms (the calibration's ``noise.slip``); None leaves slip out.
+    wheel_walk : float
+        Additive wheel-angle random walk, rad/sqrt(s) (the calibration's ``noise.wheel_walk``;
+        its part is counted with the slip's).
     reference_speed_m_s, reference_yaw_rate_rad_s : float
         The reference motion used without logs.
     """
@@ -427,6 +430,7 @@ class ExportOptions:
     horizon_s: float = 10.0
     slip: float | None = None
     reference_speed_m_s: float = 0.5
+    wheel_walk: float = 0.0
     reference_yaw_rate_rad_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -436,6 +440,8 @@ class ExportOptions:
                 raise InputError(f"{name} must be a positive number, got {v!r}")
         if self.slip is not None and not (math.isfinite(self.slip) and self.slip >= 0):
             raise InputError(f"slip must be a non-negative number, got {self.slip!r}")
+        if not (math.isfinite(self.wheel_walk) and self.wheel_walk >= 0):
+            raise InputError(f"wheel_walk must be a non-negative number, got {self.wheel_walk!r}")
         node_key(self.controller_name)  # raises for a name that breaks ROS's rules
 
     @property
@@ -771,8 +777,10 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
             win_param.append(np.einsum("wik,kl,wil->wi", jac, cov_q, jac))
         else:
             win_param.append(np.zeros((starts.size, 3)))
-        if opts.slip:
-            step_var = (opts.slip**2 * 1e-3 / m.dt_s) * inc**2  # (N, n) per-step angle variance
+        if opts.slip or opts.wheel_walk:
+            # (N, n) per-step angle variance: the slip's and the walk's
+            step_var = ((opts.slip or 0.0)**2 * 1e-3 / m.dt_s) * inc**2 \
+                + opts.wheel_walk**2 * m.dt_s
             disp_var = step_var @ (f_cal**2).T  # (N, 3) body displacement variance
             cum = np.concatenate([np.zeros((1, 3)), np.cumsum(disp_var, axis=0)])
             win_slip.append(cum[ends] - cum[starts])
@@ -804,6 +812,8 @@ def fit_omni_wheel_drive(calibration: Calibration, motions: Sequence[Motion],
     tw_quant = fsq * float(np.mean(tick**2 / 6.0 / dt_all**2))
     tw_slip = (np.mean((opts.slip**2 * 1e-3 / dt_all)[:, None] * rates**2 @ (f_ctrl**2).T,
                        axis=0) if opts.slip else np.zeros(3))
+    if opts.wheel_walk:  # the walk's rate noise over one period, walk^2 / dt per wheel
+        tw_slip = tw_slip + float(np.mean(opts.wheel_walk**2 / dt_all)) * (f_ctrl**2).sum(axis=1)
     twist = tw_model + tw_param + tw_quant + tw_slip
 
     # Pose variances (x, y, yaw) after the horizon.

@@ -284,3 +284,15 @@ def test_variance_components_recover_a_planted_stamp_jitter():
     assert n.wheel_walk / 0.066 == pytest.approx(1.0, abs=0.15)
     assert n.slip_sigma / 0.3 == pytest.approx(1.0, abs=0.3)
     assert n.sigma_pos_m / 0.3e-3 == pytest.approx(1.0, abs=0.15)
+
+
+def test_the_export_counts_the_walk_in_its_covariances():
+    from calib.export import ExportOptions, export
+    cal = Calibration(NOMINAL)
+    plain = export(cal, "omni-wheel-drive-controller", [], ExportOptions(slip=0.01))
+    walky = export(cal, "omni-wheel-drive-controller", [],
+                   ExportOptions(slip=0.01, wheel_walk=0.05))
+    for kind in ("pose", "twist"):
+        a = np.asarray(plain.covariance_parts[kind]["slip"])
+        b = np.asarray(walky.covariance_parts[kind]["slip"])
+        assert np.all(b > a), (kind, a, b)

@@ -123,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
         options = ExportOptions(
             controller_name=args.controller_name, rate_hz=args.rate_hz,
             horizon_s=args.horizon_s,
+            wheel_walk=float(calibration.noise.wheel_walk or 0.0)
+            if calibration.noise is not None else 0.0,
             slip=calibration.noise.slip if calibration.noise is not None else None,
             reference_speed_m_s=args.reference_speed,
             reference_yaw_rate_rad_s=args.reference_yaw_rate)
