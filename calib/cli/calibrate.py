@@ -13,6 +13,8 @@ shared fit from there unless the test says the wheels differ. The marker offset 
 default when the ground truth is mocap, with the shared model (the per-wheel model's arms absorb
 it), never with pose fixes (``--fixes``, ``--reference fixes``: :mod:`calib.cli.fixes`). The
 choice, the statistic and a misfit warning are in the file's ``fit`` section and on stderr.
+The report (``--report``) opens its plots with the noise study (:mod:`calib.noise_plots`): the
+fitted wheels' residuals against the noise section's model (not drawn for pose fixes).
 Without ``--estimator`` the back end is ``graph``, or ``windowed`` when the graph fit's errors
 are correlated in time far beyond its white-noise model (as on real robots; the
 ``fit.estimator_selection`` record says which and why).
@@ -41,7 +43,7 @@ from calib.errors import EstimateUnreliable
 from calib.report import write_report  # light: the plotting back end loads when it draws
 
 #: The flags that fix the noise levels instead of estimating them.
-NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg")
+NOISE_FLAGS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "wheel_walk")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -61,7 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical calibrate``."""
-    from calib.estimate import calibrate  # the estimators load when a command needs them
+    # the estimators, the log readers and the noise study load when a command needs them
+    from calib.estimate import calibrate
+    from calib.io.api import require_ground_truth
+    from calib.noise_plots import FIXES_NOTE, calibration_noise_study
+    from calib.recording import recording_advice
+    from calib.report import clock_offset_lines
 
     options = estimation_options(args)
     given = any(not is_default(getattr(args, n)) for n in NOISE_FLAGS)
@@ -74,15 +81,22 @@ def run(args: argparse.Namespace) -> int:
         robot, runs = load_logs(args)
         progress.log(f"calibrate: read {len(runs)} runs")
         runs, options = fix_ground_truth(args, runs, options, progress.log)
+        require_ground_truth(runs)
         options = replace(options, marker_offset=marker_default(args, runs))
         result = calibrate(runs, robot, options, args.estimator, progress.log)
         if not result.reliable:
-            raise EstimateUnreliable("the logs cannot determine the calibration: "
-                                     + "; ".join(result.messages))
+            ident = result.identifiability
+            why = result.messages or ["the fit is unreliable"]
+            # the advice before the further reasons: a long message is cut at its end
+            raise EstimateUnreliable("; ".join(
+                [f"the logs cannot determine the calibration: {why[0]}",
+                 recording_advice(ident.names, ident.std_natural), *why[1:]]))
         result.calibration.write(cal_path)
         if report is not None:
+            study = calibration_noise_study(result)
             written = write_report(report, runs, robot, result.calibration.robot,
-                                   result.calibration.to_dict(), result.identifiability.table())
+                                   result.calibration.to_dict(), result.identifiability.table(),
+                                   noise_study=FIXES_NOTE if study is None else study)
     progress.log(f"calibrate: wrote {args.output}")
     if args.report:
         progress.log(f"calibrate: report in {args.report} ({len(written)} files)")
@@ -95,4 +109,6 @@ def run(args: argparse.Namespace) -> int:
                 f"{w.name}: skew {w.skew_deg:+.4f} +- {s['skew_deg']:.4f} deg, "
                 f"r {w.radius_m * 1e3:.4f} +- {s['radius_m'] * 1e3:.4f} mm, "
                 f"L {w.arm_m * 1e3:.3f} +- {s['arm_m'] * 1e3:.3f} mm\n")
+        for line in clock_offset_lines(c.fit, c.covariance_order, c.covariance):
+            sys.stdout.write(line + "\n")
     return 0

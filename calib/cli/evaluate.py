@@ -60,7 +60,9 @@ def mocap_extrinsic(spec: str) -> MocapExtrinsic | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical evaluate``."""
-    from calib.io import write_tum  # the log readers and writers load when the command runs
+    # the log readers and writers load when the command runs
+    from calib.io import write_tum
+    from calib.io.api import require_ground_truth
 
     if not args.robot:
         raise InputError("--robot is required: the calibration (or robot) file to evaluate")
@@ -68,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     with guarded_outputs(inputs) as outputs:
         folder = outputs.folder(args.tum) if args.tum else None
         robot, runs = load_logs(args)
+        require_ground_truth(runs)
         robots = {"calibrated": robot}
         extrinsics = {"calibrated": mocap_extrinsic(args.robot)}
         if args.baseline:

@@ -46,6 +46,7 @@ from calib.cli.common import (
     check_outputs,
     command_inputs,
     deferred_argument,
+    deferred_type,
     estimation_defaults,
     positive_float,
 )
@@ -69,6 +70,14 @@ class _DefaultName(str):
     """The ``--estimator`` default, told apart from the same name given on the command line."""
 
     __slots__ = ()
+
+
+def _gyro_step_type() -> Callable[[str], float]:
+    """The ``--gyro-step`` type: positive, at least the estimator's shortest step (which loads
+    with the estimators, so only when the flag is given)."""
+    from calib.estimate.options import MIN_GYRO_STEP_S
+
+    return positive_float("--gyro-step", 1e3, at_least=MIN_GYRO_STEP_S)
 
 
 def add_fix_arguments(p: argparse.ArgumentParser) -> None:
@@ -100,7 +109,8 @@ def add_fix_arguments(p: argparse.ArgumentParser) -> None:
                       metavar="RADPS", resolve=lambda: estimation_defaults()["gyro_noise"],
                       is_default=False,
                       help="white noise std of a gyro sample, rad/s, default {default:g}")
-    deferred_argument(g, "--gyro-step", type=positive_float("--gyro-step", 1e3), metavar="S",
+    deferred_argument(g, "--gyro-step", type=deferred_type("--gyro-step", _gyro_step_type),
+                      metavar="S",
                       resolve=lambda: estimation_defaults()["gyro_step"], is_default=False,
                       help="spacing of the pose variables the gyro ties between the fixes, s, "
                            "default {default:g}")

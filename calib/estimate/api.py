@@ -34,6 +34,7 @@ from calib.estimate.model_select import (
     shared_start,
     wald_test,
 )
+from calib.estimate.noise import describe_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import MIN_SAMPLES, Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
@@ -308,17 +309,22 @@ def _noise_record(runs: Sequence[RunData], layout: Layout, sol: Solution, robot:
     """The file's ``noise`` section: estimated by variance components, else the options'."""
     given = options.noise
     if options.estimate_noise:
+        # From the levels the back end ended at (the graph's own variance components) when
+        # they are all positive: a few iterations at the final calibration.
+        used = sol.extra.get("noise", given)
+        start = used if min(used.slip_sigma, used.sigma_pos_m, used.sigma_yaw_deg) > 0 else given
         try:
-            est = estimate_noise(runs, layout, sol.p, robot.beta, given)
+            est = estimate_noise(runs, layout, sol.p, robot.beta, start, max_iterations=30)
         except EstimationError as exc:
             log(f"noise: not estimated ({exc}); the section keeps the assumed levels")
         else:
             n = est.noise
-            log(f"noise: slip {n.slip_sigma:.4g} per {n.slip_tau_s * 1e3:g} ms, mocap "
-                f"{n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg (variance "
-                f"components, {est.iterations} iterations)")
-            return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True)
-    return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False)
+            log(f"noise: {describe_noise(n)} (variance components, {est.iterations} "
+                "iterations)")
+            return NoiseRecord(n.slip_sigma, n.sigma_pos_m * 1e3, n.sigma_yaw_deg, True,
+                               n.wheel_walk, n.stamp_jitter_s * 1e3)
+    return NoiseRecord(given.slip_sigma, given.sigma_pos_m * 1e3, given.sigma_yaw_deg, False,
+                       given.wheel_walk, given.stamp_jitter_s * 1e3)
 
 
 def calibrate(
@@ -419,7 +425,9 @@ def calibrate(
                    f"{CORRELATED_INFLATION:g}x), and the windowed back end is robust to that")
             log(f"estimator: windowed ({why})")
             est = "windowed"
-            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, used, log)
+            # From the configured levels, which windowed scales to its residuals itself
+            # (calib.estimate.noise.scaled_noise), not from the graph's components.
+            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, first, log)
             used = replace(used, noise=sol.extra.get("noise", used.noise))
         else:
             why = (f"the graph fit's scores scatter over {clusters} at most {inflation:.2g}x "
@@ -439,8 +447,8 @@ def calibrate(
     if est_record is not None:
         cal = replace(cal, fit={**cal.fit, "estimator_selection": est_record})
     check_plausible(robot, cal.robot)
-    # The noise section starts from the configured levels (the back end's rescaled ones can
-    # leave a class without redundancy) and records them as given without estimate_noise.
+    # The noise section: the variance components at the final calibration, or the configured
+    # levels as given without estimate_noise.
     cal = replace(cal, noise=_noise_record(runs, layout, sol, robot, options, log))
     return CalibrationResult(cal, sol, initial, ident, layout, runs)
 
