@@ -29,8 +29,16 @@ from calib.errors import InputError
 __all__ = ["available_memory", "check_count", "check_memory", "format_bytes"]
 
 
+#: Address space kept free under ``RLIMIT_AS`` for the libraries a command maps after its
+#: size checks: the commands import the estimators, readers and plotting on first use
+#: (:mod:`calib._lazy`), and scipy, filterpy or pyarrow each take 60-180 MB of address space
+#: when they load (measured).
+LIBRARY_RESERVE = 256 * 2**20
+
+
 def _address_space_room() -> int | None:
-    """Bytes left under this process's soft ``RLIMIT_AS``, if it has one."""
+    """Bytes left under this process's soft ``RLIMIT_AS``, if it has one, less
+    :data:`LIBRARY_RESERVE`."""
     try:
         import resource
     except ImportError:  # pragma: no cover - not on POSIX
@@ -42,7 +50,7 @@ def _address_space_room() -> int | None:
     with contextlib.suppress(OSError, ValueError, IndexError):
         pages = int(Path("/proc/self/statm").read_text().split()[0])
         used = pages * os.sysconf("SC_PAGE_SIZE")
-    return max(int(soft) - used, 0)
+    return max(int(soft) - used - LIBRARY_RESERVE, 0)
 
 
 def available_memory() -> int | None:
@@ -50,7 +58,7 @@ def available_memory() -> int | None:
 
     The smallest of ``MemAvailable`` (``/proc/meminfo``, else ``os.sysconf`` free pages), the
     room left under a cgroup v2 memory limit, and the room left under the address-space limit
-    (``ulimit -v``, ``RLIMIT_AS``).
+    (``ulimit -v``, ``RLIMIT_AS``; less :data:`LIBRARY_RESERVE`).
     """
     avail: int | None = None
     try:
