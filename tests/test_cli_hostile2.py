@@ -205,9 +205,8 @@ ROWS = [
     Row("validate-o-through-a-symlink-loop",
         lambda t: ["validate", "--robots", "1", "--seed", "1", "-o", str(_loop(t, "res"))], 2,
         r"res: a symbolic-link loop"),
-    Row("export-of-a-calibration-with-a-non-utf8-path",
-        lambda t: ["export", str(_non_utf8(t)), "--to", "omni-wheel-drive-controller", "-o",
-                   str(t / "out.yaml")], 2, r"cal\\xff\.yaml"),
+    # (export of a calibration whose path holds a non-UTF-8 byte works: see
+    # test_export_names_a_non_utf8_calibration_path_escaped)
     # ---- item 7: a plan that cannot determine the calibration is exit 1 (see the slow test)
     # ---- item 8: inputs are never outputs
     Row("validate-scenario-file-named-like-an-output", _scenario_as_output, 2,
@@ -536,3 +535,17 @@ def test_workers_die_when_their_parent_is_killed(tmp_path: Path) -> None:
     while any(_alive(k) for k in kids) and time.perf_counter() < deadline:
         time.sleep(0.1)
     assert not [k for k in kids if _alive(k)], kids
+
+
+def test_export_names_a_non_utf8_calibration_path_escaped(tmp_path: Path) -> None:
+    """Issue 18 item 6 found exit 70 here; the parameter file now names the path with its
+    byte escaped (the header never carries a raw byte or a line break) and parses."""
+    import yaml
+
+    out = tmp_path / "out.yaml"
+    code = main(["export", str(_non_utf8(tmp_path)), "--to", "omni-wheel-drive-controller",
+                 "-o", str(out)])
+    assert code == 0
+    text = out.read_text(encoding="utf-8")
+    assert "cal\\xff.yaml" in text
+    assert len(yaml.safe_load(text)) == 1

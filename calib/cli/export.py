@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from calib._files import atomic_write
+from calib._files import atomic_write, display_path
 from calib.cli.common import (
     command_inputs,
     emit_json,
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
             reference_yaw_rate_rad_s=args.reference_yaw_rate)
         runs = read_logs(args.logs, calibration.robot) if args.logs else []
         fit = export(calibration, args.to, runs, options)
-        text = parameter_file(fit, options.controller_name, source=str(src),
+        text = parameter_file(fit, options.controller_name, source=display_path(src),
                               robot_name=calibration.robot.name)
         with atomic_write(staged) as fh:
             fh.write(text)
