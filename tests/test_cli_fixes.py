@@ -93,7 +93,7 @@ def test_two_line_tum_files_as_fixes(fix_logs, tmp_path, capsys):
     assert data == yaml.safe_load(out.read_text())
     assert data["fit"]["samples"] == 16 and data["fit"]["estimator"] == "graph"
     assert data["noise"] == {"slip": 0.01, "wheel_walk": 0.0, "mocap_sigma_mm": 2.0,
-                             "mocap_sigma_deg": 0.5, "estimated": False}
+                             "mocap_sigma_deg": 0.5, "stamp_jitter_ms": 0.0, "estimated": False}
     assert data["mocap_extrinsic"]["estimated"] is False
     _within_3_std(data, load_robot(fix_logs["truth"]))
     assert (tmp_path / "rep" / "identifiability.md").is_file()

@@ -107,7 +107,7 @@ def test_calibrate_writes_the_estimated_noise_section_and_flags_fix_it():
     given = EstimationOptions(noise=NoiseModel(1e-3, 0.2, 0.03), estimate_noise=False)
     fixed = calibrate([log], NOMINAL, given, "graph").calibration.to_dict()["noise"]
     assert fixed == {"slip": 0.03, "wheel_walk": 0.0, "mocap_sigma_mm": pytest.approx(1.0),
-                     "mocap_sigma_deg": 0.2, "estimated": False}
+                     "mocap_sigma_deg": 0.2, "stamp_jitter_ms": 0.0, "estimated": False}
 
 
 def test_rejects_non_positive_start_levels():
@@ -126,10 +126,11 @@ def test_cli_estimates_noise_unless_a_noise_flag_is_given(tmp_path):
     assert main(["calibrate", str(log), "--robot", "omr4", "-o", str(est), "--quiet"]) == 0
     noise = yaml.safe_load(est.read_text())["noise"]
     assert noise["estimated"] is True and set(noise) == {"slip", "wheel_walk", "mocap_sigma_mm",
-                                                         "mocap_sigma_deg", "estimated"}
+                                                         "mocap_sigma_deg", "stamp_jitter_ms",
+                                                         "estimated"}
     # The default value given explicitly still counts as given.
     assert main(["calibrate", str(log), "--robot", "omr4", "-o", str(fixed), "--quiet",
                  "--mocap-sigma-mm", "0.5"]) == 0
     noise = yaml.safe_load(fixed.read_text())["noise"]
     assert noise == {"slip": 0.01, "wheel_walk": 0.0, "mocap_sigma_mm": 0.5,
-                     "mocap_sigma_deg": 0.1, "estimated": False}
+                     "mocap_sigma_deg": 0.1, "stamp_jitter_ms": 0.0, "estimated": False}

@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
 # ---------------------------------------------------------------------------- scenarios
 def test_bundled_scenarios_load_and_differ_from_standard_as_named() -> None:
     assert set(scenario_names()) == {"standard", "noisy-mocap", "heavy-slip", "short-runs",
-                                     "large-skews", "marker-offset"}
+                                     "large-skews", "marker-offset", "real-like"}
     std = load_scenario("standard")
     assert std == Scenario(name="standard", description=std.description)
     assert load_scenario("noisy-mocap").mocap_noise_mm > std.mocap_noise_mm
@@ -63,6 +63,9 @@ def test_bundled_scenarios_load_and_differ_from_standard_as_named() -> None:
     assert load_scenario("large-skews").skew_max_deg > std.skew_max_deg
     mo = load_scenario("marker-offset")
     assert mo.marker_offset_mm > 0 and mo.estimate_marker
+    rl = load_scenario("real-like")
+    assert rl.wheel_walk > 0 and rl.encoder_jitter_ms > 0 and rl.estimate_noise
+    assert rl.mocap_rate_hz < std.mocap_rate_hz
     assert load_scenario(SCENARIO_DIR / "standard.yaml") == std
 
 

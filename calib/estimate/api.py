@@ -39,6 +39,7 @@ from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import MIN_SAMPLES, Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
 from calib.estimate.variance import estimate_noise
+from calib.estimate.windowed import scaled_window_noise
 from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
 
@@ -425,9 +426,12 @@ def calibrate(
                    f"{CORRELATED_INFLATION:g}x), and the windowed back end is robust to that")
             log(f"estimator: windowed ({why})")
             est = "windowed"
-            # From the configured levels, which windowed scales to its residuals itself
-            # (calib.estimate.noise.scaled_noise), not from the graph's components.
-            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, first, log)
+            # The configured levels scaled to the windows' residuals, not the graph's
+            # components (calib.estimate.noise.scaled_noise says why).
+            wnoise = scaled_window_noise(runs, layout, sol.p, robot.beta, first)
+            log(f"windowed: windows weighed at {describe_noise(wnoise)}")
+            sol = BACKENDS[est](runs, layout, sol.p, robot.beta, replace(first, noise=wnoise),
+                                log)
             used = replace(used, noise=sol.extra.get("noise", used.noise))
         else:
             why = (f"the graph fit's scores scatter over {clusters} at most {inflation:.2g}x "

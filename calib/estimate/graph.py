@@ -452,7 +452,8 @@ def solve_graph(
             # levels? If not, go on at the levels they show.
             noise_updates += 1
             norms = np.concatenate(lin.odo_norms + lin.moc_norms)
-            new_noise = next_noise(runs, layout, p, beta, noise, options, norms, dof)
+            new_noise = next_noise(runs, layout, p, beta, noise, options, norms, dof,
+                                   calibration_std(lin))
             if new_noise != noise:
                 noise = new_noise
                 log(f"graph: noise from the residuals: {describe_noise(noise)}")

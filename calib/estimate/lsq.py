@@ -355,7 +355,14 @@ def solve_lsq(
             odo, moc = obj.norms(z)
             norms = np.concatenate(odo + moc)
             n_dof = norms.size * 3 - layout.size - 3 * int(sum(obj.sizes)) - obj.n_empty_rows
-            noise = next_noise(runs, layout, p, beta, options.noise, options, norms, n_dof)
+            jac = np.asarray(res.jac, dtype=float)
+            try:
+                cov = np.linalg.inv(jac.T @ jac) * max(2.0 * cost / max(n_dof, 1), 1.0)
+                std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+            except np.linalg.LinAlgError:
+                std = np.full(layout.size, np.inf)
+            noise = next_noise(runs, layout, p, beta, options.noise, options, norms, n_dof,
+                               std)
             if noise != options.noise:
                 log(f"lsq: noise from the residuals: {describe_noise(noise)}")
                 options = replace(options, noise=noise)

@@ -31,6 +31,7 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
+from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
@@ -474,7 +475,7 @@ def consistent_with(est: NoiseEstimate, configured: NoiseModel, significance: fl
 
 def next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
                noise: NoiseModel, options: EstimationOptions, norms: Array,
-               dof: int) -> NoiseModel:
+               dof: int, std: Array | None = None) -> NoiseModel:
     """The noise levels a back end goes on with after its first phase has settled.
 
     Dense mocap: the variance components at the current fit (:func:`estimate_noise`), or the
@@ -497,9 +498,15 @@ def next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
         Whitened norms of every factor at ``noise``.
     dof : int
         Residuals minus unknowns.
+    std : ndarray, shape (P,), optional
+        The fit's current standard deviations: where one exceeds a natural unit
+        (:func:`calib.estimate.identifiability.natural_scale`) the data do not determine the
+        calibration, and levels estimated at such a fit would only follow its drift along the
+        undetermined direction: the robust factor is taken instead.
     """
     sp = options.solver
-    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
+    determined = std is None or bool(np.all(np.asarray(std) <= natural_scale(layout, p)))
+    if determined and not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
         try:
             est = estimate_noise(runs, layout, p, beta, noise)
         except EstimationError:

@@ -29,7 +29,7 @@ from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.consistency import run_scales
 from calib.estimate.lsq import least_squares_pass
-from calib.estimate.noise import describe_noise, residual_scale, scaled_noise, whiten
+from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData, window_group
 from calib.estimate.robust import loss_phases, robust_weights
@@ -37,6 +37,33 @@ from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import base_poses, odometry_terms
 
 __all__ = ["solve_windowed"]
+
+
+def scaled_window_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
+                        options: EstimationOptions) -> NoiseModel:
+    """The configured levels times one robust factor the windows' residuals show at ``p``.
+
+    What ``auto`` weighs the windows with when it turns to this back end (not the variance
+    components' levels: :func:`calib.estimate.noise.scaled_noise` says why). Twice, as the
+    quantisation share is not scaled.
+    """
+    noise = options.noise
+    groups = [window_group(r, options.window_s) for r in runs]
+    for _ in range(2):
+        norms_all = []
+        for k, run in enumerate(runs):
+            poses, _ = base_poses(run, layout, p)
+            t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
+            sig_m = noise.prior_covariance(run.stamp_basis)
+            cov = t.cov + t.ja @ sig_m[t.ia] @ t.ja.transpose(0, 2, 1) \
+                + t.jb @ sig_m[t.ib] @ t.jb.transpose(0, 2, 1)
+            r = np.einsum("wab,wb->wa", whiten(cov), t.e)
+            norms_all.append(np.linalg.norm(r, axis=1))
+        norms = np.concatenate(norms_all)
+        dof = 3 * norms.size - layout.size
+        scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+        noise = scaled_noise(noise, options.noise, scale, dof, options.solver.noise_significance)
+    return noise
 
 
 def solve_windowed(
@@ -91,18 +118,6 @@ def solve_windowed(
     def jac(x: Array) -> Array | None:
         return terms(x, True)[1]
 
-    if options.estimate_noise:
-        # The configured levels times one robust factor the windows' residuals show (twice:
-        # the quantisation share is not scaled), not the variance components' levels
-        # (calib.estimate.noise.scaled_noise says why).
-        for _ in range(2):
-            refresh(p)
-            _, _, per_run = terms(p, False)
-            norms = np.concatenate([np.linalg.norm(r, axis=1) for r in per_run])
-            dof = 3 * norms.size - layout.size
-            scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
-            noise = scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
-        log(f"windowed: windows weighed at {describe_noise(noise)}")
     phases = loss_phases(options.loss)
     loss = phases[0]
     iterations, status, message, cost = 0, "max-iterations", "iteration limit reached", np.nan
