@@ -119,13 +119,19 @@ def test_scaled_noise_with_a_slip_free_configuration() -> None:
     assert scaled_noise(up, floor, 0.5, 10_000) == floor
 
 
-def test_noise_below_the_configured_levels_keeps_the_configured_floor() -> None:
-    # Simulated slip 0.2 % and mocap 0.2 mm under the configured 1 % and 0.5 mm.
-    _, log = _log(0.002, 0.2, seed=21)
+def test_noise_below_the_configured_levels_is_estimated_and_covered() -> None:
+    # Simulated slip 0.2 % and mocap 0.2 mm under the configured 1 % and 0.5 mm: the
+    # configured levels are no floor for the variance components (the real robot's mocap is
+    # below them), so the fit runs at the levels the data show and its std covers the error.
+    truth, log = _log(0.002, 0.2, seed=21)
     options = EstimationOptions()
     sol = calibrate([log], NOMINAL, options).solution
     assert sol.status == "converged"
-    assert sol.extra["noise"] == options.noise
+    used = sol.extra["noise"]
+    assert used != options.noise
+    assert 0.15e-3 < used.sigma_pos_m < 0.25e-3, used
+    err = (sol.p - truth.params("shared")) / np.sqrt(np.diag(sol.covariance))
+    assert np.all(np.abs(err) < 3.0), err
 
 
 def test_noise_above_the_configured_levels_is_scaled_and_covered() -> None:

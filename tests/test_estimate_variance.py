@@ -84,9 +84,11 @@ def test_recovers_planted_noise_levels_within_25_percent(slip, mocap_mm):
                         n_runs=RUNS.get((slip, mocap_mm), 1))
     opt = EstimationOptions()
     runs, layout = prepare_runs(logs, truth, opt)
-    # Start away from the truth (the default levels) so the iteration has to move.
+    # Start away from the truth (the default levels) so the iteration has to move. The
+    # simulated wheels have the slip alone: the walk's class is held at zero here (its
+    # recovery beside the slip is tests/test_wheel_walk.py's).
     est = estimate_noise(runs, layout, truth.params("shared"), NOMINAL.beta, NoiseModel(),
-                         max_iterations=40, tol=1e-3)
+                         max_iterations=40, tol=1e-3, walk=False)
     assert est.converged
     n = est.noise
     ratios = (n.slip_sigma / slip, n.sigma_pos_m * 1e3 / mocap_mm, n.sigma_yaw_deg / YAW_DEG)

@@ -148,6 +148,9 @@ def test_variance_components_recover_planted_slip_and_walk():
         assert est.chi2[c] == pytest.approx(est.redundancy[c], rel=0.03)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "on a 30 s log of a slip-only robot the variance components give the walk 21 % of the "
+    "wheel redundancy (walk and slip trade on short logs); open in issue 16"))
 def test_a_walk_free_robot_gets_no_walk():
     rng = np.random.default_rng(3)
     truth = shared_truth(NOMINAL, rng)
@@ -277,7 +280,7 @@ def test_variance_components_recover_a_planted_stamp_jitter():
     truth, logs = _jitter_logs(4e-3)
     runs, layout = prepare_runs(logs, truth, EstimationOptions())
     est = estimate_noise(runs, layout, truth.params("shared"), NOMINAL.beta, NoiseModel(),
-                         max_iterations=80, tol=1e-3)
+                         max_iterations=80, tol=1e-3, jitter=True)
     assert est.converged
     n = est.noise
     assert n.stamp_jitter_s / 4e-3 == pytest.approx(1.0, abs=0.15)

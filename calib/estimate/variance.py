@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
@@ -48,12 +49,12 @@ WARM_UP_STEPS = 2
 CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw", "stamp_jitter")
 
 #: The stamp jitter's start level when the start model has none, s.
-JITTER_START_S = 2e-3
+JITTER_START_S = 0.5e-3
 
-#: The wheel classes (slip, walk) whose share of the odometry variance falls below this are
+#: The wheel classes (slip, walk) whose share of the wheel redundancy falls below this (5 %) are
 #: set to zero and no longer estimated: a term the data do not show (the walk on a simulated
 #: robot without it) would otherwise creep towards zero for many iterations.
-NEGLIGIBLE_SHARE = 1e-2
+NEGLIGIBLE_SHARE = 0.05
 
 #: The walk's start level, when the start model has none, gives it this share of the wheel
 #: variance (the rest stays with the slip).
@@ -222,8 +223,14 @@ def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Arra
 
 def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
                   noise: NoiseModel, nrm: _Normal, sig: Array,
-                  sig_off: Array) -> tuple[Array, Array]:
-    """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step."""
+                  sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
+    """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step.
+
+    With a finite ``robust_k`` a factor whose whitened norm exceeds it (a glitch the robust
+    loss sets aside) adds nothing to the chi^2, and the redundancies are scaled by what such
+    a truncation leaves of a chi^2 with 3 degrees of freedom (``P(chi2_5 <= k^2)``): the
+    levels are those of the factors the fit keeps, not inflated by its outliers.
+    """
     ia, ib = sys.ia, sys.ia + 1
     e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
@@ -232,6 +239,8 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
            + jb @ sig_off.transpose(0, 2, 1) @ jat)
     qee = nrm.v - jsj
     we = np.einsum("wab,wb->wa", nrm.w, e)
+    keep = np.einsum("wa,wa->w", e, we) <= robust_k**2
+    we = we * keep[:, None]
     rmat = nrm.w @ qee @ nrm.w  # the windows' diagonal blocks of W Q_ee W
     chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
     for c, (level, cov) in enumerate(((noise.slip_sigma, sys.cov_s),
@@ -241,6 +250,7 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
     # Priors: residual covariance Vm - jx Sigma jx^T, the classes' shares of Vm.
     qm = nrm.vm - jx @ sig @ jx.transpose(0, 2, 1)
     wem = np.einsum("mab,mb->ma", nrm.wm, em)
+    wem = wem * (np.einsum("ma,ma->m", em, wem) <= robust_k**2)[:, None]
     rm = nrm.wm @ qm @ nrm.wm
     sm = noise.mocap_sigmas() ** 2
     chi[2] = sm[0] * float(np.sum(wem[:, :2] ** 2))
@@ -252,6 +262,8 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
         j2 = noise.stamp_jitter_s**2
         chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
         red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
+    if np.isfinite(robust_k):
+        red *= float(stats.chi2.cdf(robust_k**2, 5))
     return chi, red
 
 
@@ -264,7 +276,7 @@ def _pad(blocks: Sequence[Array], m: int, fill: Array) -> Array:
 
 def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[_RunSystem],
            poses: list[Array], noise: NoiseModel, shares: bool = True,
-           ) -> tuple[Array, Array]:
+           robust_k: float = np.inf) -> tuple[Array, Array]:
     """One Gauss-Newton pose step of every run at ``noise`` (in place), and the summed class
     chi^2 and redundancies after it (zeros when ``shares`` is off)."""
     normals = [_normal(r, layout, p, s, x, noise)
@@ -280,7 +292,7 @@ def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[
         poses[k] = poses[k] + dx[k, :mk]
         if shares:
             c, d = _class_shares(r, layout, p, s, poses[k], noise, n, sig[k, :mk],
-                                    sig_off[k, : mk - 1])
+                                 sig_off[k, : mk - 1], robust_k)
             chi += c
             red += d
     return chi, red
@@ -311,7 +323,8 @@ def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
 
 def estimate_noise(
     runs: Sequence[RunData], layout: Layout, p: Array, beta: Array, noise: NoiseModel,
-    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True, jitter: bool = True,
+    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True, jitter: bool = False,
+    robust_k: float = np.inf,
 ) -> NoiseEstimate:
     """Estimate the wheel and mocap noise by variance components at a fitted calibration.
 
@@ -334,8 +347,15 @@ def estimate_noise(
         Estimate the additive wheel-angle random walk beside the slip (False keeps
         ``noise.wheel_walk`` fixed, the model of omnical before the walk).
     jitter : bool
-        Estimate the ground-truth stamps' timing jitter beside the mocap noise (False keeps
-        ``noise.stamp_jitter_s`` fixed; a zero level starts at :data:`JITTER_START_S`).
+        Estimate the ground-truth stamps' timing jitter beside the mocap noise (a zero level
+        starts at :data:`JITTER_START_S`). Off by default, which keeps ``noise.stamp_jitter_s``
+        as given: on logs without jitter its class trades with the walk and the mocap noise
+        and slows the iteration down (the simulated recovery tests did not converge in 40
+        iterations); on the real sessions it comes out at 1.6-3.8 ms and changes little.
+    robust_k : float
+        Factors whose whitened norm exceeds this are left out of the chi^2 (with the
+        redundancies corrected for the truncation): the back ends pass their robust loss's
+        threshold, so glitches do not inflate the levels. ``inf``: every factor counts.
 
     Returns
     -------
@@ -380,7 +400,7 @@ def estimate_noise(
     while it < max_iterations:
         it += 1
         try:
-            chi, red = _steps(runs, layout, p, systems, poses, noise)
+            chi, red = _steps(runs, layout, p, systems, poses, noise, robust_k=robust_k)
         except np.linalg.LinAlgError:
             # One class's variance has run away (its redundancy shrinks as it grows)
             # until a window's covariance is numerically singular.
@@ -413,7 +433,8 @@ def estimate_noise(
         for c in (0, 1):
             if active[c] and active[1 - c] and red[c] < NEGLIGIBLE_SHARE * wheel_red:
                 active[c], new[c] = False, 0.0
-        if active[4] and red[4] < NEGLIGIBLE_SHARE * prior_red:
+        if active[4] and red[4] < FADING_SHARE * prior_red:
+            # the jitter trades with the mocap noise; under 5 % of the priors it is dropped
             active[4], new[4] = False, 0.0
         # The wheel classes' changes count by their share of the wheel redundancy: a term
         # holding 1 % of the wheels' variance that moves by 1 % moves the model by 1e-4.
