@@ -480,9 +480,11 @@ def test_sigterm_on_odom_leaves_nothing(long_log: Path, tmp_path: Path) -> None:
     rng = np.random.default_rng(18)
     startup = _startup_s()
     for delay in rng.uniform(0.3, 2.5, size=2):
+        # --slip given: the robot has no noise section, and the default's warning would be a
+        # second line before the one the signal prints
         code, err, kids = _sigterm_at(["odom", str(long_log), "--robot", "omr4", "-o",
                                        str(tmp_path / "odom.mcap"), "--tum",
-                                       str(tmp_path / "odom.tum")], tmp_path,
+                                       str(tmp_path / "odom.tum"), "--slip", "0.01"], tmp_path,
                                       startup + float(delay))
         _check_terminated(code, err, tmp_path, kids)
 

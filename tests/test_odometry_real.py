@@ -17,10 +17,10 @@ import pytest
 
 from calib import se2
 from calib.cli.main import main
-from calib.cli.odom import choose_noise, odometry_config
+from calib.cli.odom import odometry_config
 from calib.evaluate import dead_reckon_run, summarise, track_errors
 from calib.io import read_logs, read_optiodom_robot
-from calib.odometry import run_odometry
+from calib.odometry import choose_noise, run_odometry
 from calib.robot import Calibration
 
 #: ``../shared/datasets/optiodom-omni3`` beside the checkout (as tests/conftest.py lays it out).
