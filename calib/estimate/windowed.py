@@ -34,9 +34,17 @@ from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData, window_group
 from calib.estimate.robust import loss_phases, robust_weights
 from calib.estimate.solution import Fit, Solution, finish
-from calib.estimate.terms import base_poses, odometry_terms
+from calib.estimate.terms import OdometryTerms, base_poses, odometry_terms
 
 __all__ = ["solve_windowed"]
+
+
+def window_cov(run: RunData, t: OdometryTerms, noise: NoiseModel) -> Array:
+    """Covariance of each window's residual, (W, 3, 3): the odometry's plus the priors' of the
+    window's two fixed poses (mocap noise and stamp jitter)."""
+    sig_m = noise.prior_covariance(run.stamp_basis)  # (M, 3, 3)
+    return t.cov + t.ja @ sig_m[t.ia] @ t.ja.transpose(0, 2, 1) \
+        + t.jb @ sig_m[t.ib] @ t.jb.transpose(0, 2, 1)
 
 
 def scaled_window_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
@@ -54,10 +62,7 @@ def scaled_window_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta:
         for k, run in enumerate(runs):
             poses, _ = base_poses(run, layout, p)
             t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
-            sig_m = noise.prior_covariance(run.stamp_basis)
-            cov = t.cov + t.ja @ sig_m[t.ia] @ t.ja.transpose(0, 2, 1) \
-                + t.jb @ sig_m[t.ib] @ t.jb.transpose(0, 2, 1)
-            r = np.einsum("wab,wb->wa", whiten(cov), t.e)
+            r = np.einsum("wab,wb->wa", whiten(window_cov(run, t, noise)), t.e)
             norms_all.append(np.linalg.norm(r, axis=1))
         norms = np.concatenate(norms_all)
         dof = 3 * norms.size - layout.size
@@ -91,10 +96,7 @@ def solve_windowed(
         for k, run in enumerate(runs):
             poses, _ = base_poses(run, layout, p)
             t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
-            sig_m = noise.prior_covariance(run.stamp_basis)  # (M, 3, 3)
-            cov = t.cov + t.ja @ sig_m[t.ia] @ t.ja.transpose(0, 2, 1) \
-                + t.jb @ sig_m[t.ib] @ t.jb.transpose(0, 2, 1)
-            whitening.append(whiten(cov * run_scale[k]))
+            whitening.append(whiten(window_cov(run, t, noise) * run_scale[k]))
 
     def terms(p: Array, want_jac: bool) -> tuple[Array, Array | None, list[Array]]:
         rs, js, per_run = [], [], []
