@@ -210,3 +210,38 @@ def test_optiodom_start_and_end_poses_through_the_cli(optiodom_dir, tmp_path, ca
     assert "the pose fixes are on closed paths" in err
     assert "is weakly determined" in err
     assert not cal.exists()
+
+
+def _rewritten_fixes(path: Path, out: Path, change) -> Path:
+    """The fixes file with each row's (x, y, yaw) passed through ``change``."""
+    lines = path.read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith("#") or ln.startswith("run,")]
+    rows = []
+    for ln in lines[len(head):]:
+        run, t, x, y, yaw = ln.split(",")
+        rows.append(",".join([run, t, *(repr(float(v)) for v in change(float(x), float(y),
+                                                                    float(yaw)))]))
+    out.write_text("\n".join(head + rows) + "\n")
+    return out
+
+
+@pytest.mark.parametrize(("name", "change", "message"), [
+    ("radians", lambda x, y, yaw: (x, y, np.radians(yaw)),
+     r"every pose fix's yaw_deg lies within \+-3\.14 while the wheels turn up to \d+ deg "
+     r"between fixes: the yaw looks like radians; give yaw_deg in degrees"),
+    ("swapped", lambda x, y, yaw: (y, x, yaw),
+     r"the pose fixes' positions are a mirror image of the wheels' motion \(the fitted map has "
+     r"determinant -0\.9\d\): are x_m and y_m swapped, or one of them negated\?"),
+    ("mirrored", lambda x, y, yaw: (x, -y, -yaw),
+     r"a mirror image of the wheels' motion"),
+])
+def test_fixes_in_the_wrong_unit_or_frame_are_named(fix_logs, tmp_path, capsys, name, change,
+                                                     message):
+    bad = _rewritten_fixes(fix_logs["fixes"], tmp_path / f"{name}.csv", change)
+    out = tmp_path / "cal.yaml"
+    code = main(["calibrate", *fix_logs["bare"], "--robot", "omr4", "--fixes", str(bad),
+                 "-o", str(out), "--quiet"])
+    line = _one_line_error(capsys)
+    assert code == 2, line
+    assert re.search(message, line), line
+    assert not out.exists()

@@ -16,8 +16,16 @@ A log with several runs (an OptiOdom session) needs ``-o DIR`` (and ``--tum DIR`
 ``DIR/<run>.mcap`` (``<run>.tum``) per run; an ``-o`` ending in ``.mcap`` then is refused. An
 ``-o`` that does not end in ``.mcap`` is always a folder. All outputs are written or none.
 
-A summary per run (distance, slip events, dropped messages, final pose and its covariance) goes
-to stderr, or with ``--json`` a JSON document to stdout.
+The gyro is checked against the calibrated wheels before it is used: one mounted upside down,
+logged in deg/s, reading nothing, at the wrong scale, or stamped on another clock is refused with
+its fault named (``--no-gyro`` runs without it). A few bad readings (a saturated sample, a burst
+of them) are set aside by the filter's gate and counted as gyro events.
+
+Encoder and gyro messages whose stamp is not later than the one before in their stream are
+dropped and counted, as the streaming node drops them; a stream mostly out of order is refused.
+
+A summary per run (distance, slip and gyro events, dropped messages, final pose and its
+covariance) goes to stderr, or with ``--json`` a JSON document to stdout.
 """
 
 from __future__ import annotations
@@ -158,7 +166,9 @@ def run_summary(run: RunLog, result: OdometryRun, track: OdometryTrack) -> dict[
     -------
     dict
         ``name``, ``samples``, ``duration_s``, ``distance_m``, ``slip_events`` (list of
-        mappings), ``gated_samples``, ``dropped`` (by reason and ``total``), ``gaps``,
+        mappings), ``gated_samples``, ``gyro_events`` (list of mappings, the stretches in
+        which the gate set the gyro aside), ``gyro_gated_samples``, ``dropped`` (by reason
+        and ``total``), ``gaps``,
         ``final_pose`` (x m, y m, theta rad), ``final_pose_cov`` and ``final_twist_cov``
         (3x3 over x, y, yaw), ``final_pose_cov_6x6`` (ROS layout, 36 values) and
         ``final_pose_std`` (m, m, deg), all of ``track`` (the published one).
@@ -177,6 +187,9 @@ def run_summary(run: RunLog, result: OdometryRun, track: OdometryTrack) -> dict[
         "slip_events": [{"wheel": e.wheel_name, "t_start_s": e.t_start_s, "t_end_s": e.t_end_s,
                          "samples": e.samples, "max_d2": e.max_d2} for e in s.slip_events],
         "gated_samples": s.gated_samples,
+        "gyro_events": [{"t_start_s": e.t_start_s, "t_end_s": e.t_end_s, "samples": e.samples,
+                         "max_d2": e.max_d2} for e in s.gyro_events],
+        "gyro_gated_samples": s.gyro_gated_samples,
         "dropped": {"duplicate": s.dropped_duplicate, "out_of_order": s.dropped_out_of_order,
                     "late_gyro": s.dropped_late_gyro, "total": s.dropped},
         "gaps": s.gaps,
@@ -187,6 +200,23 @@ def run_summary(run: RunLog, result: OdometryRun, track: OdometryTrack) -> dict[
         "final_pose_std": [math.sqrt(max(pcov[0, 0], 0.0)), math.sqrt(max(pcov[1, 1], 0.0)),
                            math.degrees(math.sqrt(max(pcov[2, 2], 0.0)))],
     }
+
+
+def add_read_drops(row: dict[str, Any], dropped: dict[str, int]) -> None:
+    """Add the messages the reader dropped for their stamps to a summary's counters.
+
+    Parameters
+    ----------
+    row : dict
+        A :func:`run_summary`; its ``dropped`` counters are raised in place.
+    dropped : dict
+        ``duplicate`` and ``out_of_order`` counts of the run's encoder and gyro streams
+        (:class:`calib.io.records.DroppedStamps`).
+    """
+    d = row["dropped"]
+    for kind in ("duplicate", "out_of_order"):
+        d[kind] += dropped[kind]
+        d["total"] += dropped[kind]
 
 
 def _summary_lines(row: dict[str, Any]) -> list[str]:
@@ -206,6 +236,12 @@ def _summary_lines(row: dict[str, Any]) -> list[str]:
     ]
     lines += [f"  slip {e['wheel']} {e['t_start_s']:.3f}-{e['t_end_s']:.3f} s "
               f"({e['samples']} samples, max d2 {e['max_d2']:.1f})" for e in row["slip_events"]]
+    if row.get("gyro"):
+        lines.append(f"  gyro events {len(row['gyro_events'])} ({row['gyro_gated_samples']} "
+                     "intervals whose gyro reading the wheels contradicted)")
+        lines += [f"  gyro set aside {e['t_start_s']:.3f}-{e['t_end_s']:.3f} s "
+                  f"({e['samples']} samples, max d2 {e['max_d2']:.3g})"
+                  for e in row["gyro_events"]]
     return lines
 
 
@@ -229,6 +265,7 @@ def _targets(runs: list[RunLog], output: Path, tum: Path | None, out_dir: Path,
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical odom``."""
     from calib.io import read_logs, write_odometry  # the readers and the filter load here
+    from calib.io.records import dropping_disordered_stamps
     from calib.odometry import config_summary, run_odometry
     from calib.odometry.noise import choose_noise
 
@@ -255,7 +292,9 @@ def run(args: argparse.Namespace) -> int:
         robot: Robot = calibration.robot
         # The filter runs on the encoders alone: a gap in the ground truth does not split
         # the run here (calibrate and evaluate split it).
-        runs = read_logs([log], robot, split_gaps=False, **log_read_options(args))
+        # Disordered stamps are dropped and counted, as the streaming node does.
+        with dropping_disordered_stamps() as dropped:
+            runs = read_logs([log], robot, split_gaps=False, **log_read_options(args))
         if single and len(runs) > 1:
             raise InputError(f"{log} has {len(runs)} runs; give -o DIR (and --tum DIR) for one "
                              f"<run>{MCAP_SUFFIX} per run")
@@ -265,7 +304,9 @@ def run(args: argparse.Namespace) -> int:
             targets = _targets(runs, output, tum, staged_out, staged_tum)
         if noise.warning is not None:
             sys.stderr.write(f"odom: warning: {noise.warning}\n")
-        for r, (odo_path, tum_path, shown, shown_tum) in zip(runs, targets, strict=True):
+        read_drops = dropped.by_run([r.source for r in runs])
+        for i_run, (r, (odo_path, tum_path, shown, shown_tum)) in enumerate(
+                zip(runs, targets, strict=True)):
             use_gyro = not args.no_gyro and r.gyro_t.size > 0
             cfg = odometry_config(calibration, noise, gyro=True,
                                   consider=not args.no_consider) if use_gyro else config
@@ -278,6 +319,7 @@ def run(args: argparse.Namespace) -> int:
                 write_odometry(tum_path, tr.t, tr.pose, tr.twist, tr.pose_cov, tr.twist_cov,
                                time_origin_ns=origin)
             row = run_summary(r, result, tr)
+            add_read_drops(row, read_drops[i_run])
             row.update(output=str(shown), tum=None if shown_tum is None else str(shown_tum),
                        gyro=use_gyro, config=dict(config_summary(cfg)))
             rows.append(row)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from calib import se2
 from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.problem import RunData, window_group
@@ -88,11 +89,17 @@ def check_fixes_against_nominal(runs: Sequence[RunData]) -> None:
     catches a flipped encoder sign, a wrong tick resolution, or fixes in other units or of
     other runs.
 
+    Before that, :func:`fix_frame_problem` names fixes whose yaw or axes disagree with the
+    wheels in a way a unit or a sign explains.
+
     Raises
     ------
     EstimationError
-        If the median share exceeds :data:`MAX_NOMINAL_MISS`.
+        If the median share exceeds :data:`MAX_NOMINAL_MISS`, or the fixes' frame is wrong.
     """
+    problem = fix_frame_problem(runs)
+    if problem is not None:
+        raise EstimationError(problem)
     miss = []
     for r in runs:
         if not r.fixes or r.nominal_forward is None:
@@ -111,6 +118,83 @@ def check_fixes_against_nominal(runs: Sequence[RunData]) -> None:
             f"travel (median over {len(miss)} runs; run {worst[3]!r}: {worst[1]:.2f} m after "
             f"{worst[2]:.2f} m): check encoder_sign, ticks_per_rev and beta_deg in the robot "
             "file, and that the fixes (units, runs, stamps) belong to these logs")
+
+
+#: A nominal turn between two fixes, wrapped to (-180, 180] deg, beyond this (rad) is a turn
+#: that the nominal robot's own error (tens of degrees over metres of travel with a few
+#: degrees of skew) cannot fake: :func:`fix_frame_problem` judges the fixes' yaw by such turns.
+FIX_TURN_CLEAR_RAD = np.radians(45.0)
+
+
+def fix_frame_problem(runs: Sequence[RunData]) -> str | None:
+    """What a unit or a sign makes wrong in pose fixes, judged against the nominal robot.
+
+    Between consecutive fixes of each run, the nominal dead reckoning's heading change and its
+    displacement in the robot's frame at the earlier fix, against the fixes'. The nominal robot
+    misses the heading by tens of degrees over a few metres, and whole turns wrap, so the yaw
+    is judged by clear turns only (wrapped, between :data:`FIX_TURN_CLEAR_RAD` and 180 deg
+    less that):
+
+    - every fix's ``yaw_deg`` within +-pi while the wheels turned clearly between two fixes
+      that differ by less than 2 pi "degrees": radians in the degree column;
+    - the fixes' turn of the other sense than the wheels' in most clear turns: a flipped yaw.
+
+    The displacements, fitted as one 2x2 map from the wheels' to the fixes': a negative
+    determinant is a mirror (``x_m`` and ``y_m`` swapped, or one of them negated).
+
+    Parameters
+    ----------
+    runs : sequence of RunData
+        Runs whose ground truth are fixes (others are skipped), with a nominal robot.
+
+    Returns
+    -------
+    str or None
+        The problem in words, or None.
+    """
+    yaw: list[Array] = []
+    th_w: list[Array] = []
+    th_f: list[Array] = []
+    d_w: list[Array] = []
+    d_f: list[Array] = []
+    for r in runs:
+        if not r.fixes or r.nominal_forward is None or r.gt_t.size < 2:
+            continue
+        nom = r.nominal_poses(r.gt_t)
+        yaw.append(r.gt_pose[:, 2])
+        th_w.append(se2.wrap_angle(np.diff(nom[:, 2])))
+        th_f.append(se2.wrap_angle(np.diff(r.gt_pose[:, 2])))
+        for poses, out in ((nom, d_w), (r.gt_pose, d_f)):
+            dxy = np.diff(poses[:, :2], axis=0)
+            c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
+            out.append(np.stack([c * dxy[:, 0] + s * dxy[:, 1],
+                                 -s * dxy[:, 0] + c * dxy[:, 1]], axis=1))
+    if not yaw:
+        return None
+    w, f = np.concatenate(th_w), np.concatenate(th_f)
+    clear = (np.abs(w) > FIX_TURN_CLEAR_RAD) & (np.abs(w) < np.pi - FIX_TURN_CLEAR_RAD)
+    yaw_deg = np.degrees(np.concatenate(yaw))  # the file's column (read as degrees)
+    if (np.all(np.abs(yaw_deg) <= np.pi + 1e-9)
+            and np.any((np.abs(w) > FIX_TURN_CLEAR_RAD) & (np.abs(np.degrees(f)) < 2 * np.pi))):
+        turn = float(np.degrees(np.max(np.abs(w))))
+        return (f"every pose fix's yaw_deg lies within +-3.14 while the wheels turn up to "
+                f"{turn:.0f} deg between fixes: the yaw looks like radians; give yaw_deg in "
+                "degrees")
+    if np.count_nonzero(clear) >= 2:
+        opposite = np.sign(f[clear]) != np.sign(w[clear])
+        if np.mean(opposite) >= 0.8:
+            return (f"the pose fixes turn the other way than the wheels in "
+                    f"{np.count_nonzero(opposite)} of {opposite.size} clear turns: is yaw_deg's "
+                    "sign flipped? it is positive counterclockwise, seen from above")
+    dw, df = np.concatenate(d_w), np.concatenate(d_f)
+    if dw.shape[0] >= 2 and float(np.sum(np.hypot(*dw.T))) > 0.5:
+        a = np.linalg.lstsq(dw, df, rcond=None)[0].T  # df ~ a @ dw
+        det = float(np.linalg.det(a))
+        if det < -0.5:
+            return (f"the pose fixes' positions are a mirror image of the wheels' motion (the "
+                    f"fitted map has determinant {det:.2f}): are x_m and y_m swapped, or one of "
+                    "them negated?")
+    return None
 
 
 def geometry_from_forward(fmat: Array, beta: Array) -> tuple[Array, Array, Array]:

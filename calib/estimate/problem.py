@@ -27,6 +27,7 @@ from calib._typing import Array, IntArray
 from calib.budget import check_memory
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.options import EstimationOptions
+from calib.gyro_check import gyro_turn_problem
 from calib.robot import Robot
 from calib.runlog import RunLog
 
@@ -618,22 +619,13 @@ def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: Estimation
     return out, tuple(used)
 
 
-#: The gyro's heading change over the wheels' (nominal robot) beyond this factor either way is
-#: a mistake (:func:`check_gyro_turn`), not a scale error to estimate.
-GYRO_TURN_FACTOR = 1.5
-
-#: Least total turn (rad) of the wheels over the gyro's windows to judge the gyro by.
-GYRO_TURN_MIN_RAD = 1.0
-
-
 def check_gyro_turn(runs: Sequence[RunData]) -> None:
     """Refuse a gyro that turns the other way than the wheels, or by far more or less.
 
     Over every window of the runs the gyro covers: the gyro's heading change against the
-    nominal robot's dead-reckoned one, fitted as one slope. A negative slope is a gyro mounted
-    upside down (or its axis sign), about 57 is degrees per second read as radians, and any
-    slope beyond :data:`GYRO_TURN_FACTOR` either way is not the small scale error the
-    estimators take in.
+    nominal robot's dead-reckoned one, judged by :func:`calib.gyro_check.gyro_turn_problem`
+    (upside down, degrees per second, reading nothing, or beyond its factor either way: not the
+    small scale error the estimators take in).
 
     Raises
     ------
@@ -653,23 +645,9 @@ def check_gyro_turn(runs: Sequence[RunData]) -> None:
         w_all.append(np.diff(heading)[ok])
     if not g_all:
         return
-    g, w = np.concatenate(g_all), np.concatenate(w_all)
-    if float(np.sum(np.abs(w))) < GYRO_TURN_MIN_RAD:
-        return
-    slope = float(np.sum(g * w) / np.sum(w * w))
-    if slope < 0:
-        raise EstimationError(
-            f"the gyro turns the other way than the wheels (its heading change is {slope:.3g}x "
-            "theirs): is it mounted upside down? negate its rate (or its axis) in the log")
-    if abs(slope / np.degrees(1.0) - 1.0) < 0.3:
-        raise EstimationError(
-            f"the gyro turns {slope:.3g}x as far as the wheels: its rate looks like degrees per "
-            "second; give it in rad/s")
-    if not 1.0 / GYRO_TURN_FACTOR <= slope <= GYRO_TURN_FACTOR:
-        raise EstimationError(
-            f"the gyro turns {slope:.3g}x as far as the wheels (at most {GYRO_TURN_FACTOR:g}x "
-            "either way is a scale error the calibration estimates): check the gyro's units "
-            "and that it belongs to these runs")
+    problem = gyro_turn_problem(np.concatenate(g_all), np.concatenate(w_all))
+    if problem is not None:
+        raise EstimationError(problem)
 
 
 def window_group(run: RunData, window_s: float) -> int:

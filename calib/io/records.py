@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import replace
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,12 +40,15 @@ __all__ = [
     "EPOCH_THRESHOLD_NS",
     "MAX_WHEEL_SPEED_M_S",
     "MERGE_TOLERANCE_S",
+    "MOSTLY_DISORDERED",
     "NS_PER_S",
     "RUN_RECORD_FORMAT",
+    "DroppedStamps",
     "StreamBuffer",
     "check_same_robot",
     "check_ticks_per_rev",
     "check_wheel_speeds",
+    "dropping_disordered_stamps",
     "fit_to_robot",
     "format_ns",
     "merge_near_stamps",
@@ -82,6 +88,87 @@ SAME_ROBOT_BETA_DEG = 20.0
 
 
 # ============================================================================ stamps
+#: A stream whose dropped (duplicate or earlier) stamps outnumber its kept ones is refused even
+#: under :func:`dropping_disordered_stamps`: such a log is disordered, not a few late messages.
+MOSTLY_DISORDERED = 0.5
+
+
+@dataclass
+class DroppedStamps:
+    """Samples dropped for their stamps while :func:`dropping_disordered_stamps` is active.
+
+    Attributes
+    ----------
+    counts : dict
+        ``(source, stream) -> {"duplicate": n, "out_of_order": n}``, ``stream`` one of
+        ``encoder``, ``ground-truth``, ``gyro``, ``OptiOdom``.
+    """
+
+    counts: dict[tuple[str, str], dict[str, int]] = field(default_factory=dict)
+
+    def add(self, source: str, what: str, kind: str) -> None:
+        """Count one dropped sample of ``kind`` (``duplicate`` or ``out_of_order``)."""
+        c = self.counts.setdefault((source, what), {"duplicate": 0, "out_of_order": 0})
+        c[kind] += 1
+
+    def by_run(self, sources: Sequence[str]) -> list[dict[str, int]]:
+        """Dropped encoder and gyro samples of each run, by the runs' ``source``.
+
+        A file counts for the run whose source it is, or is inside (a log folder), or else for
+        the one run whose source file lies in the same folder (a CSV run's ``imu.csv`` beside
+        its ``encoders.csv``). Ground-truth drops are left out.
+
+        Parameters
+        ----------
+        sources : sequence of str
+            :attr:`calib.runlog.RunLog.source` of each run.
+
+        Returns
+        -------
+        list of dict
+            Per run, ``{"duplicate": n, "out_of_order": n}``.
+        """
+        out = [{"duplicate": 0, "out_of_order": 0} for _ in sources]
+        paths = [Path(x) for x in sources]
+        for (src, what), c in self.counts.items():
+            if what == "ground-truth":
+                continue
+            f = Path(src)
+            owner = [i for i, q in enumerate(paths) if q == f or q in f.parents]
+            if not owner:
+                owner = [i for i, q in enumerate(paths) if q.parent == f.parent]
+            if len(owner) == 1:
+                for k, v in c.items():
+                    out[owner[0]][k] += v
+        return out
+
+
+_DROPPING: ContextVar[DroppedStamps | None] = ContextVar("omnical_dropping_stamps",
+                                                         default=None)
+
+
+@contextmanager
+def dropping_disordered_stamps() -> Iterator[DroppedStamps]:
+    """Within the block, readers drop and count samples whose stamp is not later than the
+    previous one of their stream, instead of refusing the log.
+
+    The streaming odometry node does this with live messages; ``omnical odom`` reads logs this
+    way so that its drop counters count the same. A stream with more dropped samples than
+    kept ones (:data:`MOSTLY_DISORDERED`) is still refused.
+
+    Yields
+    ------
+    DroppedStamps
+        Filled as the logs are read.
+    """
+    dropped = DroppedStamps()
+    token = _DROPPING.set(dropped)
+    try:
+        yield dropped
+    finally:
+        _DROPPING.reset(token)
+
+
 class StreamBuffer:
     """Integer-ns stamps and a row of values per sample, grown in chunks; checks each stamp.
 
@@ -109,6 +196,7 @@ class StreamBuffer:
         self.n = 0
         self.what, self.source, self.where = what, source, where
         self._last: int | None = None
+        self._dropped = 0
 
     def append(self, t_ns: int, values: Sequence[float], at: int | str) -> None:
         """Add a sample at ``t_ns`` with ``values``; ``at`` fills the ``where`` format.
@@ -116,12 +204,19 @@ class StreamBuffer:
         Raises
         ------
         TimestampError
-            If ``t_ns`` is not later than the previous stamp.
+            If ``t_ns`` is not later than the previous stamp (unless
+            :func:`dropping_disordered_stamps` is active: then it is dropped and counted).
         LogFormatError
             If a value is NaN or infinite.
         """
         if self._last is not None and t_ns <= self._last:
             kind = "duplicate" if t_ns == self._last else "earlier"
+            dropping = _DROPPING.get()
+            if dropping is not None:
+                dropping.add(self.source, self.what,
+                             "duplicate" if kind == "duplicate" else "out_of_order")
+                self._dropped += 1
+                return
             raise TimestampError(
                 f"{self.source}: {kind} {self.what} stamp {format_ns(t_ns)} s after "
                 f"{format_ns(self._last)} s at {self.where.format(at)}; expected strictly "
@@ -142,8 +237,19 @@ class StreamBuffer:
         self._last = t_ns
 
     def arrays(self) -> tuple[IntArray, NDArray[Any]]:
-        """Stamps (ns), shape (n,), and values, shape (n, width), trimmed to the samples."""
+        """Stamps (ns), shape (n,), and values, shape (n, width), trimmed to the samples.
+
+        Raises
+        ------
+        TimestampError
+            More samples dropped for their stamps than kept (:data:`MOSTLY_DISORDERED`).
+        """
         n = self.n
+        if self._dropped and self._dropped > MOSTLY_DISORDERED * (self._dropped + n):
+            raise TimestampError(
+                f"{self.source}: {self._dropped} of {self._dropped + n} {self.what} samples "
+                "have a stamp not later than the one before: the stream is mostly out of "
+                "order, not a few late messages; sort it by stamp")
         if n == self.t.shape[0]:
             return self.t, self.v
         return self.t[:n].copy(), self.v[:n].copy()

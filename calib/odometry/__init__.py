@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from calib.odometry.node import EncoderSample, GyroSample, Odometry, OdometryNode, run_odometry
     from calib.odometry.noise import NoiseChoice, choose_noise
     from calib.odometry.runs import (
+        GyroEvent,
         Intervals,
         OdometryRun,
         OdometrySummary,
@@ -50,6 +51,7 @@ __all__ = [
     "UNUSED_VARIANCE",
     "BatchResult",
     "EncoderSample",
+    "GyroEvent",
     "GyroNoise",
     "GyroSample",
     "Intervals",
@@ -82,7 +84,7 @@ _HOME = {
     **dict.fromkeys(("EncoderSample", "GyroSample", "Odometry", "OdometryNode", "run_odometry"),
                     "node"),
     **dict.fromkeys(("NoiseChoice", "choose_noise"), "noise"),
-    **dict.fromkeys(("Intervals", "OdometryRun", "OdometrySummary", "SlipEvent",
+    **dict.fromkeys(("GyroEvent", "Intervals", "OdometryRun", "OdometrySummary", "SlipEvent",
                      "prepare_intervals"), "runs"),
     **dict.fromkeys(("UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3", "covariance_6x6"),
                     "track"),

@@ -25,6 +25,7 @@ from calib.odometry.runs import (
     Intervals,
     OdometryRun,
     OdometrySummary,
+    group_gyro_events,
     group_slip_events,
     path_length,
     prepare_intervals,
@@ -51,6 +52,10 @@ class BatchResult:
         Wheels down-weighted by the slip gate in each interval.
     d2 : ndarray, shape (R, N - 1, n)
         Their gate statistics (0 where not tested).
+    gyro_gated : ndarray of bool, shape (R, N - 1)
+        Intervals whose gyro reading the gate down-weighted.
+    gyro_d2 : ndarray, shape (R, N - 1)
+        Its gate statistics (0 where not tested).
     """
 
     t: Array
@@ -61,6 +66,8 @@ class BatchResult:
     twist_cov: Array
     gated: BoolArray
     d2: Array
+    gyro_gated: BoolArray
+    gyro_d2: Array
 
 
 def _pad(intervals: Sequence[Intervals], n_wheels: int
@@ -193,6 +200,8 @@ def filter_batch(intervals: Sequence[Intervals],
     out_tcov = np.empty((r_runs, n_max, 3, 3))
     gated_all = np.zeros((r_runs, max(n_max - 1, 0), n), dtype=bool)
     d2_all = np.zeros((r_runs, max(n_max - 1, 0), n))
+    gyro_gated_all = np.zeros((r_runs, max(n_max - 1, 0)), dtype=bool)
+    gyro_d2_all = np.zeros((r_runs, max(n_max - 1, 0)))
 
     def record(k: int) -> None:
         out_pose[:, k] = x[:, model.POSE]
@@ -228,10 +237,12 @@ def filter_batch(intervals: Sequence[Intervals],
         if config.gating and has_gyro:
             test = valid[:, n]
             if np.any(test):
-                _, sg, gated, d2 = model.gate_wheels(y, s, rv, n, thr)
+                _, sg, gated, d2 = model.gate_measurements(y, s, rv, thr)
                 s = np.where(test[:, None, None], sg, s)
-                gated_all[:, k] = gated & test[:, None]
-                d2_all[:, k] = np.where(test[:, None], d2, 0.0)
+                gated_all[:, k] = gated[:, :n] & test[:, None]
+                d2_all[:, k] = np.where(test[:, None], d2[:, :n], 0.0)
+                gyro_gated_all[:, k] = gated[:, n] & test
+                gyro_d2_all[:, k] = np.where(test, d2[:, n], 0.0)
         xu, pu, _ = model.schmidt_joseph_update(xp, pp, pht, s, y, ne)
         if active.all():
             x, p = xu, pu
@@ -239,7 +250,8 @@ def filter_batch(intervals: Sequence[Intervals],
             x = np.where(active[:, None], xu, x)
             p = np.where(active[:, None, None], pu, p)
         record(k + 1)
-    return BatchResult(t, lengths, out_pose, out_twist, out_pcov, out_tcov, gated_all, d2_all)
+    return BatchResult(t, lengths, out_pose, out_twist, out_pcov, out_tcov, gated_all, d2_all,
+                       gyro_gated_all, gyro_d2_all)
 
 
 def run_batch(logs: Sequence[RunLog], config: OdometryConfig | Sequence[OdometryConfig],
@@ -273,6 +285,8 @@ def run_batch(logs: Sequence[RunLog], config: OdometryConfig | Sequence[Odometry
                               res.twist_cov[i, :m])
         kk, ww = np.nonzero(res.gated[i, : m - 1])
         events = group_slip_events(kk, ww, iv.t[kk], iv.t[kk + 1], res.d2[i, kk, ww], names)
+        kg = np.flatnonzero(res.gyro_gated[i, : m - 1])
+        gyro_events = group_gyro_events(kg, iv.t[kg], iv.t[kg + 1], res.gyro_d2[i, kg])
         gyro_used = config.gyro is not None and iv.gyro_total > 0
         summary = OdometrySummary(
             messages=m + (iv.gyro_total if gyro_used else 0),
@@ -282,6 +296,8 @@ def run_batch(logs: Sequence[RunLog], config: OdometryConfig | Sequence[Odometry
             gaps=int(np.count_nonzero(iv.gap)),
             gated_samples=int(kk.size),
             slip_events=events,
+            gyro_gated_samples=int(kg.size),
+            gyro_events=gyro_events,
             distance_m=path_length(pose),
         )
         out.append(OdometryRun(track, summary))

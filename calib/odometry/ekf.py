@@ -394,11 +394,17 @@ class StepInfo:
         Wheels down-weighted by the slip gate.
     d2 : ndarray, shape (n,)
         Their first-pass gate statistics (0 when not tested).
+    gyro_gated : bool
+        The gyro's reading was down-weighted (the wheels and the motion contradict it).
+    gyro_d2 : float
+        Its first-pass gate statistic (0 when not tested).
     """
 
     gap: bool
     gated: BoolArray
     d2: Array
+    gyro_gated: bool = False
+    gyro_d2: float = 0.0
 
 
 _LOCKED = frozenset({"F", "Q", "R", "B", "dim_x", "dim_z", "dim_u", "config"})
@@ -640,12 +646,13 @@ class OdometryEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is un
         if hp is not None:
             h_full[:, ne:] = hp[:m]
         h, r = h[:m], r[:m]
-        gated, d2 = none.gated, none.d2
-        if cfg.gating and g is not None:
-            s = h_full @ self.P @ h_full.T + np.diag(r)
-            r, _, gated, d2 = odom_model.gate_wheels(z - h, s, r, n, self._threshold)
+        if not (cfg.gating and g is not None):
+            self.update(z, lambda x: h_full, lambda x: h, R=np.diag(r))
+            return none
+        s = h_full @ self.P @ h_full.T + np.diag(r)
+        r, _, gated, d2 = odom_model.gate_measurements(z - h, s, r, self._threshold)
         self.update(z, lambda x: h_full, lambda x: h, R=np.diag(r))
-        return StepInfo(False, gated, d2)
+        return StepInfo(False, gated[:n], d2[:n], bool(gated[n]), float(d2[n]))
 
     def update_skipped(self) -> None:
         """Record that no measurement was fused (filterpy's ``update(None)`` bookkeeping)."""

@@ -64,6 +64,7 @@ __all__ = [
     "TWIST",
     "StateLayout",
     "compose_jacobians",
+    "gate_measurements",
     "gate_wheels",
     "measurement_model",
     "predict_model",
@@ -300,11 +301,8 @@ def gate_wheels(y: ArrayLike, s: ArrayLike, r: ArrayLike, n_wheels: int,
                 threshold: float) -> tuple[Array, Array, BoolArray, Array]:
     """Down-weight wheels whose deleted residual fails the chi-square gate.
 
-    Passes up to ``n_wheels`` times: each pass tests every wheel not gated yet, and if the worst
-    statistic ``d_i^2 = (S^-1 y)_i^2 / (S^-1)_ii`` exceeds ``threshold``, raises that wheel's
-    variance until its statistic equals the threshold (its deleted residual ``r_i`` and the
-    variance ``s_i`` of its prediction from the rest do not depend on its own variance:
-    ``R_ii' = r_i^2 / threshold - s_i``).
+    :func:`gate_measurements` with the first ``n_wheels`` entries tested (the rest, a gyro,
+    trusted as given).
 
     Parameters
     ----------
@@ -321,24 +319,64 @@ def gate_wheels(y: ArrayLike, s: ArrayLike, r: ArrayLike, n_wheels: int,
     Returns
     -------
     r_new : ndarray, shape (..., m)
+    s_new : ndarray, shape (..., m, m)
+    gated : ndarray of bool, shape (..., n_wheels)
+    d2 : ndarray, shape (..., n_wheels)
+        First-pass statistics.
+    """
+    return gate_measurements(y, s, r, threshold, tested=n_wheels)
+
+
+def gate_measurements(y: ArrayLike, s: ArrayLike, r: ArrayLike, threshold: float, *,
+                      tested: int | None = None) -> tuple[Array, Array, BoolArray, Array]:
+    """Down-weight measurements whose deleted residual fails the chi-square gate.
+
+    Passes up to ``tested`` times: each pass tests every entry not gated yet, and if the worst
+    statistic ``d_i^2 = (S^-1 y)_i^2 / (S^-1)_ii`` exceeds ``threshold``, raises that entry's
+    variance until its statistic equals the threshold (its deleted residual ``r_i`` and the
+    variance ``s_i`` of its prediction from the rest do not depend on its own variance:
+    ``R_ii' = r_i^2 / threshold - s_i``).
+
+    With the wheels and a gyro tested together, a gyro reading that the wheels and the motion
+    prior contradict is the gyro's fault (its statistic is the largest, since a gyro error moves
+    the yaw rate alone), and a slipping wheel's is the wheel's: the worst statistic is the one
+    whose own error explains the innovation (for one faulty entry its expected statistic is the
+    largest of all).
+
+    Parameters
+    ----------
+    y : array_like, shape (..., m)
+        Innovations.
+    s : array_like, shape (..., m, m)
+        Innovation covariances with the nominal measurement noise.
+    r : array_like, shape (..., m)
+        Nominal measurement variances (diagonal R).
+    threshold : float
+        Chi-square(1) quantile.
+    tested : int, optional
+        Test the first ``tested`` entries only (default all ``m``).
+
+    Returns
+    -------
+    r_new : ndarray, shape (..., m)
         Measurement variances after down-weighting.
     s_new : ndarray, shape (..., m, m)
         Innovation covariances with ``r_new``.
-    gated : ndarray of bool, shape (..., n_wheels)
-    d2 : ndarray, shape (..., n_wheels)
+    gated : ndarray of bool, shape (..., tested)
+    d2 : ndarray, shape (..., tested)
         First-pass statistics.
     """
     y = np.asarray(y, dtype=float)
     s_new = np.array(s, dtype=float)
     r_new = np.array(r, dtype=float)
-    n = n_wheels
+    n = y.shape[-1] if tested is None else int(tested)
     gated = np.zeros((*y.shape[:-1], n), dtype=bool)
     d2_first = np.zeros((*y.shape[:-1], n))
-    wheels = np.arange(n)
+    entries = np.arange(n)
     for k in range(n):
         si = np.linalg.inv(s_new)
         u = (si @ y[..., None])[..., 0]
-        dinv = si[..., wheels, wheels]
+        dinv = si[..., entries, entries]
         d2 = u[..., :n] ** 2 / dinv
         if k == 0:
             d2_first = d2.copy()
@@ -355,9 +393,9 @@ def gate_wheels(y: ArrayLike, s: ArrayLike, r: ArrayLike, n_wheels: int,
         others = 1.0 / dw - rw
         inflated = np.where(hit, resid**2 / threshold - others, rw)
         add = np.where(hit, np.maximum(inflated - rw, 0.0), 0.0)
-        onehot = (wheels == worst[..., None]) & hit[..., None]
+        onehot = (entries == worst[..., None]) & hit[..., None]
         r_new[..., :n] += onehot * add[..., None]
-        s_new[..., wheels, wheels] += onehot * add[..., None]
+        s_new[..., entries, entries] += onehot * add[..., None]
         gated |= onehot
     return r_new, s_new, gated, d2_first
 

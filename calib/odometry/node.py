@@ -43,10 +43,12 @@ from calib.errors import InputError
 from calib.odometry.ekf import OdometryConfig, OdometryEKF, make_filter
 from calib.odometry.gyro import interval_rate
 from calib.odometry.runs import (
+    GyroEvent,
     OdometryRun,
     OdometrySummary,
     SlipEvent,
     check_log,
+    group_gyro_events,
     group_slip_events,
 )
 from calib.odometry.track import OdometryTrack
@@ -149,6 +151,7 @@ class OdometryNode:
         self._k = 0
         self._summary = OdometrySummary()
         self._gated: list[tuple[int, int, float, float, float]] = []
+        self._gyro_gated: list[tuple[int, float, float, float]] = []
         self._distance = 0.0
         self._latest: Odometry | None = None
 
@@ -178,10 +181,19 @@ class OdometryNode:
                                  a[:, 3], a[:, 4], self.config.robot.wheel_names)
 
     @property
+    def gyro_events(self) -> tuple[GyroEvent, ...]:
+        """Stretches in which the gate down-weighted the gyro, so far."""
+        if not self._gyro_gated:
+            return ()
+        a = np.array(self._gyro_gated)
+        return group_gyro_events(a[:, 0].astype(np.int64), a[:, 1], a[:, 2], a[:, 3])
+
+    @property
     def summary(self) -> OdometrySummary:
-        """Counters, slip events and travelled distance so far."""
+        """Counters, slip and gyro events and travelled distance so far."""
         return replace(self._summary, gated_samples=len(self._gated),
-                       slip_events=self.slip_events, distance_m=self._distance)
+                       slip_events=self.slip_events, gyro_gated_samples=len(self._gyro_gated),
+                       gyro_events=self.gyro_events, distance_m=self._distance)
 
     # ---------------------------------------------------------------- messages
     def push(self, message: EncoderSample | GyroSample) -> Odometry | None:
@@ -309,6 +321,8 @@ class OdometryNode:
             info = f.step(dphi, dt, rate[0], rate[1], gap=gap)
         for w in np.flatnonzero(info.gated):
             self._gated.append((self._k, int(w), t0, t1, float(info.d2[w])))
+        if info.gyro_gated:
+            self._gyro_gated.append((self._k, t0, t1, info.gyro_d2))
         self._k += 1
         after = f.pose
         self._distance += math.hypot(after[0] - before[0], after[1] - before[1])

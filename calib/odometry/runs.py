@@ -19,6 +19,7 @@ import numpy as np
 from calib import kinematics
 from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError, WheelMismatchError
+from calib.gyro_check import gyro_lag_problem, gyro_turn_problem
 from calib.odometry.ekf import OdometryConfig
 from calib.odometry.gyro import interval_rates
 from calib.odometry.track import OdometryTrack
@@ -27,11 +28,14 @@ from calib.runlog import RunLog
 
 __all__ = [
     "EVENT_JOIN_INTERVALS",
+    "GyroEvent",
     "Intervals",
     "OdometryRun",
     "OdometrySummary",
     "SlipEvent",
+    "check_gyro",
     "check_log",
+    "group_gyro_events",
     "group_slip_events",
     "path_length",
     "prepare_intervals",
@@ -57,6 +61,22 @@ class SlipEvent:
 
     wheel: int
     wheel_name: str
+    t_start_s: float
+    t_end_s: float
+    samples: int
+    max_d2: float
+
+
+@dataclass(frozen=True)
+class GyroEvent:
+    """A stretch of encoder intervals in which the gate down-weighted the gyro.
+
+    The wheels and the motion contradicted the gyro's mean rate there (a saturated or corrupt
+    sample, a burst of them): the heading followed the wheels. The attributes are those of
+    :class:`SlipEvent` without the wheel: the stretch's first start and last end (s), its
+    gated intervals and its largest gate statistic (chi-square(1) scale).
+    """
+
     t_start_s: float
     t_end_s: float
     samples: int
@@ -94,15 +114,46 @@ def group_slip_events(k: IntArray, wheel: IntArray, t_start: Array, t_end: Array
     events: list[SlipEvent] = []
     for w in np.unique(np.asarray(wheel, dtype=np.int64)):
         sel = np.flatnonzero(wheel == w)
-        kk = np.asarray(k)[sel]
-        breaks = np.flatnonzero(np.diff(kk) > EVENT_JOIN_INTERVALS) + 1
-        for part in np.split(np.arange(sel.size), breaks):
-            idx = sel[part]
+        for idx in _stretches(np.asarray(k), sel):
             events.append(SlipEvent(int(w), str(wheel_names[int(w)]), float(t_start[idx[0]]),
                                     float(t_end[idx[-1]]), int(idx.size),
                                     float(np.max(d2[idx]))))
     events.sort(key=lambda e: (e.t_start_s, e.wheel))
     return tuple(events)
+
+
+def group_gyro_events(k: IntArray, t_start: Array, t_end: Array, d2: Array
+                      ) -> tuple[GyroEvent, ...]:
+    """Gyro events from the intervals whose gyro reading the gate down-weighted.
+
+    Gated intervals at most :data:`EVENT_JOIN_INTERVALS` apart are one event.
+
+    Parameters
+    ----------
+    k : ndarray of int, shape (G,)
+        Interval index of each gated interval, increasing.
+    t_start, t_end : ndarray, shape (G,)
+        Start and end stamps of those intervals, s.
+    d2 : ndarray, shape (G,)
+        Gate statistics.
+
+    Returns
+    -------
+    tuple of GyroEvent
+        Ordered by start time.
+    """
+    k = np.asarray(k)
+    return tuple(GyroEvent(float(t_start[idx[0]]), float(t_end[idx[-1]]), int(idx.size),
+                           float(np.max(d2[idx])))
+                 for idx in _stretches(k, np.arange(k.size)))
+
+
+def _stretches(k: IntArray, sel: IntArray) -> list[IntArray]:
+    """``sel`` split where its interval indices ``k[sel]`` jump by more than the join gap."""
+    if sel.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(k[sel]) > EVENT_JOIN_INTERVALS) + 1
+    return [sel[part] for part in np.split(np.arange(sel.size), breaks)]
 
 
 @dataclass(frozen=True)
@@ -126,6 +177,9 @@ class OdometrySummary:
     gated_samples : int
         (Interval, wheel) pairs the slip gate down-weighted.
     slip_events : tuple of SlipEvent
+    gyro_gated_samples : int
+        Intervals whose gyro reading the gate down-weighted.
+    gyro_events : tuple of GyroEvent
     distance_m : float
         Path length of the estimated track, m.
     """
@@ -140,6 +194,8 @@ class OdometrySummary:
     gaps: int = 0
     gated_samples: int = 0
     slip_events: tuple[SlipEvent, ...] = field(default=())
+    gyro_gated_samples: int = 0
+    gyro_events: tuple[GyroEvent, ...] = field(default=())
     distance_m: float = 0.0
 
     @property
@@ -206,7 +262,8 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
     WheelMismatchError
         Wheel names or count that differ from the robot's.
     InputError
-        Fewer than two encoder samples.
+        Fewer than two encoder samples, or a gyro the wheels show to be wrong
+        (:func:`check_gyro`).
 
     Warns
     -----
@@ -233,7 +290,58 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
                 f"({float(log.gyro_t[0]):.3f}-{float(log.gyro_t[-1]):.3f} s) lies within the "
                 f"encoders' span ({t0:.3f}-{t1:.3f} s): the gyro is not used (another clock, "
                 "or the wrong log?)", DataWarning, stacklevel=2)
+        else:
+            check_gyro(log, config)
     return log
+
+
+#: Length (s) of the windows over which :func:`check_gyro` compares the headings.
+GYRO_CHECK_WINDOW_S = 0.5
+
+
+def check_gyro(log: RunLog, config: OdometryConfig) -> None:
+    """Refuse a gyro that the calibrated robot's wheels show to be wrong, naming the fault.
+
+    The same judgement as ``omnical calibrate --gyro`` (:mod:`calib.gyro_check`), on the log
+    itself: the gyro's heading change over windows of :data:`GYRO_CHECK_WINDOW_S` against the
+    wheels' (upside down, degrees per second, reading nothing, the wrong scale), and its rate
+    against the wheels' at other time shifts (stamps on another clock). A fault of a few samples
+    (a saturated reading) passes here; the filter's gate sets it aside
+    (:func:`calib.odometry.model.gate_measurements`).
+
+    Parameters
+    ----------
+    log : RunLog
+        Wheels in the robot's order (:func:`check_log`).
+    config : OdometryConfig
+
+    Raises
+    ------
+    InputError
+        Naming the run and the fault.
+    """
+    if config.gyro is None or log.gyro_t.size < 2 or log.enc_t.size < 3:
+        return
+    t = log.enc_t
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        return  # the filter refuses or drops these stamps itself
+    phi = kinematics.ticks_to_angles(np.diff(log.ticks, axis=0), config.robot.ticks_per_rev,
+                                     config.robot.encoder_sign)
+    twist = np.linalg.lstsq(config.w_matrix, (phi / dt[:, None]).T, rcond=None)[0].T
+    wheel_rate: Array = np.asarray(twist[:, 2], dtype=float)
+    mean, spacing = interval_rates(t, log.gyro_t, log.gyro_z)
+    ok = (spacing > 0) & (dt <= config.max_interval_s)
+    problem = gyro_lag_problem(0.5 * (t[:-1] + t[1:])[ok], wheel_rate[ok], log.gyro_t,
+                               log.gyro_z)
+    if problem is None:
+        window = np.floor((t[:-1] - t[0]) / GYRO_CHECK_WINDOW_S).astype(np.int64)[ok]
+        size = int(window.max()) + 1 if window.size else 0
+        gyro_turn = np.bincount(window, (mean * dt)[ok], minlength=size).astype(float)
+        wheel_turn = np.bincount(window, (wheel_rate * dt)[ok], minlength=size).astype(float)
+        problem = gyro_turn_problem(gyro_turn, wheel_turn)
+    if problem is not None:
+        raise InputError(f"{log.source}: run {log.name!r}: {problem} (or --no-gyro)")
 
 
 def prepare_intervals(log: RunLog, config: OdometryConfig) -> Intervals:
