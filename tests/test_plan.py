@@ -22,7 +22,7 @@ from calib.estimate.problem import as_fixes
 from calib.evaluate import ape_rmse, dead_reckon_run
 from calib.io import read_tum
 from calib.robot import Robot
-from sim.cli.plan import make_plan, register
+from sim.cli.plan import make_plan, parse_target, register
 from sim.cli.simulate import read_waypoints
 from sim.kinematic import SlipSettings
 from sim.plan import (
@@ -35,7 +35,6 @@ from sim.plan import (
     model_block,
     motion_peaks,
     objective,
-    parse_target,
     pattern_waypoints,
     plan_bound,
     plan_fixes,

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
@@ -195,7 +196,6 @@ def make_plan(args: argparse.Namespace, log: Callable[[str], None] = lambda m: N
         check_plan_size,
         check_range,
         check_reference,
-        parse_target,
         plan_fixes,
         plan_for_target,
         plan_mocap,
@@ -301,3 +301,38 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(summary_lines(summary)))
     return 0
 
+
+# --------------------------------------------------------------------------- targets
+_TARGET_KEYS = ("skew_deg", "radius_m", "arm_m")
+
+
+def parse_target(spec: str) -> dict[str, float]:
+    """Parse a target spec such as ``skew_deg=0.01,radius_m=2e-6``.
+
+    Keys: ``skew_deg`` (every skew), ``radius_m``, ``arm_m``, or a single parameter in report
+    units (``skew_2_deg``). Values are positive standard deviations.
+
+    Raises
+    ------
+    InputError
+        On a malformed item, an unknown key or a value that is not positive.
+    """
+    out: dict[str, float] = {}
+    items = [s for s in re.split(r"[,\s]+", spec.strip()) if s]
+    if not items:
+        raise InputError("--target-std needs at least one KEY=VALUE item, e.g. skew_deg=0.01")
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise InputError(f"--target-std item {item!r} is not KEY=VALUE")
+        if key not in _TARGET_KEYS and not re.fullmatch(r"skew_\d+_deg", key):
+            raise InputError(f"--target-std key {key!r}: expected one of "
+                             f"{', '.join(_TARGET_KEYS)} or skew_<i>_deg")
+        try:
+            v = float(val)
+        except ValueError:
+            raise InputError(f"--target-std {key}: {val!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"--target-std {key} must be positive, got {val}")
+        out[key] = v
+    return out
