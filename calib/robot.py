@@ -11,22 +11,36 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import re
-import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike
 
 from calib import kinematics
-from calib._files import atomic_write
 from calib._json import to_json_types
 from calib._typing import Array, PathLike
 from calib.errors import RobotFileError
+from calib.robot_checks import (
+    MAX_DIRECTION_CONDITION,
+    check_uncertainty,
+    direction_condition,
+)
+from calib.yaml_fields import (
+    bool_field,
+    check_fields,
+    float_field,
+    is_number,
+    load_yaml,
+    mapping_field,
+    name_field,
+    number_matrix,
+    plain_number,
+    quote,
+    write_yaml,
+)
 
 ROBOT_FORMAT = "omnical-robot/1"
 CALIBRATION_FORMAT = "omnical-calibration/1"
@@ -45,13 +59,6 @@ COVARIANCE_FIELDS = ("order", "matrix")
 NOISE_FIELDS = ("slip", "mocap_sigma_mm", "mocap_sigma_deg", "wheel_walk", "stamp_jitter_ms",
                 "estimated")
 
-#: Largest robot or calibration file read (bytes) and largest document once YAML aliases are
-#: expanded (nodes): a calibration has a few hundred nodes, an alias bomb billions.
-MAX_YAML_BYTES = 16 * 2**20
-MAX_YAML_NODES = 200_000
-#: Longest quotation of file content in an error message (characters).
-MAX_QUOTE = 60
-
 #: Ranges a robot file's values must lie in: far beyond any real robot, but where the model's
 #: arithmetic cannot overflow (a radius of 1e-300 m or an arm of 1e308 m is a typing mistake).
 LENGTH_RANGE_M = (1e-6, 1e3)
@@ -60,16 +67,6 @@ ANGLE_RANGE_DEG = 360.0
 OFFSET_RANGE_M = 1e3
 NOISE_MAX = {"slip": 10.0, "mocap_sigma_mm": 1e4, "mocap_sigma_deg": 360.0, "wheel_walk": 10.0,
              "stamp_jitter_ms": 1e3}
-#: Largest standard deviation of a skew (deg) a calibration may state, in ``std`` or on the
-#: diagonal of ``covariance``: skews are confined to +-45 deg, so a larger one says that nothing
-#: is known of the skew. A radius or an arm may not have a standard deviation above its value.
-MAX_SKEW_STD_DEG = 45.0
-
-#: Condition number of the wheel directions in natural units (:func:`direction_condition`)
-#: from which a robot counts as degenerate.
-MAX_DIRECTION_CONDITION = 1e6
-
-
 @dataclass(frozen=True)
 class Wheel:
     """One wheel: name, nominal drive direction, encoder sign and its (fitted) geometry.
@@ -240,7 +237,7 @@ class Robot:
         return {
             "format": ROBOT_FORMAT,
             "name": self.name,
-            "ticks_per_rev": _num(self.ticks_per_rev),
+            "ticks_per_rev": plain_number(self.ticks_per_rev),
             "wheels": [_wheel_dict(w) for w in self.wheels],
             "topics": {"joints": self.topics.joints, "pose": self.topics.pose,
                        "imu": self.topics.imu},
@@ -248,7 +245,7 @@ class Robot:
 
     def write(self, path: PathLike) -> None:
         """Write the robot file, whole or not at all."""
-        _write_yaml(path, self.to_dict())
+        write_yaml(path, self.to_dict())
 
 
 @dataclass(frozen=True)
@@ -353,7 +350,7 @@ class Calibration:
         model = data.get("model", "shared")
         if not isinstance(model, str) or model not in kinematics.MODELS:
             raise RobotFileError(f"{source}: field 'model' must be one of "
-                                 f"{list(kinematics.MODELS)}, got {_quote(model)}")
+                                 f"{list(kinematics.MODELS)}, got {quote(model)}")
         cal = cls(robot, model, _parse_std(data["wheels"], source),
                   *_parse_covariance(data.get("covariance"), source),
                   _parse_extrinsic(data.get("mocap_extrinsic"), source),
@@ -369,13 +366,14 @@ class Calibration:
         d["model"] = self.model
         if self.std is not None:
             for wd, s in zip(d["wheels"], self.std, strict=True):
-                wd["std"] = {k: _num(v) for k, v in s.items()}
+                wd["std"] = {k: plain_number(v) for k, v in s.items()}
         e = self.mocap_extrinsic
-        d["mocap_extrinsic"] = {"x_m": _num(e.x_m), "y_m": _num(e.y_m),
-                                "yaw_deg": _num(e.yaw_deg), "estimated": e.estimated}
+        d["mocap_extrinsic"] = {"x_m": plain_number(e.x_m), "y_m": plain_number(e.y_m),
+                                "yaw_deg": plain_number(e.yaw_deg), "estimated": e.estimated}
         if self.covariance is not None:
             d["covariance"] = {"order": list(self.covariance_order),
-                               "matrix": [[_num(v) for v in row] for row in self.covariance]}
+                               "matrix": [[plain_number(v) for v in row]
+                                          for row in self.covariance]}
         if self.fit:
             d["fit"] = to_json_types(self.fit)
         if self.noise is not None:
@@ -384,67 +382,7 @@ class Calibration:
 
     def write(self, path: PathLike) -> None:
         """Write the calibration file, whole or not at all."""
-        _write_yaml(path, self.to_dict())
-
-
-def check_uncertainty(calibration: Calibration, source: str = "<calibration>") -> None:
-    """Refuse standard deviations larger than the values they describe.
-
-    A radius or arm whose standard deviation (in ``std`` or from the diagonal of
-    ``covariance``) exceeds the radius or arm itself, or a skew whose standard deviation
-    exceeds :data:`MAX_SKEW_STD_DEG`, is not an uncertainty but a broken file (a covariance
-    scaled by 1e8 makes a 40 mm wheel's radius uncertain by 57 mm). Covariance entries other
-    than the model's ``skew_i``, ``radius[_i]`` and ``arm[_i]`` are not checked here.
-
-    Parameters
-    ----------
-    calibration : Calibration
-    source : str
-        The file, for the message.
-
-    Raises
-    ------
-    RobotFileError
-        Naming the first entry at fault, its standard deviation and its bound (units m, deg).
-    """
-    robot = calibration.robot
-    bounds = {"radius_m": robot.radius, "arm_m": robot.arm}
-    for i, s in enumerate(calibration.std or ()):
-        for key, sd in s.items():
-            if math.isnan(sd):  # absent from the file
-                continue
-            what = f"{source}: wheels[{i}].std: field '{key}' is {sd:g}"
-            problem = _std_problem(key, sd, float(bounds[key][i]) if key in bounds else None)
-            if problem:
-                raise RobotFileError(f"{what} {problem}")
-    if calibration.covariance is None:
-        return
-    diag = np.diag(calibration.covariance)
-    n = robot.n_wheels
-    for name, var in zip(calibration.covariance_order, diag, strict=True):
-        m = re.fullmatch(r"(skew|radius|arm)(?:_([1-9][0-9]*))?", name)
-        if m is None or (m.group(2) is not None and int(m.group(2)) > n):
-            continue
-        key = {"skew": "skew_deg", "radius": "radius_m", "arm": "arm_m"}[m.group(1)]
-        value = None
-        if key in bounds:
-            b = bounds[key]
-            value = float(b.min() if m.group(2) is None else b[int(m.group(2)) - 1])
-        sd = math.sqrt(float(var)) if var >= 0 else math.nan
-        problem = _std_problem(key, sd, value)
-        if problem:
-            raise RobotFileError(f"{source}: covariance entry '{name}' has a standard "
-                                 f"deviation of {sd:.3g} {problem}")
-
-
-def _std_problem(key: str, sd: float, value: float | None) -> str | None:
-    """Why ``sd`` (m or deg) cannot be the std of the wheel field ``key``, or None."""
-    if key == "skew_deg":
-        return (None if sd <= MAX_SKEW_STD_DEG
-                else f"deg, more than the {MAX_SKEW_STD_DEG:g} deg a calibrated skew may have")
-    what = key.removesuffix("_m")
-    assert value is not None
-    return None if sd <= value else f"m, more than the {what} itself ({value:g} m)"
+        write_yaml(path, self.to_dict())
 
 
 def load_robot(spec: PathLike) -> Robot:
@@ -461,168 +399,11 @@ def load_robot(spec: PathLike) -> Robot:
     return Robot.from_yaml(s)
 
 
-def direction_condition(robot: Robot) -> float:
-    """Condition number of the robot's wheel matrix in natural units.
-
-    Row ``i`` is ``(cos(beta_i - alpha_i), sin(beta_i - alpha_i), cos(alpha_i) L_i / L)`` with
-    ``L`` the mean arm: the wheel matrix with each row multiplied by its radius and the spin
-    column divided by the mean arm, so the number depends on the directions alone, not on the
-    size of the robot (a radius of 400 m and one of 1e-300 m give the same number).
-
-    Returns
-    -------
-    float
-        ``s_max / s_min`` of that (n, 3) matrix; infinite when it has rank below 3.
-    """
-    phi = robot.beta - robot.skew
-    arm = robot.arm
-    m = np.column_stack([np.cos(phi), np.sin(phi), np.cos(robot.skew) * arm / arm.mean()])
-    sv = np.linalg.svd(m, compute_uv=False)
-    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
-
-
-# -------------------------------------------------------------------- YAML
-class _Loader(yaml.SafeLoader):
-    """PyYAML's SafeLoader with three changes for robot and calibration files.
-
-    - Numbers with an exponent and no dot (``4e-2``, ``2.8e4``, ``1E5``) are floats, as in YAML
-      1.2 (PyYAML follows YAML 1.1, which reads them as strings).
-    - A key given twice in one mapping is an error (YAML says keys are unique; PyYAML keeps the
-      last one silently).
-    - A document larger than :data:`MAX_YAML_NODES` nodes once its aliases are expanded (an
-      "alias bomb"), or one with a recursive alias, is refused before it is constructed.
-    """
-
-    def construct_document(self, node: yaml.Node) -> Any:
-        _check_expanded_size(node)
-        return super().construct_document(node)
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        if isinstance(node, yaml.MappingNode):
-            seen: dict[tuple[str, str], Any] = {}
-            for key, _value in node.value:
-                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
-                    ident = (key.tag, key.value)
-                    if ident in seen:
-                        raise yaml.constructor.ConstructorError(
-                            None, None, f"duplicate key {_quote(key.value)}", key.start_mark)
-                    seen[ident] = key
-        return super().construct_mapping(node, deep=deep)
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
-class _TooLarge(yaml.YAMLError):
-    """A document beyond :data:`MAX_YAML_NODES` nodes, or with a recursive alias."""
-
-
-def _check_expanded_size(root: yaml.Node) -> None:
-    """Count the nodes of ``root`` with every alias expanded; stop at the limit."""
-    size: dict[int, int] = {}
-    active: set[int] = set()
-    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
-    while stack:
-        node, done = stack.pop()
-        key = id(node)
-        if done:
-            active.discard(key)
-            total = 1 + sum(size[id(c)] for c in _children(node))
-            if total > MAX_YAML_NODES:
-                raise _TooLarge(f"the document expands to more than {MAX_YAML_NODES} nodes "
-                                "(YAML aliases); refusing to read it")
-            size[key] = total
-            continue
-        if key in size:
-            continue
-        if key in active:
-            raise _TooLarge("a YAML alias refers to a node that contains it (recursive data)")
-        active.add(key)
-        stack.append((node, True))
-        stack.extend((c, False) for c in _children(node) if id(c) not in size)
-
-
-def _children(node: yaml.Node) -> list[yaml.Node]:
-    if isinstance(node, yaml.SequenceNode):
-        return list(node.value)
-    if isinstance(node, yaml.MappingNode):
-        return [n for pair in node.value for n in pair]
-    return []
-
-
-def load_yaml(path: PathLike, what: str = "robot file") -> Any:
-    """Parse a YAML file the way every robot and calibration file is read.
-
-    Safe YAML only (no tags that build objects), YAML 1.2 exponent floats, unique keys, at most
-    :data:`MAX_YAML_BYTES` bytes and :data:`MAX_YAML_NODES` nodes with aliases expanded; a UTF-8
-    byte-order mark is skipped.
-
-    Parameters
-    ----------
-    path : path-like
-    what : str
-        What the file is, for messages (``"robot file"``).
-
-    Returns
-    -------
-    Any
-        The document.
-
-    Raises
-    ------
-    RobotFileError
-        If the file is missing, unreadable, too large or not valid YAML; the message says where.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise RobotFileError(f"{p}: no such {what}" if not p.exists()
-                             else f"{p}: is a folder; expected a {what}")
-    try:
-        if p.stat().st_size > MAX_YAML_BYTES:
-            raise RobotFileError(f"{p}: {p.stat().st_size} bytes; a {what} has at most "
-                                 f"{MAX_YAML_BYTES} bytes")
-        text = p.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise RobotFileError(f"{p}: cannot read {what}: not UTF-8 text ({exc.reason})") from None
-    except OSError as exc:
-        raise RobotFileError(f"{p}: cannot read {what} ({exc.strerror or exc})") from exc
-    try:
-        return yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader: no object tags
-    except _TooLarge as exc:
-        raise RobotFileError(f"{p}: {exc}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None)
-        why = f" ({_clip(str(problem))})" if problem else ""
-        raise RobotFileError(f"{p}: not valid YAML{where}{why}") from None
-    except RecursionError:
-        raise RobotFileError(f"{p}: not valid YAML (nested too deeply)") from None
-    except (ValueError, TypeError, AttributeError, OverflowError) as exc:
-        # A value whose explicit tag it does not fit (``!!int 1.5``, ``!!float x``).
-        raise RobotFileError(f"{p}: not valid YAML (a tagged value: {_clip(str(exc))})") \
-            from None
-
-
 # -------------------------------------------------------------------- helpers
 def _model(model: str | kinematics.ParamModel, n: int) -> kinematics.ParamModel:
     if isinstance(model, kinematics.ParamModel):
         return model
     return kinematics.ParamModel.named(model, n)
-
-
-def _num(v: Any) -> Any:
-    """A plain Python number for YAML (ints stay ints)."""
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    f = float(v)
-    return f
 
 
 def _wheel_dict(w: Wheel) -> dict[str, Any]:
@@ -631,95 +412,14 @@ def _wheel_dict(w: Wheel) -> dict[str, Any]:
             "skew_deg": float(w.skew_deg)}
 
 
-def _write_yaml(path: PathLike, data: Mapping[str, Any]) -> None:
-    with atomic_write(path) as fh:
-        yaml.safe_dump(to_json_types(data), fh, sort_keys=False, default_flow_style=None, width=100)
-
-
-_REPR = reprlib.Repr()
-_REPR.maxstring = _REPR.maxother = MAX_QUOTE
-_REPR.maxlist = _REPR.maxdict = _REPR.maxtuple = _REPR.maxset = 4
-_REPR.maxlevel = 2
-
-
-def _clip(text: str) -> str:
-    return text if len(text) <= MAX_QUOTE else text[: MAX_QUOTE - 3] + "..."
-
-
-def _quote(v: Any) -> str:
-    """``repr(v)`` for a message, at most :data:`MAX_QUOTE` characters whatever ``v`` holds."""
-    return _clip(_REPR.repr(v))
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _check_fields(d: Mapping[Any, Any], allowed: Sequence[str], where: str) -> None:
-    """Every key of ``d`` is one of ``allowed``; an unknown one is named with its closest."""
-    for key in d:
-        if isinstance(key, str) and key in allowed:
-            continue
-        close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
-        hint = (f"did you mean {close[0]!r}?" if close
-                else f"expected one of {', '.join(allowed)}")
-        raise RobotFileError(f"{where}: unknown field {_quote(key)}; {hint}")
-
-
-def _mapping(v: Any, where: str, fields: Sequence[str]) -> Mapping[str, Any]:
-    """``v`` as a mapping whose keys are all in ``fields`` (None counts as empty)."""
-    if v is None:
-        return {}
-    if not isinstance(v, Mapping):
-        raise RobotFileError(f"{where} must be a mapping of {', '.join(fields)}, got {_quote(v)}")
-    _check_fields(v, fields, where)
-    return v
-
-
-def _float(d: Mapping[str, Any], key: str, where: str, *, default: float | None = None,
-           allow_missing: bool = False) -> float:
-    if key not in d or (d[key] is None and (default is not None or allow_missing)):
-        if default is not None:
-            return default
-        if allow_missing:
-            return math.nan
-        raise RobotFileError(f"{where}: missing field '{key}'")
-    v = d[key]
-    if not _is_number(v):
-        raise RobotFileError(f"{where}: field '{key}' must be a number, got {_quote(v)}")
-    try:
-        x = float(v)
-    except OverflowError:
-        x = math.inf
-    if not math.isfinite(x):
-        raise RobotFileError(f"{where}: field '{key}' must be finite, got {_quote(v)}")
-    return x
-
-
-def _bool(d: Mapping[str, Any], key: str, where: str) -> bool:
-    v = d.get(key, False)
-    if not isinstance(v, bool):
-        raise RobotFileError(f"{where}: field '{key}' must be true or false, got {_quote(v)}")
-    return v
-
-
-def _scalar_name(v: Any, where: str) -> str:
-    if isinstance(v, bool) or not isinstance(v, (str, int, float)):
-        raise RobotFileError(f"{where}: field 'name' must be a string, got {_quote(v)}")
-    text = str(v)
-    if not text.strip():
-        raise RobotFileError(f"{where}: field 'name' must not be empty")
-    return text
-
-
 def _parse_std(wheels: Sequence[Any], source: str) -> tuple[dict[str, float], ...] | None:
     if not any(isinstance(w, Mapping) and "std" in w for w in wheels):
         return None
     out = []
     for i, w in enumerate(wheels):
         where = f"{source}: wheels[{i}].std"
-        s = _mapping(w.get("std"), where, STD_FIELDS)
-        values = {k: _float(s, k, where, allow_missing=True) for k in STD_FIELDS}
+        s = mapping_field(w.get("std"), where, STD_FIELDS)
+        values = {k: float_field(s, k, where, allow_missing=True) for k in STD_FIELDS}
         negative = [k for k, v in values.items() if v < 0]
         if negative:
             raise RobotFileError(f"{where}: field '{negative[0]}' must not be negative")
@@ -727,39 +427,22 @@ def _parse_std(wheels: Sequence[Any], source: str) -> tuple[dict[str, float], ..
     return tuple(out)
 
 
-def _number_matrix(rows: Any, where: str) -> Array:
-    if not isinstance(rows, Sequence) or isinstance(rows, (str, bytes)) or not all(
-            isinstance(r, Sequence) and not isinstance(r, (str, bytes)) for r in rows):
-        raise RobotFileError(f"{where} must be a list of rows of numbers, got {_quote(rows)}")
-    bad = [v for r in rows for v in r if not _is_number(v)]
-    if bad:
-        raise RobotFileError(f"{where} must hold numbers only, got {_quote(bad[0])}")
-    if len({len(r) for r in rows}) > 1:
-        raise RobotFileError(f"{where}: rows of different lengths")
-    if not rows:
-        return np.zeros((0, 0))
-    try:
-        return np.array(rows, dtype=float).reshape(len(rows), -1)
-    except OverflowError:
-        raise RobotFileError(f"{where} must hold finite numbers") from None
-
-
 def _parse_covariance(c: Any, source: str) -> tuple[tuple[str, ...], Array | None]:
     where = f"{source}: covariance"
     if c is None:
         return (), None
-    c = _mapping(c, where, COVARIANCE_FIELDS)
+    c = mapping_field(c, where, COVARIANCE_FIELDS)
     if "order" not in c or "matrix" not in c:
         raise RobotFileError(f"{source}: field 'covariance' needs 'order' and 'matrix'")
     raw = c["order"]
     if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)) or not all(
             isinstance(x, str) for x in raw):
         raise RobotFileError(f"{where}.order must be a list of parameter names, "
-                             f"got {_quote(raw)}")
+                             f"got {quote(raw)}")
     order = tuple(raw)
     if len(set(order)) != len(order):
-        raise RobotFileError(f"{where}.order names a parameter twice: {_quote(list(order))}")
-    cov = _number_matrix(c["matrix"], f"{where}.matrix")
+        raise RobotFileError(f"{where}.order names a parameter twice: {quote(list(order))}")
+    cov = number_matrix(c["matrix"], f"{where}.matrix")
     n = len(order)
     if cov.shape != (n, n) or not np.all(np.isfinite(cov)):
         raise RobotFileError(
@@ -777,12 +460,12 @@ def _parse_covariance(c: Any, source: str) -> tuple[tuple[str, ...], Array | Non
 
 def _parse_extrinsic(e: Any, source: str) -> MocapExtrinsic:
     where = f"{source}: mocap_extrinsic"
-    e = _mapping(e, where, EXTRINSIC_FIELDS)
+    e = mapping_field(e, where, EXTRINSIC_FIELDS)
     ext = MocapExtrinsic(
-        _float(e, "x_m", where, default=0.0),
-        _float(e, "y_m", where, default=0.0),
-        _float(e, "yaw_deg", where, default=0.0),
-        _bool(e, "estimated", where),
+        float_field(e, "x_m", where, default=0.0),
+        float_field(e, "y_m", where, default=0.0),
+        float_field(e, "yaw_deg", where, default=0.0),
+        bool_field(e, "estimated", where),
     )
     for key, value, limit in (("x_m", ext.x_m, OFFSET_RANGE_M), ("y_m", ext.y_m, OFFSET_RANGE_M),
                               ("yaw_deg", ext.yaw_deg, ANGLE_RANGE_DEG)):
@@ -797,7 +480,7 @@ def _parse_fit(fit: Any, source: str) -> dict[str, Any]:
         return {}
     if not isinstance(fit, Mapping):
         raise RobotFileError(f"{source}: field 'fit' must be a mapping (the fit summary), "
-                             f"got {_quote(fit)}")
+                             f"got {quote(fit)}")
     return dict(fit)
 
 
@@ -818,7 +501,7 @@ def noise_level_problem(key: str, value: Any) -> str | None:
     str or None
         ``must be a non-negative number`` or ``must be at most <bound>``; None when it is fine.
     """
-    if not _is_number(value):
+    if not is_number(value):
         return "must be a non-negative number"
     try:
         x = float(value)
@@ -834,33 +517,33 @@ def noise_level_problem(key: str, value: Any) -> str | None:
 def _parse_noise(noise: Any, source: str) -> NoiseRecord | None:
     if noise is None:
         return None
-    n = _mapping(noise, f"{source}: noise", NOISE_FIELDS)
+    n = mapping_field(noise, f"{source}: noise", NOISE_FIELDS)
     values: dict[str, float | None] = {}
     for key in NOISE_FIELDS[:5]:
         v = n.get(key)
         problem = None if v is None else noise_level_problem(key, v)
         if problem:
-            raise RobotFileError(f"{source}: field 'noise.{key}' {problem}, got {_quote(v)}")
+            raise RobotFileError(f"{source}: field 'noise.{key}' {problem}, got {quote(v)}")
         values[key] = None if v is None else float(v)
     return NoiseRecord(values["slip"], values["mocap_sigma_mm"], values["mocap_sigma_deg"],
-                       _bool(n, "estimated", f"{source}: noise"), values["wheel_walk"],
+                       bool_field(n, "estimated", f"{source}: noise"), values["wheel_walk"],
                        values["stamp_jitter_ms"])
 
 
 def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
-    _check_fields(data, TOP_FIELDS, source)
+    check_fields(data, TOP_FIELDS, source)
     fmt = data.get("format")
     if fmt not in (ROBOT_FORMAT, CALIBRATION_FORMAT):
         raise RobotFileError(
             f"{source}: field 'format' must be '{ROBOT_FORMAT}' or '{CALIBRATION_FORMAT}', "
-            f"got {_quote(fmt)}"
+            f"got {quote(fmt)}"
         )
-    name = _scalar_name(data["name"], source) if "name" in data else Path(source).stem
+    name = name_field(data["name"], source) if "name" in data else Path(source).stem
     if "ticks_per_rev" in data:
-        tpr = _float(data, "ticks_per_rev", source)
+        tpr = float_field(data, "ticks_per_rev", source)
     elif all(k in data for k in ("encoder_cpr", "quadrature", "gear_ratio")):
-        tpr = (_float(data, "encoder_cpr", source) * _float(data, "quadrature", source)
-               * _float(data, "gear_ratio", source))
+        tpr = (float_field(data, "encoder_cpr", source) * float_field(data, "quadrature", source)
+               * float_field(data, "gear_ratio", source))
     else:
         raise RobotFileError(
             f"{source}: missing field 'ticks_per_rev' (or all of encoder_cpr, quadrature, "
@@ -881,21 +564,21 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
     for i, w in enumerate(raw):
         where = f"{source}: wheels[{i}]"
         if not isinstance(w, Mapping):
-            raise RobotFileError(f"{where} must be a mapping, got {_quote(w)}")
-        _check_fields(w, WHEEL_FIELDS, where)
+            raise RobotFileError(f"{where} must be a mapping, got {quote(w)}")
+        check_fields(w, WHEEL_FIELDS, where)
         if "name" not in w:
             raise RobotFileError(f"{where}: missing field 'name'")
         sign = w.get("encoder_sign", 1)
-        if not _is_number(sign) or sign not in (1, -1):
+        if not is_number(sign) or sign not in (1, -1):
             raise RobotFileError(f"{where}: field 'encoder_sign' must be 1 or -1, "
-                                 f"got {_quote(sign)}")
+                                 f"got {quote(sign)}")
         wheel = Wheel(
-            name=_scalar_name(w["name"], where),
-            beta_deg=_float(w, "beta_deg", where),
+            name=name_field(w["name"], where),
+            beta_deg=float_field(w, "beta_deg", where),
             encoder_sign=int(sign),
-            radius_m=_float(w, "radius_m", where),
-            arm_m=_float(w, "arm_m", where),
-            skew_deg=_float(w, "skew_deg", where, default=0.0),
+            radius_m=float_field(w, "radius_m", where),
+            arm_m=float_field(w, "arm_m", where),
+            skew_deg=float_field(w, "skew_deg", where, default=0.0),
         )
         if wheel.radius_m <= 0 or wheel.arm_m <= 0:
             raise RobotFileError(f"{where}: fields 'radius_m' and 'arm_m' must be positive")
@@ -912,7 +595,7 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
         wheels.append(wheel)
     names = [w.name for w in wheels]
     if len(set(names)) != len(names):
-        raise RobotFileError(f"{source}: wheel names must be unique, got {_quote(names)}")
+        raise RobotFileError(f"{source}: wheel names must be unique, got {quote(names)}")
     topics_raw = data.get("topics", {}) or {}
     if not isinstance(topics_raw, Mapping):
         raise RobotFileError(f"{source}: field 'topics' must be a mapping")
@@ -920,11 +603,11 @@ def _parse_robot(data: Mapping[str, Any], source: str) -> Robot:
     if unknown:
         close = difflib.get_close_matches(str(unknown[0]), list(DEFAULT_TOPICS), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise RobotFileError(f"{source}: unknown topics {_quote(unknown)}; expected "
+        raise RobotFileError(f"{source}: unknown topics {quote(unknown)}; expected "
                              f"{sorted(DEFAULT_TOPICS)}{hint}")
     for k, v in topics_raw.items():
         if not isinstance(v, str) or not v.strip():
-            raise RobotFileError(f"{source}: topics.{k} must be a topic name, got {_quote(v)}")
+            raise RobotFileError(f"{source}: topics.{k} must be a topic name, got {quote(v)}")
     topics = Topics(**{k: str(v) for k, v in topics_raw.items()})
     robot = Robot(name, tpr, tuple(wheels), topics)
     cond = direction_condition(robot)

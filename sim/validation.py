@@ -69,8 +69,9 @@ from calib.html import Figure, Files, Page, Section, Table, Text, write_index
 from calib.odometry.batch import run_batch
 from calib.odometry.ekf import OdometryConfig
 from calib.report import pyplot, save_png
-from calib.robot import Calibration, Robot, load_yaml
+from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
+from calib.yaml_fields import load_yaml
 from sim.kinematic import SlipSettings
 from sim.sensors import EncoderSettings, MocapSettings, SensorSettings, SimResult, simulate_run
 from sim.trajectories import TRAJECTORY_NAMES, exciting, make_trajectory
