@@ -613,3 +613,16 @@ def test_a_calibration_built_in_code_meets_the_readers_bounds():
     cal = Calibration(robot, std=_std(3, 0.01, 0.05, 1e-4))  # radius sd 50 mm on 40 mm
     with pytest.raises(RobotFileError, match=r"wheels\[0\]\.std: field 'radius_m' is 0\.05 m"):
         export(cal, TARGET)
+
+
+def test_options_take_the_calibrations_noise() -> None:
+    from calib.robot import NoiseRecord
+
+    robot = Robot.nominal_omr4()
+    bare = ExportOptions.for_calibration(Calibration(robot), rate_hz=50.0)
+    assert bare.slip is None and bare.wheel_walk == 0.0 and bare.rate_hz == 50.0
+    noisy = Calibration(robot, noise=NoiseRecord(slip=0.02, mocap_sigma_mm=0.5,
+                                                 mocap_sigma_deg=0.1, estimated=True,
+                                                 wheel_walk=0.05))
+    opts = ExportOptions.for_calibration(noisy, horizon_s=5.0)
+    assert opts.slip == 0.02 and opts.wheel_walk == 0.05 and opts.horizon_s == 5.0

@@ -128,13 +128,9 @@ def run(args: argparse.Namespace) -> int:
         staged = outputs.file(out)
         calibration = Calibration.from_yaml(src)
         check_exportable(calibration, args.to)
-        options = ExportOptions(
-            controller_name=args.controller_name, rate_hz=args.rate_hz,
-            horizon_s=args.horizon_s,
-            wheel_walk=float(calibration.noise.wheel_walk or 0.0)
-            if calibration.noise is not None else 0.0,
-            slip=calibration.noise.slip if calibration.noise is not None else None,
-            reference_speed_m_s=args.reference_speed,
+        options = ExportOptions.for_calibration(
+            calibration, controller_name=args.controller_name, rate_hz=args.rate_hz,
+            horizon_s=args.horizon_s, reference_speed_m_s=args.reference_speed,
             reference_yaw_rate_rad_s=args.reference_yaw_rate)
         runs = read_logs(args.logs, calibration.robot) if args.logs else []
         fit = export(calibration, args.to, runs, options)
