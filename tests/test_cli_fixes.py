@@ -21,6 +21,7 @@ import yaml
 from calib.cli.common import add_estimation_arguments, estimation_options
 from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.cli.main import main
+from calib.errors import InputError
 from calib.estimate.problem import is_fixes
 from calib.io import read_logs, read_optiodom_robot
 from calib.io.csv_io import write_csv_run
@@ -245,3 +246,29 @@ def test_fixes_in_the_wrong_unit_or_frame_are_named(fix_logs, tmp_path, capsys, 
     assert code == 2, line
     assert re.search(message, line), line
     assert not out.exists()
+
+
+def test_the_fix_policy_is_a_library_function(fix_logs):
+    """What ``--fixes`` does, without argparse: calib.pose_fixes.fix_calibration."""
+    from calib.estimate import EstimationOptions
+    from calib.io.fixes import read_fixes
+    from calib.pose_fixes import FIXES_ESTIMATOR, FixSettings, fix_calibration
+
+    runs = read_logs(fix_logs["bare"], NOMINAL)
+    base = EstimationOptions()
+    fixed = fix_calibration(runs, base, FixSettings(sigma_mm=4.0, sigma_deg=1.0),
+                            table=read_fixes(fix_logs["fixes"]))
+    assert fixed.estimator == FIXES_ESTIMATOR and all(is_fixes(r) for r in fixed.runs)
+    assert fixed.options.noise.sigma_pos_m == pytest.approx(4e-3)
+    assert fixed.options.noise.sigma_yaw_deg == 1.0 and not fixed.options.estimate_noise
+    assert any("16 pose fixes of 8 runs" in n for n in fixed.notes)
+    assert fix_calibration(runs, base, table=read_fixes(fix_logs["fixes"]),
+                           estimator="lsq").estimator == "lsq"
+    from dataclasses import replace as dc_replace
+
+    with pytest.raises(InputError, match="clock offset cannot be estimated from pose fixes"):
+        fix_calibration(runs, dc_replace(base, clock_offset=True))
+    with pytest.raises(InputError, match="none of the runs has a gyro"):
+        fix_calibration(runs, base, FixSettings(gyro=True), table=read_fixes(fix_logs["fixes"]))
+    with pytest.raises(InputError, match="settings of the gyro"):
+        FixSettings(gyro_step_s=0.5)

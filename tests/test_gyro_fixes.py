@@ -309,7 +309,7 @@ def test_cli_calibrates_fixes_with_the_gyro(gyro_csv, tmp_path, capsys):
     code = main(["calibrate", *paths, "--robot", "omr4", "--reference", "fixes", "--model",
                  "shared", "-o", str(tmp_path / "plain.yaml"), "--json"])
     captured = capsys.readouterr()
-    assert code == 0 and "not used without --gyro" in captured.err
+    assert code == 0 and "carry a gyro; not used unless asked for" in captured.err
     plain = json.loads(captured.out)
     for a, b in zip(data["wheels"], plain["wheels"], strict=True):
         assert a["std"]["skew_deg"] < b["std"]["skew_deg"]

@@ -1,35 +1,19 @@
 """Pose fixes on the command line: ``omnical calibrate --fixes FIXES.csv`` or ``--reference fixes``.
 
-A calibration without motion capture: a few poses per run measured by hand (at least the start
-and the end, on floor marks), either
+The flags, parsed here, of what :mod:`calib.pose_fixes` does (the policy lives there, for Python
+users too):
 
-- one fixes file naming runs and stamps (``--fixes FIXES.csv``, format in
-  :mod:`calib.io.fixes`), which replaces any ground truth of the logs, or
-- the logs' own ground truth declared as fixes (``--reference fixes``): a TUM file beside each
-  CSV run (or ``--ground-truth``) with just those lines, or sparse poses in an MCAP log.
-
-The fixes have their own noise (``--fix-sigma-mm``, ``--fix-sigma-deg``; defaults
-:data:`DEFAULT_FIX_SIGMA_MM` and :data:`DEFAULT_FIX_SIGMA_DEG`), which replaces the mocap noise
-of the estimation options; the noise levels are kept as given (variance components cannot
-estimate them from two poses a run). A clock offset cannot be estimated from fixes (the robot
-stands still on its marks).
-
-With ``--gyro`` the runs' yaw-rate gyro (``/imu`` of an MCAP log, ``imu.csv`` beside a CSV run)
-ties the heading between the fixes: pose variables at knots ``--gyro-step`` seconds apart, the
-gyro's heading change between consecutive ones, the gyro's scale error and delay (how late its
-stamps are on the encoders' clock) and a gyro bias per run estimated with the calibration
-(:mod:`calib.estimate.terms`); ``--gyro-noise`` is its white noise per sample. The gyro's
-samples are read as the rate at their stamps. Without ``--gyro`` a gyro in the logs is not used
-(a line in the log says so).
-
-Without ``--estimator`` the back end for fixes is ``graph`` (:data:`FIXES_ESTIMATOR`), not
-the ``auto`` choice: its refit with ``windowed`` takes each span between two fixes as one window
-with the poses held at the fixes, which on the OptiOdom sample with a fix every 10 s
-dead-reckons the held-out runs worse than the nominal robot (0.185 m against 0.159 m; ``graph``
-0.063 m). For two fixes a run the three back ends have the same objective. GTSAM can report a
-nearly singular but well-posed fixes problem singular: then ``--estimator lsq`` solves the same
-objective with scipy. Given explicitly, ``--estimator`` is
-used as asked.
+- ``--fixes FIXES.csv`` (format in :mod:`calib.io.fixes`) replaces any ground truth of the
+  logs; ``--reference fixes`` declares the logs' own ground truth as fixes (a TUM file beside
+  each CSV run, or ``--ground-truth``, with just those lines, or sparse poses in an MCAP log);
+- ``--fix-sigma-mm`` and ``--fix-sigma-deg`` are the fixes' noise (defaults
+  :data:`~calib.pose_fixes.DEFAULT_FIX_SIGMA_MM` and
+  :data:`~calib.pose_fixes.DEFAULT_FIX_SIGMA_DEG`);
+- ``--gyro`` ties the heading between the fixes with the runs' yaw-rate gyro (``/imu`` of an
+  MCAP log, ``imu.csv`` beside a CSV run), ``--gyro-noise`` per sample, pose variables every
+  ``--gyro-step`` seconds; the gyro's samples are read as the rate at their stamps;
+- without ``--estimator`` the back end is :data:`~calib.pose_fixes.FIXES_ESTIMATOR`, not the
+  ``auto`` choice; given explicitly, ``--estimator`` is used as asked.
 
 The ``calibrate`` command calls :func:`add_fix_arguments` when it builds its parser (after the
 estimation arguments) and :func:`fix_ground_truth` once the logs are read.
@@ -39,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from calib.cli.common import (
@@ -51,6 +34,13 @@ from calib.cli.common import (
     positive_float,
 )
 from calib.errors import InputError
+from calib.pose_fixes import (
+    DEFAULT_FIX_SIGMA_DEG,
+    DEFAULT_FIX_SIGMA_MM,
+    FIXES_ESTIMATOR,
+    FixSettings,
+    fix_calibration,
+)
 from calib.runlog import RunLog
 
 if TYPE_CHECKING:
@@ -61,11 +51,8 @@ __all__ = ["DEFAULT_FIX_SIGMA_DEG", "DEFAULT_FIX_SIGMA_MM", "FIXES_ESTIMATOR", "
 
 #: Kinds of ground truth ``--reference`` accepts (as ``omnical plan --reference``).
 REFERENCES = ("mocap", "fixes")
-#: Default noise of a hand-measured fix: position std per axis (mm) and heading std (deg).
-DEFAULT_FIX_SIGMA_MM = 2.0
-DEFAULT_FIX_SIGMA_DEG = 0.5
-#: The back end for fixes when ``--estimator`` is not given (see the module docstring).
-FIXES_ESTIMATOR = "graph"
+
+
 class _DefaultName(str):
     """The ``--estimator`` default, told apart from the same name given on the command line."""
 
@@ -185,51 +172,26 @@ def fix_ground_truth(args: argparse.Namespace, runs: Sequence[RunLog],
                  if v is not None]
         if given:
             raise InputError(f"{given[0]} is a setting of the gyro: give it with --gyro")
-    if isinstance(estimator, _DefaultName):
-        args.estimator = FIXES_ESTIMATOR
-    elif isinstance(estimator, str):
-        args.estimator = str(estimator)
     if options.clock_offset:
         raise InputError("--clock-offset cannot be estimated from pose fixes (the robot stands "
                          "still on its marks): drop it")
-    from calib.estimate.problem import as_fixes  # the estimators load when a command runs
-    from calib.io.fixes import apply_fixes, read_fixes
-
-    out = list(runs)
+    table = None
     if args.fixes:
+        from calib.io.fixes import read_fixes  # the readers load when a command runs
+
         outputs = [(getattr(args, "output", None), "file"), (getattr(args, "report", None),
                                                              "folder")]
         check_outputs(command_inputs((), [args.fixes]), [(o, k) for o, k in outputs if o])
         table = read_fixes(args.fixes)
-        replaced = sum(r.has_ground_truth for r in out)
-        out = apply_fixes(out, table)
-        log(f"calibrate: {len(table.fixes)} pose fixes of {len(out)} runs from {args.fixes}"
-            + (f" (they replace the logs' own ground truth of {replaced} runs)" if replaced
-               else ""))
-    out = [as_fixes(r) for r in out]
-    mm = DEFAULT_FIX_SIGMA_MM if sigma_mm is None else float(sigma_mm)
-    deg = DEFAULT_FIX_SIGMA_DEG if sigma_deg is None else float(sigma_deg)
-    noise = replace(options.noise, sigma_pos_m=mm * 1e-3, sigma_yaw_deg=deg)
-    options = replace(options, noise=noise, estimate_noise=False)
-    log(f"calibrate: ground truth as pose fixes at {mm:g} mm / {deg:g} deg; noise levels "
-        f"kept as given (slip {noise.slip_sigma:g} per {noise.slip_tau_s * 1e3:g} ms), "
-        f"estimator {args.estimator}")
-    if gyro:
-        with_gyro = [r.name for r in out if r.gyro_t.size >= 2]
-        if not with_gyro:
-            raise InputError("--gyro: none of the runs has a gyro (an /imu topic in MCAP, "
-                             "imu.csv beside a CSV run)")
-        if args.estimator == "windowed":
-            raise InputError("--gyro needs pose variables between the fixes: use --estimator "
-                             "graph or lsq, not windowed")
-        sigma = estimation_defaults()["gyro_noise"] if gyro_noise is None else float(gyro_noise)
-        step = estimation_defaults()["gyro_step"] if gyro_step is None else float(gyro_step)
-        options = replace(options, noise=replace(options.noise, gyro_sigma_radps=sigma),
-                          gyro=True, gyro_step_s=step)
-        log(f"calibrate: gyro of {len(with_gyro)} of {len(out)} runs between the fixes "
-            f"({sigma:g} rad/s per sample, pose variables every {step:g} s; its scale error, "
-            "delay and a bias per run estimated)")
-    elif any(r.gyro_t.size for r in out):
-        log("calibrate: the runs carry a gyro; not used without --gyro (encoders and pose "
-            "fixes only)")
-    return out, options
+    settings = FixSettings(
+        sigma_mm=DEFAULT_FIX_SIGMA_MM if sigma_mm is None else float(sigma_mm),
+        sigma_deg=DEFAULT_FIX_SIGMA_DEG if sigma_deg is None else float(sigma_deg),
+        gyro=gyro, gyro_sigma_radps=None if gyro_noise is None else float(gyro_noise),
+        gyro_step_s=None if gyro_step is None else float(gyro_step))
+    asked = None if isinstance(estimator, _DefaultName) or estimator is None else str(estimator)
+    fixed = fix_calibration(runs, options, settings, table=table, estimator=asked,
+                            table_source=str(args.fixes))
+    args.estimator = fixed.estimator
+    for note in fixed.notes:
+        log(f"calibrate: {note}")
+    return fixed.runs, fixed.options
