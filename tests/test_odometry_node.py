@@ -168,3 +168,21 @@ def test_the_replay_checks_the_log(sim_run):
                                    ticks=res.log.ticks[:, order])
     np.testing.assert_array_equal(run_odometry(shuffled, cfg).track.pose,
                                   run_odometry(res.log, cfg).track.pose)
+
+
+def test_a_published_track_has_positive_definite_covariances():
+    """The filter's pose covariance starts at zero; the published one is floored, and the
+    floor changes nothing once the covariance has grown."""
+    from calib.odometry.track import COVARIANCE_FLOOR, OdometryTrack
+
+    n = 4
+    pose_cov = np.zeros((n, 3, 3))
+    pose_cov[1] = np.diag([1e-14, -1e-18, 0.0])  # rank-deficient, rounding below zero
+    pose_cov[3] = np.array([[4e-4, 1e-4, 0.0], [1e-4, 3e-4, 0.0], [0.0, 0.0, 1e-3]])
+    track = OdometryTrack(np.arange(n) * 0.01, np.zeros((n, 3)), np.zeros((n, 3)), pose_cov,
+                          pose_cov.copy())
+    out = track.publishable()
+    for c in (out.pose_cov, out.twist_cov):
+        assert np.all(np.linalg.eigvalsh(c).min(axis=1) >= COVARIANCE_FLOOR * (1 - 1e-9))
+        np.testing.assert_array_equal(c[3], pose_cov[3])
+    assert out.topic == track.topic and out.frame_id == track.frame_id

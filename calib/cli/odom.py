@@ -37,8 +37,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from calib._files import safe_component
 from calib.cli.common import (
     add_read_options,
@@ -58,14 +56,6 @@ if TYPE_CHECKING:
 
 #: Suffix of an odometry MCAP file; an ``-o`` without it is a folder.
 MCAP_SUFFIX = ".mcap"
-
-#: Smallest eigenvalue of a published 3x3 covariance (m^2, m rad, rad^2; twist per s^2): a
-#: standard deviation of 10 um (10 urad). The odom frame starts exactly at the first encoder
-#: sample, so the filter's pose covariance starts at zero and stays rank-deficient, with rounding
-#: below zero, for the first intervals; robot_localization clamps such a matrix and fuse drops
-#: the message. The floor changes nothing once the covariance has grown.
-COVARIANCE_FLOOR = 1e-10
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``odom`` subcommand."""
@@ -125,37 +115,6 @@ def odometry_config(calibration: Calibration, noise: NoiseChoice, *, gyro: bool,
                                            slip_sigma=noise.slip_sigma,
                                            wheel_walk=noise.wheel_walk,
                                            gyro=GyroNoise() if gyro else None)
-
-
-def floored_covariance(cov: np.ndarray, floor: float = COVARIANCE_FLOOR) -> np.ndarray:
-    """Symmetric covariances with every eigenvalue raised to at least ``floor``.
-
-    Parameters
-    ----------
-    cov : ndarray, shape (N, 3, 3)
-    floor : float
-
-    Returns
-    -------
-    ndarray, shape (N, 3, 3)
-        Positive definite: ``V max(w, floor) V^T`` of the symmetric part's ``V w V^T``.
-    """
-    c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    w, v = np.linalg.eigh(c)
-    if np.all(w >= floor):
-        return c
-    w = np.maximum(w, floor)
-    out: np.ndarray = np.einsum("nij,nj,nkj->nik", v, w, v)
-    return 0.5 * (out + np.swapaxes(out, 1, 2))
-
-
-def publishable(track: OdometryTrack) -> OdometryTrack:
-    """The track with :func:`floored_covariance` pose and twist covariances."""
-    from calib.odometry import OdometryTrack
-
-    return OdometryTrack(track.t, track.pose, track.twist, floored_covariance(track.pose_cov),
-                         floored_covariance(track.twist_cov), topic=track.topic,
-                         frame_id=track.frame_id, child_frame_id=track.child_frame_id)
 
 
 # ---------------------------------------------------------------------- summary
@@ -311,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
             cfg = odometry_config(calibration, noise, gyro=True,
                                   consider=not args.no_consider) if use_gyro else config
             result = run_odometry(r, cfg)
-            tr = publishable(result.track)
+            tr = result.track.publishable()
             origin = int(r.meta.get("time_origin_ns", 0))
             write_odometry(odo_path, tr.t, tr.pose, tr.twist, tr.pose_cov, tr.twist_cov,
                            time_origin_ns=origin)

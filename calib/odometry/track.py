@@ -21,8 +21,9 @@ from numpy.typing import ArrayLike
 from calib._typing import Array
 from calib.errors import InputError
 
-__all__ = ["BASE_FRAME", "ODOM_FRAME", "ODOM_TOPIC", "PLANAR_INDEX", "UNUSED_VARIANCE",
-           "OdometryTrack", "covariance_3x3", "covariance_6x6"]
+__all__ = ["BASE_FRAME", "COVARIANCE_FLOOR", "ODOM_FRAME", "ODOM_TOPIC", "PLANAR_INDEX",
+           "UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3", "covariance_6x6",
+           "floored_covariance"]
 
 #: Default topic, frame and child frame of an odometry track (REP-105 names).
 ODOM_TOPIC = "/odom"
@@ -34,6 +35,13 @@ UNUSED_VARIANCE = 1e6
 
 #: Indices of x, y, yaw in ROS's 6-vector (x, y, z, roll, pitch, yaw).
 PLANAR_INDEX = (0, 1, 5)
+
+#: Smallest eigenvalue of a published 3x3 covariance (m^2, m rad, rad^2; twist per s^2): a
+#: standard deviation of 10 um (10 urad). The odom frame starts exactly at the first encoder
+#: sample, so the filter's pose covariance starts at zero and stays rank-deficient, with rounding
+#: below zero, for the first intervals; robot_localization clamps such a matrix and fuse drops
+#: the message. The floor changes nothing once the covariance has grown.
+COVARIANCE_FLOOR = 1e-10
 
 
 def covariance_6x6(cov3: ArrayLike) -> Array:
@@ -62,6 +70,31 @@ def covariance_6x6(cov3: ArrayLike) -> Array:
     out[:, idx[:, None], idx[None, :]] = c
     flat = out.reshape(c.shape[0], 36)
     return flat[0] if single else flat
+
+
+def floored_covariance(cov: np.ndarray, floor: float = COVARIANCE_FLOOR) -> np.ndarray:
+    """Symmetric covariances with every eigenvalue raised to at least ``floor``.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (N, 3, 3)
+    floor : float
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        Positive definite: ``V max(w, floor) V^T`` of the symmetric part's ``V w V^T``.
+    """
+    c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    w, v = np.linalg.eigh(c)
+    low = np.any(w < floor, axis=1)
+    if not np.any(low):
+        return c
+    wl = np.maximum(w[low], floor)
+    fixed = np.einsum("nij,nj,nkj->nik", v[low], wl, v[low])
+    out: np.ndarray = c.copy()
+    out[low] = 0.5 * (fixed + np.swapaxes(fixed, 1, 2))  # only the matrices below the floor
+    return out
 
 
 def covariance_3x3(cov36: ArrayLike) -> Array:
@@ -134,6 +167,14 @@ class OdometryTrack:
         object.__setattr__(self, "topic", str(topic))
         object.__setattr__(self, "frame_id", str(frame_id))
         object.__setattr__(self, "child_frame_id", str(child_frame_id))
+
+    def publishable(self, floor: float = COVARIANCE_FLOOR) -> OdometryTrack:
+        """The track with :func:`floored_covariance` pose and twist covariances: positive
+        definite, as a fusion filter needs them (the first samples' pose covariance is zero)."""
+        return OdometryTrack(self.t, self.pose, self.twist,
+                             floored_covariance(self.pose_cov, floor),
+                             floored_covariance(self.twist_cov, floor), topic=self.topic,
+                             frame_id=self.frame_id, child_frame_id=self.child_frame_id)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
