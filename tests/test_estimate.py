@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from numdiff import numdiff
 
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate import ESTIMATORS, EstimationOptions, calibrate, cramer_rao_bound
@@ -91,10 +92,6 @@ def test_initialiser_from_far_off_nominal(scenario):
     assert np.all(np.abs(result.solution.p - good.solution.p) < 1e-3 * sd)
 
 
-def _numdiff(f, x, h):
-    return np.stack([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(x.size)], -1)
-
-
 def test_odometry_jacobians_against_central_differences(scenario):
     truth, res = scenario
     opts = EstimationOptions(marker_offset=True, clock_offset=True)
@@ -110,7 +107,7 @@ def test_odometry_jacobians_against_central_differences(scenario):
     def e_of_p(q):
         return odometry_terms(run, 0, layout, q, poses, beta, opts.noise).e.ravel()
 
-    num = _numdiff(e_of_p, p, 1e-7).reshape(t.e.shape[0], 3, p.size)
+    num = numdiff(e_of_p, p, 1e-7).reshape(t.e.shape[0], 3, p.size)
     np.testing.assert_allclose(t.jp, num, rtol=1e-4, atol=1e-7)
 
     def e_of_x(x, window):
@@ -118,9 +115,9 @@ def test_odometry_jacobians_against_central_differences(scenario):
         q[5] = x
         return odometry_terms(run, 0, layout, p, q, beta, opts.noise).e[window]
 
-    np.testing.assert_allclose(t.ja[5], _numdiff(lambda x: e_of_x(x, 5), poses[5], 1e-7),
+    np.testing.assert_allclose(t.ja[5], numdiff(lambda x: e_of_x(x, 5), poses[5], 1e-7),
                                atol=1e-7)
-    np.testing.assert_allclose(t.jb[4], _numdiff(lambda x: e_of_x(x, 4), poses[5], 1e-7),
+    np.testing.assert_allclose(t.jb[4], numdiff(lambda x: e_of_x(x, 4), poses[5], 1e-7),
                                atol=1e-7)
 
 

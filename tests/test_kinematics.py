@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from numdiff import numdiff
 
 from calib import kinematics as k
 from calib.robot import Robot
@@ -106,16 +107,12 @@ def test_forward_inverse_round_trip(p, tw):
     np.testing.assert_allclose(k.forward_kinematics(w, rates), tw, atol=1e-9)
 
 
-def _numdiff(f, q, h=1e-7):
-    return np.stack([(f(q + h * e) - f(q - h * e)) / (2 * h) for e in np.eye(q.size)], axis=-1)
-
-
 @given(params)
 def test_wheel_matrix_jacobian(p):
     alpha, radius, arm = map(np.array, p)
     q = np.concatenate([alpha, radius, arm])
     jac = k.wheel_matrix_jacobian(BETA, alpha, radius, arm)
-    num = _numdiff(lambda v: k.wheel_matrix(BETA, v[:3], v[3:6], v[6:]), q)
+    num = numdiff(lambda v: k.wheel_matrix(BETA, v[:3], v[3:6], v[6:]), q, h=1e-7)
     np.testing.assert_allclose(jac, num, rtol=1e-6, atol=1e-6)
 
 
@@ -135,8 +132,8 @@ def test_forward_kinematics_jacobian(phi):
     xi, jac = k.forward_kinematics_jacobian(BETA, alpha, radius, arm, phi)
     np.testing.assert_allclose(xi, k.forward_kinematics(k.wheel_matrix(BETA, alpha, radius, arm),
                                                         phi))
-    num = _numdiff(lambda v: k.forward_kinematics(k.wheel_matrix(BETA, v[:3], v[3:6], v[6:]),
-                                                  phi), q)
+    num = numdiff(lambda v: k.forward_kinematics(k.wheel_matrix(BETA, v[:3], v[3:6], v[6:]),
+                                                 phi), q, h=1e-7)
     np.testing.assert_allclose(jac, num, rtol=1e-6, atol=1e-9)
 
 

@@ -8,26 +8,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numdiff import numdiff
 
 from calib import kinematics, se2
 from calib.odometry import model
 from calib.odometry.ekf import OdometryConfig
 from calib.odometry.gyro import interval_rate, interval_rates
 from calib.robot import Robot
-
-
-def numdiff(f, x: np.ndarray, h: float = 1e-6, wrap: tuple[int, ...] = ()) -> np.ndarray:
-    """Central differences of a vector function (entries in ``wrap`` are angles)."""
-    cols = []
-    for k in range(x.size):
-        e = np.zeros_like(x)
-        e[k] = h
-        d = np.asarray(f(x + e) - f(x - e), dtype=float)
-        for i in wrap:
-            d[i] = se2.wrap_angle(d[i])
-        cols.append(d / (2 * h))
-    return np.stack(cols, axis=-1)
-
 
 finite = st.floats(-3.0, 3.0, allow_nan=False)
 tiny = st.floats(-1e-7, 1e-7, allow_nan=False)

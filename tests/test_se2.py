@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numdiff import numdiff
 from scipy.spatial.transform import Rotation
 
 from calib import se2
+
+#: Central differences of functions whose third entry is an angle (poses, twists).
+pose_numdiff = partial(numdiff, wrap=(2,))
 
 finite = st.floats(-5.0, 5.0, allow_nan=False)
 angle = st.floats(-3.0, 3.0, allow_nan=False)
@@ -21,19 +27,6 @@ twist = st.one_of(
     st.tuples(tiny, tiny, angle),
 ).map(np.array)
 
-
-def numdiff(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    """Central differences of a vector function, shape (len(f(x)), len(x))."""
-    cols = []
-    for k in range(x.size):
-        e = np.zeros_like(x)
-        e[k] = h
-        d = f(x + e) - f(x - e)
-        if d.size == 3:
-            d = d.copy()
-            d[2] = se2.wrap_angle(d[2])
-        cols.append(d / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 @given(pose)
@@ -80,29 +73,29 @@ def test_exp_matches_fine_euler_integration():
 @settings(max_examples=50)
 @given(twist)
 def test_exp_jacobian(xi):
-    np.testing.assert_allclose(se2.exp_jacobian(xi), numdiff(se2.exp, xi), atol=1e-6)
+    np.testing.assert_allclose(se2.exp_jacobian(xi), pose_numdiff(se2.exp, xi), atol=1e-6)
 
 
 @settings(max_examples=50)
 @given(pose.filter(lambda p: abs(p[2]) < 2.9))
 def test_log_jacobian(p):
-    np.testing.assert_allclose(se2.log_jacobian(p), numdiff(se2.log, p), atol=1e-5)
+    np.testing.assert_allclose(se2.log_jacobian(p), pose_numdiff(se2.log, p), atol=1e-5)
 
 
 @settings(max_examples=50)
 @given(pose, pose)
 def test_between_jacobians(a, b):
     ja, jb = se2.between_jacobian(a, b)
-    np.testing.assert_allclose(ja, numdiff(lambda x: se2.between(x, b), a), atol=1e-6)
-    np.testing.assert_allclose(jb, numdiff(lambda x: se2.between(a, x), b), atol=1e-6)
+    np.testing.assert_allclose(ja, pose_numdiff(lambda x: se2.between(x, b), a), atol=1e-6)
+    np.testing.assert_allclose(jb, pose_numdiff(lambda x: se2.between(a, x), b), atol=1e-6)
 
 
 @pytest.mark.parametrize("xi", [[0, 0, 0], [0, 0, 0.7], [1e-9, 0, 0], [0.1, 0.2, 1e-7]])
 def test_jacobians_at_zero_twist_and_pure_rotation(xi):
     xi = np.array(xi, dtype=float)
-    np.testing.assert_allclose(se2.exp_jacobian(xi), numdiff(se2.exp, xi), atol=1e-7)
+    np.testing.assert_allclose(se2.exp_jacobian(xi), pose_numdiff(se2.exp, xi), atol=1e-7)
     p = se2.exp(xi)
-    np.testing.assert_allclose(se2.log_jacobian(p), numdiff(se2.log, p), atol=1e-7)
+    np.testing.assert_allclose(se2.log_jacobian(p), pose_numdiff(se2.log, p), atol=1e-7)
 
 
 def test_integrate_equals_sequential_compose(rng):
