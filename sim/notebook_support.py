@@ -9,7 +9,17 @@ library function) and prints or plots the result.
   dynamics of motors and platform);
 - :func:`plot_optiodom_summary`, :func:`plot_optiodom_runs`: ``optiodom.ipynb``, the real
   robot's study of :func:`calib.demo.optiodom_study`;
+- :func:`plot_normalised_errors`, :func:`plot_rmse_against_bound`: ``estimation_error.ipynb``,
+  the error study of :func:`sim.validation.summarise`;
+- :func:`plot_gyro_effect`: ``odometry_ekf.ipynb``, the filter cases of
+  :func:`calib.demo.filter_runs` per robot, with and without the gyro;
+- :func:`plot_fix_zscores`, :func:`plot_fix_std_ratio`, :func:`plot_fix_layouts`:
+  ``pose_fixes.ipynb``, the batch of :mod:`sim.fix_study` and the runs' layouts;
 - :func:`fast_mode`: the notebooks' small settings under ``OMNICAL_FAST=1`` (CI).
+
+The plots draw on the Agg backend (:func:`calib.report.pyplot`) and return the figure; a
+notebook shows it with IPython's ``display`` after ``%matplotlib inline``, which registers the
+PNG formatter (CI sets ``MPLBACKEND=Agg``, so the kernel would not do it by itself).
 """
 
 from __future__ import annotations
@@ -23,14 +33,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib._typing import Array
-from calib.demo import LIN_ET_AL, RealRobotStudy
+from calib.demo import LIN_ET_AL, FilterCase, RealRobotStudy
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run
 from calib.report import pyplot
 from calib.robot import Robot
+from calib.runlog import RunLog
 from sim.kinematic import simulate_kinematic
+from sim.plan import PlannedRun
 from sim.sensors import SensorSettings, simulate_run
 from sim.trajectories import Trajectory, waypoints
+from sim.validation import draw_normalised
 
 __all__ = [
     "FIG3_WAYPOINTS",
@@ -39,8 +52,14 @@ __all__ = [
     "fast_mode",
     "fig3_trajectory",
     "plot_drift",
+    "plot_fix_layouts",
+    "plot_fix_std_ratio",
+    "plot_fix_zscores",
+    "plot_gyro_effect",
+    "plot_normalised_errors",
     "plot_optiodom_runs",
     "plot_optiodom_summary",
+    "plot_rmse_against_bound",
     "plot_skew_paths",
     "skew_paths",
     "skewed",
@@ -262,5 +281,153 @@ def plot_optiodom_runs(study: RealRobotStudy, runs: Sequence[int] = (0, 1, 2)) -
         ax.set_aspect("equal", adjustable="datalim")
         ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_normalised_errors(z: Array, names: Sequence[str]) -> Any:
+    """Errors over their own reported std, one column of points per parameter.
+
+    Parameters
+    ----------
+    z : ndarray, shape (seeds, P)
+        ``normalised_errors`` of :func:`sim.validation.summarise`.
+    names : sequence of str
+        The P parameter names.
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 3.2))
+    z = np.asarray(z, dtype=float)
+    ax.axhspan(-2, 2, color="0.95", label="+-2")
+    ax.axhspan(-1, 1, color="0.85", label="+-1")
+    for k in range(z.shape[1]):
+        ax.plot(np.full(z.shape[0], k), z[:, k], "o", alpha=0.7)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xticks(range(len(names)), names, rotation=30, fontsize=8)
+    ax.set_ylabel("error / reported std")
+    ax.set_title(f"Errors in units of their own reported std ({z.shape[0]} seeds)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+def plot_rmse_against_bound(summary: Mapping[str, Array], names: Sequence[str],
+                            rmse_range: tuple[float, float] | None = None) -> Any:
+    """Per parameter: the RMSE over the Cramer-Rao bound and the mean reported std over the
+    spread of the errors (both 1 for an efficient estimator that reports its own spread).
+
+    Parameters
+    ----------
+    summary : mapping
+        :func:`sim.validation.summarise` (``rmse_over_crb``, ``reported_over_empirical``).
+    names : sequence of str
+    rmse_range : (float, float), optional
+        Shaded: where the RMSE over the bound of an efficient estimator falls (e.g. the 95 %
+        range for the batch's number of seeds).
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 3.2))
+    x = np.arange(len(names))
+    if rmse_range is not None:
+        ax.axhspan(*rmse_range, color="0.9", label="95 % range of RMSE / bound if efficient")
+    ax.bar(x - 0.2, summary["rmse_over_crb"], 0.4, label="RMSE / Cramer-Rao bound")
+    ax.bar(x + 0.2, summary["reported_over_empirical"], 0.4,
+           label="reported std / spread of the errors")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(x, names, rotation=30, fontsize=8)
+    ax.set_ylabel("ratio")
+    ax.set_title("Efficiency and honesty per parameter (1 is the ideal)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_gyro_effect(cases: Sequence[FilterCase]) -> Any:
+    """One panel per robot: the filter's position error with and without the gyro (each panel
+    on its own scale).
+
+    Parameters
+    ----------
+    cases : sequence of FilterCase
+        Labelled ``"<robot>, encoders"`` and ``"<robot>, encoders + gyro"``; the legend gives
+        each case's count of samples down-weighted by the slip gate.
+    """
+    plt = pyplot()
+    robots = list(dict.fromkeys(c.label.split(", ")[0] for c in cases))
+    fig, axes = plt.subplots(1, len(robots), figsize=(4.8 * len(robots), 3.4), squeeze=False)
+    for ax, robot in zip(axes.ravel(), robots, strict=True):
+        for c in cases:
+            if c.label.split(", ")[0] != robot:
+                continue
+            sensors = c.label.split(", ", 1)[1]
+            ax.plot(c.t - c.t[0], c.position_error_m * 1e3, lw=0.8,
+                    label=f"{sensors} ({c.gated_samples} gated)")
+        ax.set_title(robot, fontsize=9)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("position error (mm)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_fix_zscores(z: Mapping[str, Array]) -> Any:
+    """Histograms of errors over reported std per mode, against the standard normal density.
+
+    Parameters
+    ----------
+    z : mapping of str to ndarray
+        Per mode of :data:`sim.fix_study.MODES`, the pooled ``error / std`` of all robots and
+        parameters.
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    draw_normalised(ax, z, bins=16)
+    ax.set_xlabel("error / reported std (clipped at +-4)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_fix_std_ratio(ratio: Mapping[str, Array], names: Sequence[str]) -> Any:
+    """Per parameter: the RMS reported std and the RMS bound with the gyro over those without
+    (``std_ratio`` of :func:`sim.fix_study.summarise_fixes`)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    x = np.arange(len(names))
+    ax.bar(x - 0.2, ratio["gyro_over_fixes"], 0.4, label="reported std")
+    ax.bar(x + 0.2, ratio["bound_gyro_over_fixes"], 0.4, label="Cramer-Rao bound")
+    ax.set_xticks(x, names)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_ylabel("with gyro / without")
+    ax.set_title("What the gyro takes off the uncertainty", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_fix_layouts(planned: Sequence[PlannedRun], real: Sequence[RunLog] = ()) -> Any:
+    """The runs a calibration from fixes sees: planned open runs, and real runs if given.
+
+    Parameters
+    ----------
+    planned : sequence of PlannedRun
+        Drawn from their common start (their reference paths); the end marked.
+    real : sequence of RunLog
+        Ground-truth paths, each with its start (circle) and end (cross) marked.
+    """
+    plt = pyplot()
+    panels = [("planned open runs", [(r.name, r.reference(20.0)[1]) for r in planned])]
+    if real:
+        panels.append(("real runs", [(r.name, r.gt_pose) for r in real]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
+    for ax, (title, paths) in zip(axes.ravel(), panels, strict=True):
+        for _, pose in paths:
+            (line,) = ax.plot(pose[:, 0], pose[:, 1], lw=0.9)
+            ax.plot(*pose[0, :2], "o", color=line.get_color(), ms=5, mfc="none")
+            ax.plot(*pose[-1, :2], "x", color=line.get_color(), ms=6)
+        ax.set_title(f"{title}: start (o), end (x)", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
     fig.tight_layout()
     return fig

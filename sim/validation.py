@@ -1340,12 +1340,23 @@ def plot_bound(summary_point: Mapping[str, Any], path: PathLike) -> Path:
     return save_png(fig, path)
 
 
+def draw_normalised(ax: Any, z: Mapping[str, Array], bins: int = 40) -> None:
+    """Density histograms of ``error / reported std`` per label, clipped at +-4, against the
+    standard normal density (the labels count the values)."""
+    for label, values in z.items():
+        ax.hist(np.clip(values, -4, 4), bins=bins, range=(-4, 4), density=True, alpha=0.5,
+                label=f"{label} ({np.size(values)} values)")
+    grid = np.linspace(-4, 4, 200)
+    ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k", label="N(0, 1)")
+    ax.set_ylabel("density")
+
+
 def plot_normalised(rows: Sequence[Mapping[str, Any]], scenario: Scenario,
                     path: PathLike) -> Path:
     """Histogram of error / reported std over every parameter, against N(0, 1), per model."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
-    grid = np.linspace(-4, 4, 200)
+    per_model = {}
     for m in scenario.models:
         key = _model_key(m)
         ok = [r for r in rows if r.get(f"{key}_status") == "ok"]
@@ -1353,11 +1364,9 @@ def plot_normalised(rows: Sequence[Mapping[str, Any]], scenario: Scenario,
                             for p in parameter_names(scenario, m)]) if ok else np.array([])
         z = z[np.isfinite(z)]
         if z.size:
-            ax.hist(np.clip(z, -4, 4), bins=40, range=(-4, 4), density=True, alpha=0.5,
-                    label=f"{_short(m)} ({z.size} values)")
-    ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k", label="N(0, 1)")
+            per_model[_short(m)] = z
+    draw_normalised(ax, per_model)
     ax.set_xlabel("(estimate - truth) / reported std")
-    ax.set_ylabel("density")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_png(fig, path)

@@ -1,13 +1,16 @@
-"""The notebooks: stored without outputs, listed in their README; what they call works."""
+"""The notebooks: stored without outputs, listed in their README, each asking its questions
+and answering each with a figure when executed; what they call works."""
 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import nbformat
 import numpy as np
 import pytest
+from nbclient import NotebookClient
 
 from calib.errors import InputError
 from calib.robot import Robot
@@ -18,15 +21,49 @@ from sim.notebook_support import (
     fast_mode,
     fig3_trajectory,
     plot_drift,
+    plot_fix_layouts,
+    plot_fix_std_ratio,
+    plot_fix_zscores,
+    plot_gyro_effect,
+    plot_normalised_errors,
     plot_optiodom_summary,
+    plot_rmse_against_bound,
     plot_skew_paths,
     skew_paths,
     skewed,
 )
+from sim.plan import open_line_runs
 from sim.trajectories import square
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
+#: The line of a notebook's first cell after which it lists its questions ("1. ...", "2. ...").
+QUESTIONS = "**Questions**"
+#: Ends a question that only the shared OptiOdom sample can answer.
+NEEDS_SAMPLE = "(needs the OptiOdom sample)"
+PNG = "image/png"
+
+
+def questions(nb: nbformat.NotebookNode) -> list[str]:
+    """The numbered list under the :data:`QUESTIONS` line of the first cell, one string each
+    (an item may go on over indented lines; the first blank line after the list ends it)."""
+    lines = nb.cells[0].source.splitlines()
+    if nb.cells[0].cell_type != "markdown" or QUESTIONS not in lines:
+        return []
+    items: list[str] = []
+    for line in lines[lines.index(QUESTIONS) + 1:]:
+        if re.match(r"\d+\. ", line):
+            items.append(line.split(". ", 1)[1])
+        elif items and line.startswith("   ") and line.strip():
+            items[-1] += " " + line.strip()
+        elif items or line.strip():
+            break
+    return items
+
+
+def figures(cell: nbformat.NotebookNode) -> list[str]:
+    """The PNG images a code cell's outputs hold (base64)."""
+    return [o["data"][PNG] for o in cell.get("outputs", []) if PNG in o.get("data", {})]
 
 
 def test_there_are_the_notebooks() -> None:
@@ -50,6 +87,60 @@ def test_notebook_is_stored_without_outputs(path: Path) -> None:
     # Notebooks call the library: no function or class of their own.
     for cell in code:
         assert not any(line.startswith(("def ", "class ")) for line in cell.source.splitlines())
+
+
+@pytest.mark.parametrize("path", PATHS, ids=[p.name for p in PATHS])
+def test_notebook_says_what_it_asks_and_shows_figures_inline(path: Path) -> None:
+    nb = nbformat.read(path, as_version=4)
+    asked = questions(nb)
+    assert asked, f"{path.name}: no numbered list under {QUESTIONS} in the first cell"
+    assert all(q.rstrip().endswith(("?", f"? {NEEDS_SAMPLE}")) for q in asked), asked
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    # Figures inline: the inline backend's PNG formatter even under MPLBACKEND=Agg (CI), and
+    # no notebook switches the backend itself.
+    assert code[0].source.startswith("%matplotlib inline"), path.name
+    for cell in code:
+        assert "matplotlib.use" not in cell.source, f"{path.name}: switches the backend"
+    assert nb.cells[-1].cell_type == "markdown", f"{path.name}: ends without words"
+
+
+def _executed(path: Path, monkeypatch: pytest.MonkeyPatch) -> nbformat.NotebookNode:
+    """``path`` run as CI runs it: fast mode, ``MPLBACKEND=Agg``, in the notebook's folder."""
+    monkeypatch.setenv(FAST_ENV, "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=900, kernel_name="python3",
+                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    return nb
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", PATHS, ids=[p.name for p in PATHS])
+def test_executed_notebook_holds_a_figure_per_question(path: Path, request: pytest.FixtureRequest,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    nb = nbformat.read(path, as_version=4)
+    asked = questions(nb)
+    if any(q.endswith(NEEDS_SAMPLE) for q in asked):
+        request.getfixturevalue("optiodom_dir")  # fails loudly without the sample
+    nb = _executed(path, monkeypatch)
+    shown = [figures(c) for c in nb.cells]
+    assert sum(map(len, shown)) >= len(asked), (
+        f"{path.name}: {sum(map(len, shown))} figures for {len(asked)} questions")
+    for k, images in enumerate(shown):
+        # Each figure once (no second copy from the backend), and words after it.
+        assert len(set(images)) == len(images), f"{path.name}: cell {k} shows a figure twice"
+        if images:
+            assert any(c.cell_type == "markdown" for c in nb.cells[k + 1:k + 2]), (
+                f"{path.name}: the figure of cell {k} is not followed by words on it")
+
+
+def test_questions_are_read_from_the_first_cell() -> None:
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(
+        "# T\n\nIntro.\n\n**Questions**\n\n1. One\n   more?\n2. Two? (needs the OptiOdom sample)\n"
+        "\nThen:\n\n1. not a question\n")])
+    assert questions(nb) == ["One more?", "Two? (needs the OptiOdom sample)"]
+    nb.cells[0].source = "# T\n\n1. a list, but no questions line\n"
+    assert questions(nb) == []
 
 
 def test_fast_mode_follows_the_environment(monkeypatch) -> None:
@@ -115,3 +206,40 @@ def test_plots_draw_what_they_are_given() -> None:
     fig = plot_optiodom_summary(summary)
     heights = [[p.get_height() for p in ax.patches] for ax in fig.axes]
     np.testing.assert_allclose(heights, [[0.1, 0.2, 0.3], [0.2, 0.4, 0.6], [3.0, 6.0, 9.0]])
+
+
+def test_the_notebook_plots_draw_what_they_are_given() -> None:
+    names = ("a", "b", "c")
+    z = np.array([[0.5, -1.0, 2.0], [0.1, 0.2, -0.3]])
+    fig = plot_normalised_errors(z, names)
+    np.testing.assert_allclose(np.concatenate([ln.get_ydata() for ln in fig.axes[0].lines[:3]]),
+                               z.T.ravel())
+    summary = {"rmse_over_crb": np.array([1.0, 1.2, 0.8]),
+               "reported_over_empirical": np.array([0.9, 1.1, 1.0])}
+    fig = plot_rmse_against_bound(summary, names, rmse_range=(0.5, 1.5))
+    heights = [p.get_height() for bars in fig.axes[0].containers for p in bars]
+    np.testing.assert_allclose(heights, [1.0, 1.2, 0.8, 0.9, 1.1, 1.0])
+    fig = plot_fix_zscores({"fixes": np.array([0.0, 1.0, -9.0])})
+    assert fig.axes[0].get_legend_handles_labels()[1] == ["fixes (3 values)", "N(0, 1)"]
+    ratio = {"gyro_over_fixes": np.array([0.9, 0.95, 1.0]),
+             "bound_gyro_over_fixes": np.array([0.8, 0.85, 0.9])}
+    fig = plot_fix_std_ratio(ratio, names)
+    np.testing.assert_allclose([p.get_height() for bars in fig.axes[0].containers for p in bars],
+                               [0.9, 0.95, 1.0, 0.8, 0.85, 0.9])
+    runs = open_line_runs(Robot.nominal_omr4(), n=2)
+    fig = plot_fix_layouts(runs)
+    assert len(fig.axes) == 1 and len(fig.axes[0].lines) == 3 * len(runs)
+
+
+def test_gyro_effect_draws_a_panel_per_robot() -> None:
+    from calib.demo import FilterCase
+
+    t = np.linspace(0.0, 1.0, 5)
+    cases = [FilterCase(f"{robot}, {sensors}", None, 0.0, gated, 0, t, err, err)  # type: ignore[arg-type]
+             for robot, err in (("nominal", t * 0.1), ("calibrated", t * 0.001))
+             for sensors, gated in (("encoders", 0), ("encoders + gyro", 7))]
+    fig = plot_gyro_effect(cases)
+    assert [ax.get_title() for ax in fig.axes] == ["nominal", "calibrated"]
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), t * 100)  # mm
+    assert fig.axes[1].get_legend_handles_labels()[1] == ["encoders (0 gated)",
+                                                           "encoders + gyro (7 gated)"]
