@@ -27,8 +27,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check calib sim tests benchmarks
 	$(VENV)/bin/mypy calib sim
 
+# The suite runs the notebooks too (tests/test_notebooks.py executes each in fast mode and
+# checks its figures), so they are not run a second time with nbmake.
 test: $(STAMP) lint
-	OMNICAL_FAST=1 $(VENV)/bin/pytest -q -n $(TEST_WORKERS) --nbmake notebooks
 	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 datasets: $(STAMP)
