@@ -130,7 +130,8 @@ def test_executed_notebook_holds_a_figure_per_question(path: Path, request: pyte
         # Each figure once (no second copy from the backend), and words after it.
         assert len(set(images)) == len(images), f"{path.name}: cell {k} shows a figure twice"
         if images:
-            assert any(c.cell_type == "markdown" for c in nb.cells[k + 1:k + 2]), (
+            words = nb.cells[k + 1] if k + 1 < len(nb.cells) else None
+            assert words is not None and words.cell_type == "markdown", (
                 f"{path.name}: the figure of cell {k} is not followed by words on it")
 
 
