@@ -44,16 +44,6 @@ from sim.validation.store import (
 )
 from sim.validation.summary import summarise_batch
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
 
 # ---------------------------------------------------------------------------- entry point
 @dataclass(frozen=True)

@@ -19,16 +19,6 @@ from sim.validation.robots import model_key, parameter_names
 from sim.validation.scenario import ODOMETRY_ROBOTS, SWEEP_UNITS, Scenario
 from sim.validation.summary import column
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
 
 # ---------------------------------------------------------------------------- plots, page
 def _short(model: str) -> str:

@@ -29,16 +29,6 @@ from sim.trajectories import make_trajectory
 from sim.truth import draw_truth
 from sim.validation.scenario import ODOMETRY_ROBOTS, Scenario
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
 
 # ---------------------------------------------------------------------------- one robot
 def robot_seed(seed: int, index: int) -> np.random.SeedSequence:

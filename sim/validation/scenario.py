@@ -22,17 +22,6 @@ from calib.estimate import NoiseModel
 from calib.yaml_fields import load_yaml
 from sim.trajectories import TRAJECTORY_NAMES
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
-
 # ============================================================================ Monte Carlo
 # ``omnical validate``: a batch of random robots drawn from a named scenario, each simulated,
 # calibrated with both models, bounded, dead-reckoned and filtered on a held-out run.

@@ -22,11 +22,6 @@ from sim.validation.robots import model_key, one_line, run_robot
 from sim.validation.scenario import MAX_ROBOTS, MAX_TASKS, Scenario
 from sim.validation.store import row_file_name
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
 try:  # --scheduler (the dist extra)
     import distributed
 except ImportError:  # pragma: no cover

@@ -29,10 +29,6 @@ try:  # the columnar results file; CSV without it
     import pyarrow.parquet as pq
 except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
     pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
 
 
 def row_file_name(point: int, robot: int) -> str:

@@ -26,17 +26,6 @@ from sim.sensors import SensorSettings, SimResult, simulate_run
 from sim.trajectories import exciting
 from sim.truth import draw_truth
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
-
 #: From internal units (rad, m) to report units (deg, um, um) of the shared model.
 REPORT_UNITS = np.array([np.degrees(1.0)] * 3 + [1e6, 1e6])
 REPORT_NAMES = ("skew_1 deg", "skew_2 deg", "skew_3 deg", "r um", "L um")

@@ -16,16 +16,6 @@ from calib._typing import (
 from sim.validation.robots import model_key, parameter_names
 from sim.validation.scenario import ODOMETRY_ROBOTS, Z95, Scenario
 
-try:  # the columnar results file; CSV without it
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-except ImportError:  # pragma: no cover - pyarrow is installed with the dist extra
-    pa = pq = None  # type: ignore[assignment]
-try:  # --scheduler (the dist extra)
-    import distributed
-except ImportError:  # pragma: no cover
-    distributed = None  # type: ignore[assignment]
-
 
 # ---------------------------------------------------------------------------- summaries
 def report_scale(param: str) -> tuple[float, str]:
