@@ -150,3 +150,18 @@ def test_readme_python_example_runs(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert "wheel_1" in done.stdout
     assert (work / "calib.yaml").is_file()
+
+
+def test_the_layout_page_lists_every_module_as_it_is():
+    """docs/layout.md is what docs/gen_layout.py makes of the tree: one line per module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gen_layout", DOCS / "gen_layout.py")
+    assert spec is not None and spec.loader is not None
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    text = (DOCS / "layout.md").read_text(encoding="utf-8")
+    assert text == gen.render(), "docs/layout.md is out of date: run python docs/gen_layout.py"
+    for pkg in ("calib", "sim"):
+        for path in (ROOT / pkg).rglob("*.py"):
+            assert f"| `{path.relative_to(ROOT).as_posix()}` |" in text
