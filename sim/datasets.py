@@ -1,4 +1,4 @@
-"""The bundled synthetic datasets (``datasets/``): their manifest, checksums and regeneration.
+"""The bundled datasets (``datasets/``): their manifest, checksums and regeneration.
 
 ``datasets/MANIFEST.yaml`` lists every run: its role (``calibration`` or ``held-out``), the exact
 ``omnical simulate`` command that made it (run inside ``datasets/``), its seed, the truth file of
@@ -6,11 +6,17 @@ the robot behind it, and each file it wrote with its size and SHA-256. The simul
 byte-deterministic for a command and seed (with the pinned versions of ``constraints.txt``), so
 any run can be made again and compared bit for bit.
 
+The manifest's ``real`` list records the bundled real data (a folder each, copied from its
+source with its licence): the source, the licence, and every file of the folder with its size
+and SHA-256. ``--check`` checks those files too; nothing remakes them (``--update`` records
+them as they are).
+
 Command line::
 
     python -m sim.datasets            # remake every run in datasets/, compare with the manifest
     python -m sim.datasets --check    # only compare the stored files with the manifest
-    python -m sim.datasets --update   # remake every run and write the new checksums
+    python -m sim.datasets --update   # remake every run and write the new checksums (and the
+                                      # real data folders' files as they are now)
     python -m sim.datasets -o DIR [--only NAME]   # remake into DIR (inputs from datasets/)
 
 Exit code 0 when everything matches, 1 when a file differs from the manifest, 2 bad input.
@@ -42,6 +48,7 @@ __all__ = [
     "DataFile",
     "DatasetRun",
     "Manifest",
+    "RealDataset",
     "check_files",
     "main",
     "regenerate",
@@ -196,11 +203,77 @@ class DatasetRun:
 
 
 @dataclass(frozen=True)
+class RealDataset:
+    """Bundled real data of the manifest: one folder copied from its source, never remade.
+
+    Attributes
+    ----------
+    name : str
+    folder : str
+        Its folder inside the dataset folder (a bare name).
+    description, source, licence : str
+        What it is, where it comes from (paper and repository), its licence (the folder holds
+        the licence text).
+    files : tuple of DataFile
+        Every file of the folder, paths relative to the dataset folder (``folder/...``).
+    """
+
+    name: str
+    folder: str
+    description: str
+    source: str
+    licence: str
+    files: tuple[DataFile, ...]
+
+    @property
+    def total_bytes(self) -> int:
+        """Size of its files, bytes."""
+        return sum(f.bytes for f in self.files)
+
+    def stored(self, root: PathLike = DATASETS) -> list[str]:
+        """Paths (relative to ``root``, POSIX) of the files now in its folder, sorted."""
+        base = Path(root)
+        return sorted(p.relative_to(base).as_posix() for p in (base / self.folder).rglob("*")
+                      if p.is_file())
+
+    def check(self) -> None:
+        """Check the entry: a bare folder name and every file inside it.
+
+        Raises
+        ------
+        InputError
+            If not.
+        """
+        _bare_name(self.folder, "real data folder")
+        for f in self.files:
+            parts = PurePosixPath(f.path).parts
+            if parts[0] != self.folder or len(parts) < 2 or ".." in parts:
+                raise InputError(f"manifest: real data {self.name}: file {f.path!r} is not "
+                                 f"inside {self.folder}/")
+
+    @classmethod
+    def of(cls, name: str, folder: str, description: str, source: str, licence: str,
+           root: PathLike = DATASETS) -> RealDataset:
+        """The entry of a folder as it is now in ``root`` (every file's size and checksum)."""
+        entry = cls(name, folder, description, source, licence, ())
+        files = tuple(DataFile.of(root, path) for path in entry.stored(root))
+        return cls(name, folder, description, source, licence, files)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The manifest mapping."""
+        return {"name": self.name, "folder": self.folder, "description": self.description,
+                "source": self.source, "licence": self.licence,
+                "files": [f.to_dict() for f in self.files]}
+
+
+@dataclass(frozen=True)
 class Manifest:
-    """The manifest: runs in order (a run may read the truth an earlier one drew)."""
+    """The manifest: runs in order (a run may read the truth an earlier one drew), and the
+    bundled real data."""
 
     runs: tuple[DatasetRun, ...]
     notes: str = ""
+    real: tuple[RealDataset, ...] = ()
 
     @classmethod
     def read(cls, path: PathLike = MANIFEST) -> Manifest:
@@ -228,17 +301,30 @@ class Manifest:
                                        files))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{p}: malformed run entry ({exc!r})") from exc
+        real = []
+        try:
+            for d in data.get("real") or ():
+                files = tuple(DataFile(str(f["path"]), int(f["bytes"]), str(f["sha256"]))
+                              for f in d["files"])
+                real.append(RealDataset(str(d["name"]), str(d["folder"]), str(d["description"]),
+                                        str(d["source"]), str(d["licence"]), files))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{p}: malformed real data entry ({exc!r})") from exc
         for run in runs:
             run.check()
-        names = [r.name for r in runs]
+        for r in real:
+            r.check()
+        names = [r.name for r in runs] + [r.name for r in real]
         if len(set(names)) != len(names):
             raise InputError(f"{p}: run names repeat: {names}")
-        return cls(tuple(runs), str(data.get("notes", "")))
+        return cls(tuple(runs), str(data.get("notes", "")), tuple(real))
 
     def write(self, path: PathLike = MANIFEST) -> None:
         """Write the manifest (whole or not at all)."""
-        doc = {"format": MANIFEST_FORMAT, "notes": self.notes,
-               "runs": [r.to_dict() for r in self.runs]}
+        doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "notes": self.notes,
+                               "runs": [r.to_dict() for r in self.runs]}
+        if self.real:
+            doc["real"] = [r.to_dict() for r in self.real]
         with atomic_write(Path(path)) as fh:
             yaml.safe_dump(doc, fh, sort_keys=False, width=100, allow_unicode=True)
 
@@ -265,6 +351,18 @@ class Manifest:
         return [r for r in self.runs if r.role == role]
 
 
+def _check_listed(root: Path, f: DataFile) -> str | None:
+    p = root / f.path
+    if not p.is_file():
+        return f"{f.path}: missing"
+    got = DataFile.of(root, f.path)
+    if got.bytes != f.bytes:
+        return f"{f.path}: {got.bytes} bytes, manifest {f.bytes}"
+    if got.sha256 != f.sha256:
+        return f"{f.path}: SHA-256 {got.sha256}, manifest {f.sha256}"
+    return None
+
+
 def check_files(manifest: Manifest, folder: PathLike = DATASETS) -> list[str]:
     """Compare the files in ``folder`` with the manifest.
 
@@ -280,21 +378,18 @@ def check_files(manifest: Manifest, folder: PathLike = DATASETS) -> list[str]:
     for run in manifest.runs:
         if not run.files:
             problems.append(f"{run.name}: not made yet (python -m sim.datasets --update)")
-        for f in run.files:
-            p = root / f.path
-            if not p.is_file():
-                problems.append(f"{f.path}: missing")
-                continue
-            got = DataFile.of(root, f.path)
-            if got.bytes != f.bytes:
-                problems.append(f"{f.path}: {got.bytes} bytes, manifest {f.bytes}")
-            elif got.sha256 != f.sha256:
-                problems.append(f"{f.path}: SHA-256 {got.sha256}, manifest {f.sha256}")
+        problems += [line for f in run.files if (line := _check_listed(root, f)) is not None]
     for r in manifest.runs:
         if r.truth not in listed:
             problems.append(f"{r.name}: truth file {r.truth} is not in the manifest")
+    for real in manifest.real:
+        problems += [line for f in real.files if (line := _check_listed(root, f)) is not None]
+        problems += [f"{name}: not in the manifest" for name in real.stored(root)
+                     if name not in {f.path for f in real.files}]
+    folders = {r.folder for r in manifest.real}
     for p in sorted(root.iterdir()):
-        if p.name not in listed and p.name not in UNLISTED and not p.name.startswith("."):
+        if (p.name not in listed and p.name not in UNLISTED and p.name not in folders
+                and not p.name.startswith(".")):
             problems.append(f"{p.name}: not in the manifest")
     return problems
 
@@ -372,7 +467,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for line in problems:
                 print(line)
             print(f"{len(manifest.runs)} runs, "
-                  f"{sum(r.total_bytes for r in manifest.runs)} bytes: "
+                  f"{sum(r.total_bytes for r in manifest.runs)} bytes; "
+                  f"{len(manifest.real)} real data folder(s), "
+                  f"{sum(r.total_bytes for r in manifest.real)} bytes: "
                   + ("all files match" if not problems else f"{len(problems)} problem(s)"))
             return 1 if problems else 0
         if args.update and args.output:
@@ -394,7 +491,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.update:
             manifest = Manifest(tuple(DatasetRun(r.name, r.role, r.description, r.command,
                                                  r.seed, r.truth, remade.get(r.name, r.files))
-                                      for r in manifest.runs), manifest.notes)
+                                      for r in manifest.runs), manifest.notes,
+                                tuple(RealDataset.of(r.name, r.folder, r.description, r.source,
+                                                     r.licence, folder) for r in manifest.real))
             manifest.write(args.manifest)
             print(f"wrote {args.manifest}")
             return 0

@@ -16,6 +16,7 @@ from sim.datasets import (
     MANIFEST,
     DataFile,
     Manifest,
+    RealDataset,
     check_files,
     main,
     regenerate,
@@ -23,6 +24,7 @@ from sim.datasets import (
     simulate_argv,
 )
 
+#: The whole dataset folder, synthetic logs and the bundled real data.
 MAX_TOTAL_BYTES = 5 * 2**20
 
 
@@ -33,7 +35,7 @@ def manifest() -> Manifest:
 
 def test_every_file_matches_the_manifest(manifest) -> None:
     assert check_files(manifest) == []
-    total = sum(p.stat().st_size for p in DATASETS.iterdir() if p.is_file())
+    total = sum(p.stat().st_size for p in DATASETS.rglob("*") if p.is_file())
     assert total < MAX_TOTAL_BYTES
     assert {r.role for r in manifest.runs} == {"calibration", "held-out"}
     assert len({r.seed for r in manifest.runs}) == len(manifest.runs)  # one seed per run
@@ -88,6 +90,37 @@ def test_a_changed_file_is_reported(manifest, tmp_path) -> None:
     assert main(["--check", "--manifest", str(tmp_path / "MANIFEST.yaml")]) == 1
     log.unlink()
     assert f"{run.log}: missing" in check_files(small, tmp_path)
+
+
+def test_the_real_data_folder_is_listed_whole_with_its_licence(manifest, tmp_path) -> None:
+    (real,) = manifest.real
+    assert real.name == real.folder == "optiodom-omni3"
+    assert "MIT" in real.licence and "sousarbarb/optiodom" in real.source
+    paths = [f.path for f in real.files]
+    assert paths == real.stored(DATASETS)  # every file of the folder, nothing else
+    assert {"optiodom-omni3/LICENSE", "optiodom-omni3/README.md"} <= set(paths)
+    assert real.total_bytes < 2 * 2**20
+
+    # A changed, a missing and a stray file are reported; the folder is not "not in the manifest".
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "a.csv").write_text("1\n")
+    (tmp_path / "r" / "b.csv").write_text("2\n")
+    small = Manifest((), real=(RealDataset.of("r", "r", "d", "s", "MIT", tmp_path),))
+    assert [f.path for f in small.real[0].files] == ["r/a.csv", "r/b.csv"]
+    assert check_files(small, tmp_path) == []
+    small.write(tmp_path / "MANIFEST.yaml")
+    assert Manifest.read(tmp_path / "MANIFEST.yaml") == small
+    (tmp_path / "r" / "a.csv").write_text("3\n")
+    (tmp_path / "r" / "b.csv").unlink()
+    (tmp_path / "r" / "sub").mkdir()
+    (tmp_path / "r" / "sub" / "c.csv").write_text("4\n")
+    assert check_files(small, tmp_path) == [
+        f"r/a.csv: SHA-256 {sha256_file(tmp_path / 'r' / 'a.csv')}, "
+        f"manifest {small.real[0].files[0].sha256}",
+        "r/b.csv: missing", "r/sub/c.csv: not in the manifest"]
+    bad = replace(small.real[0], files=(DataFile("elsewhere/a.csv", 2, "0" * 64),))
+    with pytest.raises(InputError, match="not inside r/"):
+        bad.check()
 
 
 def test_manifest_entries_are_checked(tmp_path) -> None:
