@@ -8,20 +8,25 @@
 3. runs the odometry EKF (:mod:`calib.odometry`) over the held-out run against the ground
    truth: the calibrated robot with encoders only and with the gyro, the nominal robot with the
    gyro (with encoders only it is the nominal dead reckoning of step 2);
-4. optionally (when the shared OptiOdom sample is beside the checkout, or ``optiodom`` is
-   given) calibrates that real robot on the README's reference split and evaluates it on the
-   test runs against the nominal robot and the figures of Lin et al.;
+4. calibrates the real OptiOdom omni3 robot on the bundled part of its sample
+   (``datasets/optiodom-omni3/``: :data:`BUNDLED_TRAIN`, the square session) and evaluates it
+   on the held-out joystick session (:data:`BUNDLED_TEST`) against the nominal robot; with
+   ``--optiodom DIR`` (the full shared sample) on the README's reference split instead, also
+   against the figures of Lin et al.;
 5. writes a report folder that opens as ``index.html`` (:func:`calib.report.write_report` plus
    the held-out, filter and real-robot sections), ``headline.json`` with the figures, and
    prints where it is and the headline figures.
 
-It needs nothing outside the repository. ``python -m calib.demo [-o DIR] [--no-real-data]``.
+It needs nothing outside the repository, and runs the same on every machine: the bundled real
+data are used even when the shared sample is beside the checkout.
+``python -m calib.demo [-o DIR] [--optiodom DIR | --no-real-data]``.
 
 The pieces are plain functions the notebooks and tests use too: :func:`load_bundled` and
 :func:`calibrate_bundled`, :func:`evaluate_robots` and :func:`held_out_figure`,
 :func:`filter_runs`, :func:`filter_track_at_truth` and :func:`filter_figure` for the EKF
 against ground truth, and :func:`optiodom_study` for the real robot (with
-:data:`OPTIODOM_TRAIN`, :data:`OPTIODOM_TEST` and :data:`LIN_ET_AL`).
+:data:`OPTIODOM_TRAIN`, :data:`OPTIODOM_TEST` and :data:`LIN_ET_AL` for the reference split,
+:data:`BUNDLED_OPTIODOM`, :data:`BUNDLED_TRAIN` and :data:`BUNDLED_TEST` for the bundled part).
 """
 
 from __future__ import annotations
@@ -54,6 +59,9 @@ from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
 
 __all__ = [
+    "BUNDLED_OPTIODOM",
+    "BUNDLED_TEST",
+    "BUNDLED_TRAIN",
     "CALIBRATION_RUNS",
     "DATASETS",
     "HELD_OUT_RUN",
@@ -67,6 +75,7 @@ __all__ = [
     "FilterCase",
     "RealRobotStudy",
     "calibrate_bundled",
+    "default_split",
     "evaluate_robots",
     "filter_figure",
     "filter_runs",
@@ -95,6 +104,11 @@ OPTIODOM_TEST = ("joystick/221220202228", "circular/221220201643", "circular/221
 #: --mocap-sigma-deg 0.3 --slip 0.05``).
 OPTIODOM_OPTIONS = EstimationOptions(model="per-wheel", noise=NoiseModel(1e-3, 0.3, 0.05))
 OPTIODOM_ESTIMATOR: EstimatorName = "windowed"
+#: The bundled part of the OptiOdom omni3 sample (two sessions, MIT licence: its README and
+#: LICENSE are inside; ``datasets/MANIFEST.yaml`` lists its files) and the demo's split of it.
+BUNDLED_OPTIODOM = DATASETS / "optiodom-omni3"
+BUNDLED_TRAIN = ("square/221220201934",)
+BUNDLED_TEST = ("joystick/221220202228",)
 #: Lin et al.'s calibration of the same robot on the same test runs (the README's 'Figures').
 LIN_ET_AL = {"mean_final_position_m": 0.077, "max_final_position_m": 0.264,
              "mean_final_heading_deg": 4.5}
@@ -107,6 +121,19 @@ def shared_optiodom() -> Path:
     (default ``../shared`` beside the checkout, as the tests look for it)."""
     shared = Path(os.environ.get("OMNICAL_SHARED", REPO.parent / "shared"))
     return shared / "datasets" / "optiodom-omni3"
+
+
+def default_split(root: PathLike) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The train and test sessions :func:`run_demo` uses for an OptiOdom omni3 folder.
+
+    The README's reference split (:data:`OPTIODOM_TRAIN`, :data:`OPTIODOM_TEST`) when ``root``
+    holds all of its sessions (the full shared sample), else the bundled part's
+    (:data:`BUNDLED_TRAIN`, :data:`BUNDLED_TEST`).
+    """
+    base = Path(root)
+    if all((base / s).is_dir() for s in OPTIODOM_TRAIN + OPTIODOM_TEST):
+        return OPTIODOM_TRAIN, OPTIODOM_TEST
+    return BUNDLED_TRAIN, BUNDLED_TEST
 
 
 # --------------------------------------------------------------------------- the bundled logs
@@ -323,6 +350,8 @@ class RealRobotStudy:
         ``"calibrated"`` on the test runs.
     seconds : float
         Wall time of reading, calibrating and evaluating, s.
+    train_sessions, test_sessions : tuple of str
+        The session folders of ``train`` and ``test``.
     """
 
     result: CalibrationResult
@@ -331,12 +360,21 @@ class RealRobotStudy:
     test: list[RunLog]
     errors: dict[str, list[RunErrors]]
     seconds: float
+    train_sessions: tuple[str, ...] = OPTIODOM_TRAIN
+    test_sessions: tuple[str, ...] = OPTIODOM_TEST
+
+    @property
+    def reference_split(self) -> bool:
+        """Whether the test runs are the README's (so Lin et al.'s figures compare)."""
+        return self.test_sessions == OPTIODOM_TEST
 
     def summary(self) -> dict[str, dict[str, float]]:
-        """Mean and max final errors of ``nominal``, ``calibrated`` and ``lin_et_al``."""
+        """Mean and max final errors of ``nominal`` and ``calibrated``, and ``lin_et_al``
+        (:data:`LIN_ET_AL`) when the test runs are the reference split's."""
         keys = tuple(LIN_ET_AL)
         out = {label: {k: summarise(e)[k] for k in keys} for label, e in self.errors.items()}
-        out["lin_et_al"] = dict(LIN_ET_AL)
+        if self.reference_split:
+            out["lin_et_al"] = dict(LIN_ET_AL)
         return out
 
 
@@ -379,7 +417,7 @@ def optiodom_study(root: PathLike, train: Sequence[str] = OPTIODOM_TRAIN,
     errors = evaluate_robots(test_runs, {"nominal": Robot.preset("optiodom-omni3"),
                                          "calibrated": result.calibration.robot})
     return RealRobotStudy(result, nominal, train_runs, test_runs, errors,
-                          time.perf_counter() - t0)
+                          time.perf_counter() - t0, tuple(train), tuple(test))
 
 
 # --------------------------------------------------------------------------- plots
@@ -487,7 +525,11 @@ _HEADERS = {
     "rpe_rmse_m": "RPE (m)", "duration_s": "duration (s)", "path_length_m": "path (m)",
     "final_position_std_m": "filter's final position std (m)",
     "gated_samples": "slip-gated samples", "slip_events": "slip events", "label": "filter",
+    "mean_final_position_m": "mean final position error (m)",
+    "max_final_position_m": "max final position error (m)",
+    "mean_final_heading_deg": "mean final heading error (deg)",
 }
+_REAL_HEADERS = {"nominal": "nominal", "calibrated": "calibrated", "lin_et_al": "Lin et al."}
 
 
 def real_robot_section(folder: PathLike, study: RealRobotStudy) -> Section:
@@ -517,11 +559,16 @@ def real_robot_section(folder: PathLike, study: RealRobotStudy) -> Section:
                  res.calibration.to_dict(), res.identifiability.table(), [test_section],
                  "OptiOdom omni3: calibration on the reference split")
     s = study.summary()
+    labels = ("nominal", "calibrated", "lin_et_al")[:len(s)]
+    where = ("" if study.reference_split else " (the bundled part of the sample, "
+             "datasets/optiodom-omni3/; Lin et al.'s figures are for the reference split's "
+             "test runs, so they are not compared here)")
     return Section("Real robot (OptiOdom omni3, Sousa et al. 2022)", [
-        Text(f"Calibrated ({OPTIODOM_ESTIMATOR}, per-wheel) on {', '.join(OPTIODOM_TRAIN)}; "
-             f"evaluated on the {len(study.test)} runs of {', '.join(OPTIODOM_TEST)}."),
-        Table(("measure", "nominal", "calibrated", "Lin et al."),
-              [(k, s["nominal"][k], s["calibrated"][k], s["lin_et_al"][k]) for k in LIN_ET_AL],
+        Text(f"Calibrated ({OPTIODOM_ESTIMATOR}, per-wheel) on "
+             f"{', '.join(study.train_sessions)}; evaluated on the {len(study.test)} held-out "
+             f"runs of {', '.join(study.test_sessions)}{where}."),
+        Table(("measure", *(_REAL_HEADERS[k] for k in labels)),
+              [(_HEADERS[k], *(s[label][k] for label in labels)) for k in LIN_ET_AL],
               "Test runs: mean and max final position error, mean final heading error"),
         Files([f"{folder.name}/index.html"], "Its calibration report:"),
     ])
@@ -533,7 +580,8 @@ def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
 
 
 def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
-             optiodom: PathLike | None = None, stream: TextIO | None = None) -> DemoResult:
+             optiodom: PathLike | None = BUNDLED_OPTIODOM,
+             stream: TextIO | None = None) -> DemoResult:
     """Run the demo (module notes) into ``out``.
 
     Parameters
@@ -542,8 +590,9 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
         Output folder (created): ``omr4_calib.yaml`` and ``report/``.
     datasets : path-like
         The bundled logs.
-    optiodom : path-like, optional
-        The OptiOdom omni3 folder; None skips the real robot.
+    optiodom : path-like or None
+        The OptiOdom omni3 folder (default the bundled part, :data:`BUNDLED_OPTIODOM`), split by
+        :func:`default_split`; None skips the real robot.
     stream : text stream, optional
         Where the progress and the headline figures are printed (default stdout).
 
@@ -619,14 +668,16 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
     real_section: list[Section] = []
     real: dict[str, Any] | None = None
     if optiodom is not None:
-        study = optiodom_study(optiodom)
+        train, test = default_split(optiodom)
+        study = optiodom_study(optiodom, train, test)
         real_section = [real_robot_section(report / "omni3", study)]
         real = study.summary()
         tick("real_robot")
-        say(f"real robot (OptiOdom omni3, {len(study.test)} test runs; mean final / max final / "
-            f"mean heading):")
-        for label in ("nominal", "calibrated", "lin_et_al"):
-            v = real[label]
+        say(f"real robot (OptiOdom omni3 in {optiodom}/): calibrated on {', '.join(train)} "
+            f"({len(study.train)} runs) in {seconds['real_robot']:.1f} s")
+        say(f"held-out runs of {', '.join(test)} ({len(study.test)} runs), dead reckoning "
+            "(mean final / max final position error / mean final heading error):")
+        for label, v in real.items():
             say(f"  {label:<11} {v['mean_final_position_m']:.3f} m / "
                 f"{v['max_final_position_m']:.3f} m / {v['mean_final_heading_deg']:.1f} deg")
 
@@ -680,15 +731,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m calib.demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", default="demo-output", help="output folder (demo-output)")
-    ap.add_argument("--no-real-data", action="store_true",
-                    help="skip the OptiOdom real-robot part even if the sample is there")
+    real = ap.add_mutually_exclusive_group()
+    real.add_argument("--optiodom", metavar="DIR", default=str(BUNDLED_OPTIODOM),
+                      help="OptiOdom omni3 folder for the real-robot part (default: the bundled "
+                           "part, datasets/optiodom-omni3; the full shared sample, e.g. "
+                           "../shared/datasets/optiodom-omni3, runs the reference split)")
+    real.add_argument("--no-real-data", action="store_true",
+                      help="skip the OptiOdom real-robot part")
     args = ap.parse_args(argv)
-    real = shared_optiodom()
-    use_real = not args.no_real_data and real.is_dir()
-    if not args.no_real_data and not use_real:
-        print(f"(no OptiOdom sample at {real}: the real-robot part is skipped)")
     try:
-        run_demo(args.output, optiodom=real if use_real else None)
+        optiodom = None if args.no_real_data else Path(args.optiodom)
+        if optiodom is not None and not optiodom.is_dir():
+            raise InputError(f"--optiodom {optiodom}: no such folder")
+        run_demo(args.output, optiodom=optiodom)
     except OmnicalError as exc:
         sys.stderr.write(f"omnical demo: error: {exc}\n")
         return exc.exit_code

@@ -1,4 +1,5 @@
-"""Shared fixtures: the repository root and the shared OptiOdom sample (never copied here)."""
+"""Shared fixtures: the repository root and the shared OptiOdom sample (the whole of it; two of
+its sessions are bundled in datasets/optiodom-omni3/)."""
 
 from __future__ import annotations
 
