@@ -11,7 +11,9 @@ Subcommands register themselves through ``register(subparsers)`` functions: thos
 are listed here, others (the simulator's ``simulate`` and ``power``) come through the
 ``omnical.commands`` entry-point group, so ``calib`` never imports ``sim``.
 
-Start-up: the subcommand modules and plug-ins import only light modules when they register (no
+Start-up: a command line that names a subcommand builds the parser with that subcommand only
+(:func:`build_parser`: the other modules and the plug-in lookup are not imported); the
+subcommand modules and plug-ins import only light modules when they register (no
 estimator, log reader, filter or plotting back end; their ``run`` functions import those, and
 defaults the estimators define are read through :func:`calib.cli.common.deferred_argument` when
 that subcommand is parsed), so that ``omnical --help`` and ``omnical info`` start quickly
@@ -81,16 +83,40 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(line)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full ``omnical`` parser with every available subcommand."""
-    # Imported here, inside main()'s interrupt handling: it costs a good part of the start-up.
-    from importlib.metadata import entry_points
+def command_word(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names: its first word when that is not an option, else None
+    (``omnical --help``, ``omnical --version``, no arguments)."""
+    return argv[0] if argv and not argv[0].startswith("-") else None
 
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``omnical`` parser: with every available subcommand, or only with ``command``.
+
+    Parameters
+    ----------
+    command : str, optional
+        Register only this subcommand when it is one (a command line names one: the other
+        subcommands' modules and the plug-in lookup are not imported, which is most of the
+        start-up of ``omnical info``); every subcommand when None or when no subcommand has
+        that name (so that the parser's error lists the choices).
+    """
+    if command is not None:
+        parser, registered = _parser((command,) if command in _CALIB_COMMANDS else (),
+                                     plugins=None if command in _CALIB_COMMANDS else command)
+        if command in registered:
+            return parser
+    return _parser(_CALIB_COMMANDS, plugins="")[0]
+
+
+def _parser(calib_commands: Sequence[str], plugins: str | None
+            ) -> tuple[argparse.ArgumentParser, set[str]]:
+    """The parser with ``calib_commands`` and the plug-ins named ``plugins`` ("" all of them,
+    None none), and the names it registered."""
     parser = _Parser(prog="omnical", description="Odometry calibration for omni-wheel robots.")
     parser.add_argument("--version", action="version", version=f"omnical {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     registered: set[str] = set()
-    for name in _CALIB_COMMANDS:
+    for name in calib_commands:
         try:
             mod = importlib.import_module(f"calib.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -99,8 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         mod.register(sub)
         registered.add(name)
+    if plugins is None:
+        return parser, registered
+    # Imported here, inside main()'s interrupt handling: it costs a good part of the start-up.
+    from importlib.metadata import entry_points
+
     for ep in sorted(entry_points(group="omnical.commands"), key=lambda e: e.name):
-        if ep.name in registered:
+        if ep.name in registered or plugins not in ("", ep.name):
             continue
         try:
             register: Callable[[argparse._SubParsersAction], None] = ep.load()
@@ -112,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         register(sub)
         registered.add(ep.name)
-    return parser
+    return parser, registered
 
 
 class _InterruptWatch:
@@ -165,7 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None, watch: _InterruptWatch, wants_json: bool) -> int:
     try:
-        parser = build_parser()
+        parser = build_parser(command_word(sys.argv[1:] if argv is None else argv))
         args = parser.parse_args(argv)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
