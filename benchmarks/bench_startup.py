@@ -1,5 +1,8 @@
 """First contact: CPU time of ``omnical --help`` and ``omnical info LOG`` against a baseline.
 
+``info`` runs on two bundled logs: a bag (``--log``, default the smallest synthetic MCAP) and a
+real OptiOdom run (a CSV file, ``--csv-log``); each should take at most :data:`TARGET_CPU_S`.
+
 Each command runs ``--repeat`` times in a fresh interpreter (the way a user starts it); the
 CPU time (user + system) of each child is taken from ``resource.getrusage`` and the median is
 printed beside the baseline: the figures measured on ``main`` at 2dc683e (before the lazy
@@ -8,7 +11,7 @@ the sources in ``DIR`` (a checkout, or ``git archive main calib sim | tar -x -C 
 with the same interpreter and installed packages.
 
     python benchmarks/bench_startup.py [--repeat 5] [--log datasets/omr4_c_circle.mcap]
-                                       [--baseline-src DIR]
+                                       [--csv-log RUN.csv] [--baseline-src DIR]
 """
 
 from __future__ import annotations
@@ -25,11 +28,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: The smallest bundled log.
 DEFAULT_LOG = ROOT / "datasets" / "omr4_c_circle.mcap"
+#: One run of the bundled real OptiOdom session (CSV, read without any bag reader).
+DEFAULT_CSV_LOG = (ROOT / "datasets" / "optiodom-omni3" / "square" / "221220201934"
+                   / "221220201934_run-01.csv")
 #: CPU s (user + system) measured on main at 2dc683e, two runs each, the machine's two cores
 #: shared (load about 3): omnical --help 2.30 and 2.35, omnical info omr4_a_exciting.mcap 2.47
 #: and 2.36.
-BASELINE_CPU_S = {"--help": 2.3, "info": 2.4}
-#: The goal of issue 17, item 7.
+#: (No recorded baseline for ``info`` on the OptiOdom run: ``--baseline-src`` measures one.)
+BASELINE_CPU_S: dict[str, float] = {"--help": 2.3, "info": 2.4}
+#: The goal of issue 17, item 7 (``--help``) and of its later item on ``info``.
 TARGET_CPU_S = 0.5
 _RUN = "import sys; from calib.cli.main import main; sys.argv[0] = 'omnical'; sys.exit(main())"
 
@@ -64,19 +71,25 @@ def median_cpu(argv: Sequence[str], repeat: int, src: Path | None = None) -> flo
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=5, help="runs per command (median)")
-    ap.add_argument("--log", type=Path, default=DEFAULT_LOG, help="log for omnical info")
+    ap.add_argument("--log", type=Path, default=DEFAULT_LOG, help="bag for omnical info")
+    ap.add_argument("--csv-log", type=Path, default=DEFAULT_CSV_LOG,
+                    help="CSV (OptiOdom) log for omnical info")
     ap.add_argument("--baseline-src", type=Path, metavar="DIR",
                     help="measure the baseline from the sources in DIR")
     a, _ = ap.parse_known_args()
-    commands = {"--help": ["--help"], "info": ["info", str(a.log.resolve())]}
+    commands = {"--help": ["--help"], "info": ["info", str(a.log.resolve())],
+                "info-csv": ["info", str(a.csv_log.resolve())]}
+    labels = {"--help": "omnical --help", "info": f"omnical info {a.log.name}",
+              "info-csv": f"omnical info {a.csv_log.name}"}
     print(f"CPU time (user + system), median of {a.repeat} runs; target {TARGET_CPU_S:g} s")
-    print(f"{'command':<24} {'baseline_s':>10} {'now_s':>8} {'ratio':>6}")
+    width = max(len(v) for v in labels.values())
+    print(f"{'command':<{width}} {'baseline_s':>10} {'now_s':>8} {'ratio':>6}")
     for name, argv in commands.items():
         now = median_cpu(argv, a.repeat)
         base = (median_cpu(argv, a.repeat, a.baseline_src.resolve()) if a.baseline_src
-                else BASELINE_CPU_S[name])
-        label = f"omnical {name}" if name == "--help" else f"omnical info {a.log.name}"
-        print(f"{label:<24} {base:>10.2f} {now:>8.2f} {base / now:>6.1f}"
+                else BASELINE_CPU_S.get(name))
+        shown = (f"{base:>10.2f}", f"{base / now:>6.1f}") if base else (f"{'-':>10}", f"{'-':>6}")
+        print(f"{labels[name]:<{width}} {shown[0]} {now:>8.2f} {shown[1]}"
               + ("" if now <= TARGET_CPU_S else "  (above target)"))
     if not a.baseline_src:
         print("baseline: measured on main at 2dc683e (--baseline-src DIR measures it now)")

@@ -1,5 +1,7 @@
 """First contact: building the parser (``omnical --help``) and ``omnical info`` load no heavy
-module; the deferred defaults of the subcommands are the libraries' own."""
+module (``info`` on a bag no rosbags type store, on a CSV or OptiOdom log no bag reader at all,
+and neither the other subcommands); the deferred defaults of the subcommands are the libraries'
+own. ``benchmarks/bench_startup.py`` measures the CPU time."""
 
 from __future__ import annotations
 
@@ -16,6 +18,18 @@ from calib.cli.main import build_parser, main
 ROOT = Path(__file__).resolve().parents[1]
 #: Modules that only a command that needs them may load.
 HEAVY = ("gtsam", "dask", "distributed", "scipy.stats", "matplotlib", "filterpy", "pyarrow")
+#: What ``omnical info`` needs for no log: the other subcommands, the bag writer and rosbags'
+#: type stores (ROS 2 Humble's loads every older store too).
+NOT_FOR_INFO = ("calib.cli.calibrate", "calib.cli.odom", "calib.report", "sim", "mcap.writer",
+                "rosbags.typesys.stores.ros2_humble", "rosbags.typesys.stores.ros2_foxy")
+#: The bag readers, which a CSV or OptiOdom log does not need (nor the plug-in lookup's
+#: importlib.metadata, which rosbags' MCAP storage imports).
+BAG_READERS = ("calib.io.mcap_io", "rosbags.highlevel", "rosbags.rosbag2", "mcap.reader",
+               "importlib.metadata")
+#: Bundled logs ``info`` is measured on: a bag and an OptiOdom run (CSV).
+BAG = ROOT / "datasets" / "omr4_c_circle.mcap"
+OPTIODOM_RUN = (ROOT / "datasets" / "optiodom-omni3" / "square" / "221220201934"
+                / "221220201934_run-01.csv")
 
 
 def _loaded_after(code: str, names: tuple[str, ...] = HEAVY) -> list[str]:
@@ -34,9 +48,55 @@ def test_building_the_parser_loads_no_heavy_module() -> None:
     assert _loaded_after(help_code) == []
 
 
+def _info(log: Path) -> str:
+    return f"from calib.cli.main import main\nmain(['info', {str(log)!r}])"
+
+
 def test_info_on_a_bundled_log_loads_no_heavy_module() -> None:
-    log = ROOT / "datasets" / "omr4_c_circle.mcap"
-    assert _loaded_after(f"from calib.cli.main import main\nmain(['info', {str(log)!r}])") == []
+    assert _loaded_after(_info(BAG)) == []
+    # Nor another subcommand, the plug-ins or a type store: the bag brings its definitions.
+    assert _loaded_after(_info(BAG), NOT_FOR_INFO + BAG_READERS) == list(BAG_READERS)
+    assert _loaded_after(_info(OPTIODOM_RUN), HEAVY + NOT_FOR_INFO + BAG_READERS) == []
+
+
+def test_the_type_store_loads_when_a_bag_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "c.mcap"
+    code = f"from calib.cli.main import main\nmain(['convert', {str(BAG)!r}, '-o', {str(out)!r}])"
+    assert _loaded_after(code, NOT_FOR_INFO[-2:]) == list(NOT_FOR_INFO[-2:])
+    assert out.stat().st_size > 0
+
+
+def test_the_deferred_type_store_is_the_humble_store() -> None:
+    from rosbags.typesys import Stores, get_typestore
+
+    from calib.io import mcap_io
+
+    humble = get_typestore(Stores.ROS2_HUMBLE)
+    assert mcap_io.typestore() is mcap_io.typestore() is mcap_io.TYPESTORE
+    assert mcap_io.typestore().fielddefs == humble.fielddefs
+    # What AnyReader is given: it reads fielddefs only for a bag without definitions.
+    assert mcap_io._DEFAULT_TYPESTORE.fielddefs is mcap_io.typestore().fielddefs
+    with pytest.raises(AttributeError, match="no attribute 'NOPE'"):
+        mcap_io.NOPE  # noqa: B018
+
+
+def test_a_named_subcommand_builds_a_parser_with_it_alone() -> None:
+    from calib.cli.main import command_word
+
+    assert command_word(["info", "x.mcap"]) == "info"
+    assert command_word(["--help"]) is None and command_word([]) is None
+
+    def commands(parser: object) -> list[str]:
+        sub = next(a for a in parser._subparsers._group_actions)  # type: ignore[attr-defined]
+        return sorted(sub.choices)
+
+    everything = commands(build_parser())
+    assert {"info", "calibrate", "simulate", "validate"} <= set(everything)
+    assert commands(build_parser("info")) == ["info"]
+    assert commands(build_parser("simulate")) == ["simulate"]  # a plug-in alone
+    assert commands(build_parser("nope")) == everything  # the error lists the choices
+    assert _loaded_after("from calib.cli.main import build_parser\nbuild_parser('info')",
+                         NOT_FOR_INFO) == []
 
 
 def test_the_heavy_modules_still_load_when_a_command_needs_them() -> None:

@@ -242,9 +242,8 @@ UNITS_NOTE = ("the motion units (m or mm, rad or deg, ticks per revolution) are 
 
 def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
-    # the log readers load when the command runs
+    # the log readers load when the command runs, the bag reader only for a bag
     from calib.io import detect_format, read_logs
-    from calib.io.mcap_io import list_topics, topic_choices
 
     given = robot_argument(args)
     robot = robot_for_log(args, path)
@@ -253,6 +252,8 @@ def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     streams = topics = None
     runs: list[RunLog] = []
     if fmt in ("mcap", "rosbag2"):
+        from calib.io.mcap_io import list_topics, topic_choices
+
         topics = list_topics(path)
         streams = topic_choices(topics, options["topics"], robot)
     if streams is None or streams["joints"]["used"] or args.joints_topic:

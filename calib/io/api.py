@@ -4,7 +4,8 @@
 the format's reader and fit the result to a robot (:func:`calib.io.records.fit_to_robot`);
 :func:`write_log` and :func:`write_odometry` pick the writer from the format or the suffix. The
 readers and writers themselves live in :mod:`calib.io.mcap_io`, :mod:`calib.io.csv_io` and
-:mod:`calib.io.optiodom`.
+:mod:`calib.io.optiodom`; :mod:`calib.io.mcap_io` (and with it rosbags and mcap) is imported
+only by the functions that read or write a bag, so that CSV and OptiOdom logs never load it.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from calib import plausibility
 from calib._files import same_file
 from calib._typing import PathLike
 from calib.errors import InputError, LogError, LogFormatError, MissingTopicError
-from calib.io import csv_io, mcap_io, optiodom
+from calib.io import csv_io, optiodom
 from calib.io.counters import check_counter_bits
 from calib.io.detect import detect_format, expand_logs
 from calib.io.records import (
@@ -130,6 +131,8 @@ def read_logs(
         if unknown:
             raise InputError(f"unknown topic keys {sorted(unknown)}; expected joints, pose, imu")
     if pose_frame is not None:
+        from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+
         mcap_io.parse_pose_frame(pose_frame)
     runs: list[RunLog] = []
     labels: list[str] = []
@@ -141,6 +144,8 @@ def read_logs(
                              "truth)")
         first = len(runs)
         if fmt in ("mcap", "rosbag2"):
+            from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+
             run = mcap_io.read_mcap(path, robot, topics=topics, pose_frame=pose_frame)
             if ground_truth is not None:
                 run = _with_tum(run, ground_truth)
@@ -261,6 +266,8 @@ def require_ground_truth(runs: Sequence[RunLog]) -> None:
         src = run.meta.get("ground_truth_source") or {}
         topics = run.meta.get("topics")
         if topics is not None and src.get("topic"):
+            from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+
             present = ", ".join(f"{t['topic']} ({t['type']})" for t in topics) or "none"
             cands = [t["topic"] for t in topics if t["type"] in mcap_io.GROUND_TRUTH_TYPES
                      and t["count"] and t["topic"] != src["topic"]]
@@ -389,6 +396,8 @@ def write_log(
     if robot is not None:
         run = order_for_robot(run, robot)
     if fmt == "mcap":
+        from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+
         return [mcap_io.write_mcap(path, run, robot, topics=topics, odometry=odometry)]
     if fmt == "csv":
         if odometry is not None:
@@ -450,4 +459,6 @@ def write_odometry(
         return csv_io.write_tum(p, track.t, track.pose, time_origin_ns=time_origin_ns)
     if p.suffix != ".mcap":
         raise InputError(f"{p}: odometry files must end in .mcap or .tum")
+    from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+
     return mcap_io.write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)

@@ -29,21 +29,24 @@ Stamps, the time origin and that record come from :mod:`calib.io.records`, quate
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 from calib import __version__
 from calib._files import atomic_write
@@ -55,6 +58,7 @@ from calib.errors import (
     WheelMismatchError,
 )
 from calib.io.records import (
+    MCAP_MAGIC,
     NS_PER_S,
     StreamBuffer,
     check_ticks_per_rev,
@@ -74,19 +78,47 @@ from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
 __all__ = [
     "GROUND_TRUTH_TYPES",
     "MCAP_MAGIC",
-    "TYPESTORE",
     "infer_ticks_per_rev",
     "integrate_rates",
     "list_topics",
     "parse_pose_frame",
     "read_mcap",
     "topic_choices",
+    "typestore",
     "write_mcap",
     "write_odometry_mcap",
 ]
 
-#: The type store every message is (de)serialised with.
-TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+
+
+@functools.cache
+def typestore() -> Typestore:
+    """The type store every written message is serialised with (ROS 2 Humble's).
+
+    Loaded on first use (a few tenths of a second): reading a bag that carries its own message
+    definitions (every MCAP file, rosbag2 since Iron) never needs it, so ``omnical info`` on such
+    a bag does not load it. The module attribute ``TYPESTORE`` is the same object.
+    """
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+def __getattr__(name: str) -> Any:
+    """``TYPESTORE``, the former module constant, now :func:`typestore` (PEP 562)."""
+    if name == "TYPESTORE":
+        return typestore()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+class _TypestoreOnUse:
+    """Stands for :func:`typestore` as AnyReader's ``default_typestore``, which AnyReader reads
+    only for a bag without message definitions of its own: loaded then, not before."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(typestore(), name)
+
+
+#: What the readers give AnyReader as ``default_typestore``.
+_DEFAULT_TYPESTORE = cast("Typestore", _TypestoreOnUse())
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -125,8 +157,6 @@ try:  # the zstd module rosbags decompresses MCAP chunks with
 except ImportError:  # Python < 3.14
     from backports.zstd import ZstdError
 
-#: The bytes an MCAP file starts and ends with.
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a damaged file makes rosbags raise while opening it or decompressing its chunks
 # (RuntimeError: lz4 frame errors).
 # A damaged record length or string also surfaces as OverflowError or MemoryError (a size
@@ -201,7 +231,7 @@ def read_mcap(
     frame = parse_pose_frame(pose_frame) if pose_frame is not None else None
     record = _read_record(p) if kind == "mcap" else None
     try:
-        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+        with AnyReader([p], default_typestore=_DEFAULT_TYPESTORE) as reader:
             return _read_run(reader, p, kind, robot, names, required, record, frame)
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{src}: corrupt {kind} log ({exc}); expected a readable ROS 2 "
@@ -259,7 +289,7 @@ def list_topics(path: PathLike) -> list[dict[str, Any]]:
     if p.is_file() and p.suffix != ".db3":
         _check_mcap_file(p)
     try:
-        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+        with AnyReader([p], default_typestore=_DEFAULT_TYPESTORE) as reader:
             return _listing(reader)
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{p}: corrupt log ({exc}); expected a readable ROS 2 bag with CDR "
@@ -765,7 +795,7 @@ class _Stream:
 
 
 def _types() -> dict[str, Any]:
-    return TYPESTORE.types  # type: ignore[no-any-return]
+    return typestore().types
 
 
 def _header(t_ns: int, frame_id: str) -> Any:
@@ -889,6 +919,8 @@ def _write(path: PathLike, streams: Sequence[_Stream], record: Mapping[str, Any]
     which = np.concatenate([np.full(s.stamps_ns.shape[0], k) for k, s in enumerate(streams)])
     within = np.concatenate([np.arange(s.stamps_ns.shape[0]) for s in streams])
     order = np.argsort(stamps, kind="stable")
+    from mcap.writer import CompressionType, Writer  # here: reading never needs the writer
+
     with atomic_write(target, "wb") as fh:
         writer = Writer(fh, chunk_size=int(chunk_size), compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library=f"omnical {__version__}")
@@ -896,7 +928,7 @@ def _write(path: PathLike, streams: Sequence[_Stream], record: Mapping[str, Any]
         channels = []
         for s in streams:
             if s.typename not in schema_ids:
-                msgdef, _ = TYPESTORE.generate_msgdef(s.typename, ros_version=2)
+                msgdef, _ = typestore().generate_msgdef(s.typename, ros_version=2)
                 schema_ids[s.typename] = writer.register_schema(
                     name=s.typename, encoding="ros2msg", data=msgdef.encode())
             channels.append(writer.register_channel(
@@ -904,7 +936,7 @@ def _write(path: PathLike, streams: Sequence[_Stream], record: Mapping[str, Any]
         for j in order:
             k, i = int(which[j]), int(within[j])
             s = streams[k]
-            data = TYPESTORE.serialize_cdr(s.build(i), s.typename)
+            data = typestore().serialize_cdr(s.build(i), s.typename)
             t = int(stamps[j])
             writer.add_message(channels[k], log_time=t, data=bytes(data), publish_time=t,
                                sequence=i)

@@ -36,6 +36,7 @@ __all__ = [
     "DERIVED_META",
     "EPOCH_THRESHOLD_NS",
     "MAX_WHEEL_SPEED_M_S",
+    "MCAP_MAGIC",
     "MERGE_TOLERANCE_S",
     "NS_PER_S",
     "RUN_RECORD_FORMAT",
@@ -58,6 +59,10 @@ __all__ = [
 
 #: Nanoseconds per second.
 NS_PER_S = 1_000_000_000
+
+#: The bytes an MCAP file starts and ends with (here, not in :mod:`calib.io.mcap_io`, so that
+#: detecting a format loads no bag reader).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 #: Earliest stamp (ns) from which a log counts as wall-clock stamped and gets a time origin.
 EPOCH_THRESHOLD_NS = 10**15
