@@ -22,7 +22,9 @@ closed in order) into its title, headings, tables, image sources and links: what
 every report check.
 
 Cell values are formatted by :func:`format_value` (floats to 6 significant digits, NaN and None
-as ``n/a``), unless they are already strings.
+as ``n/a``), unless they are already strings; a :class:`Measured` cell (a value with its
+standard deviation) shows both rounded to the std (:func:`format_with_std`: ``190.1 ± 0.9``).
+Units belong in the column headers (``radius (mm)``), not in the cells.
 
 Example::
 
@@ -55,12 +57,14 @@ __all__ = [
     "Figure",
     "Files",
     "Item",
+    "Measured",
     "Page",
     "PageOutline",
     "Section",
     "Table",
     "Text",
     "format_value",
+    "format_with_std",
     "read_page",
     "render",
     "write_index",
@@ -84,6 +88,99 @@ figcaption { color: #444; font-size: 0.9em; }
 """
 
 
+#: The sign between a value and its standard deviation.
+PLUS_MINUS = "\u00b1"
+#: Beyond these magnitudes (of the larger of |value| and std) :func:`format_with_std` writes
+#: both as mantissas of one power of ten.
+_PLAIN_RANGE = (1e-3, 1e6)
+
+
+def _std_place(std: float) -> int:
+    """The decimal place (power of ten) of the last digit kept of a positive, finite std: two
+    significant digits when the first is 1, else one; two when rounding makes it 1 (0.96 ->
+    1.0)."""
+    e = math.floor(math.log10(std))
+    place = e - 1 if std / 10.0**e < 2.0 else e
+    if _round_half_away(std / 10.0**place) * 10.0**place >= 10.0 ** (e + 1):  # 0.96 -> 1, 9.6 -> 10
+        place = e  # the new first digit is 1: two digits, the last one where it was
+    return place
+
+
+def _round_half_away(x: float) -> float:
+    """``x`` rounded to an integer, halves away from zero (as by hand, not to even)."""
+    return math.copysign(math.floor(abs(x) + 0.5), x)
+
+
+def _fixed(x: float, decimals: int) -> str:
+    """``x`` with ``decimals`` decimals, never ``-0``."""
+    text = f"{x:.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
+def format_with_std(value: float | None, std: float | None, unit: str = "") -> str:
+    """``value ± std`` with the value rounded to the digits its standard deviation supports.
+
+    The rule: the std keeps two significant digits when its first digit is 1 and one otherwise
+    (0.197 gives ``0.20``; a std that rounds up to a new first digit 1 keeps two, so 0.96 gives
+    ``1.0`` and 9.6 gives ``10``); the value is rounded
+    to the same decimal place (``190.14, 0.93`` gives ``190.1 ± 0.9``; ``190.14, 0.14`` gives
+    ``190.14 ± 0.14``; ``1234.5, 56`` gives ``1230 ± 60``; halves round away from zero).
+    When the larger of ``|value|`` and the std is 1e6 or more or below 1e-3, both are written
+    as mantissas of its power of ten: ``(1.23 ± 0.03)e-07``.
+
+    Parameters
+    ----------
+    value : float or None
+        The estimate, in ``unit``.
+    std : float or None
+        Its standard deviation, in ``unit``.
+    unit : str
+        Appended after a space (leave it empty when the column header gives the unit).
+
+    Returns
+    -------
+    str
+        Plain text (not yet escaped). Edge cases: a std of 0 (an exact value) gives the value
+        to 6 significant digits and ``± 0``; a std of None the value alone, to 6 significant
+        digits; a NaN, infinite or negative std the value and ``± n/a``; a value that is None,
+        NaN or infinite ``n/a`` (with the std, if it has one).
+    """
+    tail = f" {unit}" if unit else ""
+    v = math.nan if value is None else float(value)
+    if not math.isfinite(v):
+        return "n/a" + ("" if std is None else f" {PLUS_MINUS} {format_value(std)}") + tail
+    if std is None:
+        return f"{v:.6g}{tail}"
+    s = float(std)
+    if not math.isfinite(s) or s < 0:
+        return f"{v:.6g} {PLUS_MINUS} n/a{tail}"
+    if s == 0:
+        return f"{v:.6g} {PLUS_MINUS} 0{tail}"
+    place = _std_place(s)
+    top = max(abs(v), s)
+    power = math.floor(math.log10(top)) if top > 0 else 0
+    if _PLAIN_RANGE[0] <= top < _PLAIN_RANGE[1]:
+        power = 0
+    step = 10.0 ** (place - power)
+    mv = _round_half_away(v / 10.0**power / step) * step
+    ms = _round_half_away(s / 10.0**power / step) * step
+    digits = max(0, power - place)
+    body = f"{_fixed(mv, digits)} {PLUS_MINUS} {_fixed(ms, digits)}"
+    return (body if power == 0 else f"({body})e{power:+03d}") + tail
+
+
+@dataclass(frozen=True)
+class Measured:
+    """A table cell holding a value and its standard deviation, shown with
+    :func:`format_with_std` (the unit belongs in the column header)."""
+
+    value: float | None
+    std: float | None
+
+    def __str__(self) -> str:
+        return format_with_std(self.value, self.std)
+
+
 def format_value(value: Any) -> str:
     """The text of a table cell.
 
@@ -91,7 +188,8 @@ def format_value(value: Any) -> str:
     ----------
     value : any
         ``None`` and non-finite floats give ``n/a``; booleans ``yes``/``no``; integers their
-        digits; other reals 6 significant digits (``%.6g``); sequences their formatted items
+        digits; other reals 6 significant digits (``%.6g``); a :class:`Measured` its value and
+        std rounded to the std (:func:`format_with_std`); sequences their formatted items
         joined by ``, ``; mappings ``key: value`` pairs joined by ``; ``; anything else ``str``.
 
     Returns
@@ -101,6 +199,8 @@ def format_value(value: Any) -> str:
     """
     if value is None:
         return "n/a"
+    if isinstance(value, Measured):
+        return str(value)
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, Integral):
@@ -118,7 +218,8 @@ def format_value(value: Any) -> str:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, Real) and not isinstance(value, bool)
+    return isinstance(value, Measured) or (isinstance(value, Real)
+                                           and not isinstance(value, bool))
 
 
 @dataclass(frozen=True)

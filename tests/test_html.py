@@ -89,3 +89,58 @@ def test_read_page_refuses_misnested_html() -> None:
     out = html.read_page('<html><head><script src="https://x/y.js"></script></head>'
                          '<body><img src="a.png"/></body></html>')
     assert out.links == ["https://x/y.js"] and out.images == ["a.png"]
+
+
+@pytest.mark.parametrize(("value", "std", "text"), [
+    # two significant digits of the std when it starts with 1, else one; the value to match
+    (190.14, 0.93, "190.1 ± 0.9"), (190.14, 0.14, "190.14 ± 0.14"),
+    (190.14, 0.0196, "190.140 ± 0.020"), (1.0, 0.197, "1.00 ± 0.20"),
+    (0.0123456, 0.00096, "0.0123 ± 0.0010"),
+    (9.96, 0.96, "10.0 ± 1.0"), (1.0, 9.6, "1 ± 10"),  # the rounding carries a digit
+    (1234.5, 56.0, "1230 ± 60"), (1234.5, 5.6, "1235 ± 6"), (2.5, 1.0, "2.5 ± 1.0"),
+    (0.25, 0.3, "0.3 ± 0.3"), (-0.25, 0.3, "-0.3 ± 0.3"),  # halves away from zero
+    # negative values, and no "-0"
+    (-190.14, 0.93, "-190.1 ± 0.9"), (-0.04, 0.9, "0.0 ± 0.9"), (-3e-9, 0.5, "0.0 ± 0.5"),
+    # a std larger than the value
+    (0.3, 5.0, "0 ± 5"), (12.0, 340.0, "0 ± 300"), (0.0, 0.0123, "0.000 ± 0.012"),
+    # very large and very small magnitudes: mantissas of one power of ten
+    (1.2345e-7, 3e-9, "(1.23 ± 0.03)e-07"), (1.2345e8, 4.4e5, "(1.235 ± 0.004)e+08"),
+    (-6.02e23, 1.1e21, "(-6.020 ± 0.011)e+23"), (0.0, 1e-9, "(0.0 ± 1.0)e-09"),
+    (999999.0, 1.0, "999999.0 ± 1.0"), (1e6, 1.0, "(1.0000000 ± 0.0000010)e+06"),
+    # an exact value, no std, a std that is not one, a value that is not one
+    (5.0, 0.0, "5 ± 0"), (190.14, None, "190.14"), (1.0, math.nan, "1 ± n/a"),
+    (1.0, -0.1, "1 ± n/a"), (1.0, math.inf, "1 ± n/a"), (math.nan, 0.9, "n/a ± 0.9"),
+    (None, None, "n/a"), (math.inf, 1.0, "n/a ± 1"),
+])
+def test_format_with_std(value, std, text) -> None:
+    assert html.format_with_std(value, std) == text
+    assert html.format_with_std(value, std, "mm") == text + " mm"
+
+
+def test_format_with_std_keeps_the_digits_the_std_supports() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        std = 10.0 ** rng.uniform(-2.9, 5.9)
+        value = rng.normal(0.0, 10.0 ** rng.uniform(-2.9, 5.9))
+        text = html.format_with_std(value, std)
+        power = 0
+        if text.startswith("("):  # (mantissa ± mantissa)e+NN
+            text, exponent = text[1:].split(")e")
+            power = int(exponent)
+            assert not 1e-3 <= max(abs(value), std) < 1e6
+        v_text, s_text = text.split(" ± ")
+        shown_v, shown_s = float(v_text) * 10.0**power, float(s_text) * 10.0**power
+        assert abs(shown_s - std) <= 0.25 * std  # one digit at worst: 2.5 shown as 3
+        assert abs(shown_v - value) <= 0.5 * shown_s * (1 + 1e-9)  # to the std's last digit
+        if "." in s_text:  # the same decimals; one significant digit, or two from a 1
+            assert len(v_text.split(".")[1]) == len(s_text.split(".")[1])
+            digits = s_text.replace(".", "").lstrip("0")
+            # two digits from a first digit 1 (0.197 is shown 0.20), else one
+            assert len(digits) == (2 if digits[0] == "1" or digits == "20" else 1), s_text
+
+
+def test_measured_cells_are_numbers_of_a_table() -> None:
+    table = html.Table(("wheel", "radius (mm)"), [("w1", html.Measured(40.0123, 0.0042))])
+    text = html.render(html.Page("t", [html.Section("s", [table])]))
+    assert '<td class="num">40.012 ± 0.004</td>' in text
+    assert html.format_value(html.Measured(1.0, None)) == "1"
