@@ -9,10 +9,11 @@
 - ``run_errors.png``: final position error per run, nominal beside calibrated;
 - ``identifiability.md``: :func:`identifiability_markdown`;
 - ``summary.json``: the calibration mapping plus ``per_run`` errors (strict JSON, NaN as null);
-- ``index.html``: :func:`report_page` written by :func:`calib.html.write_index`: the fit
-  summary, the parameters with their standard deviations beside the nominal robot, the
-  identifiability table, the per-run errors and the plots (the noise study first, with a
-  sentence per view saying what it tests, or a note why there is none), in one static page.
+- ``index.html``: :func:`report_page` written by :func:`calib.html.write_index`: the plots
+  first (the noise study first of them, with a sentence per view saying what it tests, or a
+  note why there is none), then the parameters, each value ± its standard deviation rounded to
+  it (:func:`parameter_table`) beside the nominal robot, the fit summary, the identifiability
+  table and the per-run errors, units in the column headers, in one static page.
 
 :func:`pyplot` and :func:`save_png` are the figure helpers every report of the project uses.
 """
@@ -31,7 +32,7 @@ from calib._files import atomic_write
 from calib._json import to_json_types
 from calib._typing import PathLike
 from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
-from calib.html import Figure, Files, Item, Page, Section, Table, Text, write_index
+from calib.html import Figure, Files, Item, Measured, Page, Section, Table, Text, write_index
 from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
 
@@ -203,12 +204,32 @@ def parameter_rows(summary: Mapping[str, Any], nominal: Robot) -> list[dict[str,
     return rows
 
 
-_PARAMETER_HEADERS = {
-    "wheel": "wheel", "skew_deg": "skew (deg)", "skew_std_deg": "skew std (deg)",
-    "radius_mm": "radius (mm)", "radius_std_mm": "radius std (mm)", "arm_mm": "arm L (mm)",
-    "arm_std_mm": "L std (mm)", "nominal_skew_deg": "nominal skew (deg)",
-    "nominal_radius_mm": "nominal radius (mm)", "nominal_arm_mm": "nominal L (mm)",
-}
+#: Caption of the parameter table (:func:`parameter_table`).
+PARAMETER_CAPTION = ("Calibrated parameters (± one standard deviation; each value rounded to "
+                     "the digits its std supports)")
+
+
+def parameter_table(summary: Mapping[str, Any], nominal: Robot) -> Table:
+    """The parameter table of the page: per wheel each calibrated value ± its std (rounded to
+    it, :func:`calib.html.format_with_std`) beside the nominal value, units in the headers.
+
+    Parameters
+    ----------
+    summary : mapping
+        The calibration mapping (:func:`parameter_rows`).
+    nominal : Robot
+
+    Returns
+    -------
+    calib.html.Table
+        Columns wheel, skew (deg), radius (mm), arm L (mm) and their nominal values.
+    """
+    rows = [(r["wheel"], Measured(r["skew_deg"], r["skew_std_deg"]),
+             Measured(r["radius_mm"], r["radius_std_mm"]), Measured(r["arm_mm"], r["arm_std_mm"]),
+             r["nominal_skew_deg"], r["nominal_radius_mm"], r["nominal_arm_mm"])
+            for r in parameter_rows(summary, nominal)]
+    return Table(("wheel", "skew (deg)", "radius (mm)", "arm L (mm)", "nominal skew (deg)",
+                  "nominal radius (mm)", "nominal L (mm)"), rows, PARAMETER_CAPTION)
 
 #: Columns of the per-run table: (key, header); ``nominal_``/``calibrated_`` prefixed keys come
 #: from the two :class:`calib.evaluate.RunErrors` of a run.
@@ -271,7 +292,8 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
     errs_nominal, errs_calibrated : sequence of RunErrors
         Per-run errors of the fitted runs with each robot.
     extra_sections : sequence of Section
-        Added after the plots (the demo adds its held-out evaluation and odometry filter).
+        Added after the runs, before the files (the demo adds its held-out evaluation and
+        odometry filter).
     title : str, optional
         Default ``"Calibration of <name>"``.
     noise_items : sequence of calib.html.Item
@@ -295,9 +317,7 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
     gyro = fit.get("gyro")
     if gyro:
         fit_items += gyro_tables(gyro)
-    params = Table.from_records(parameter_rows(summary, nominal),
-                                "Calibrated parameters (std: one standard deviation)",
-                                headers=_PARAMETER_HEADERS)
+    params = parameter_table(summary, nominal)
     inflation = fit.get("std_inflation") or {}
     ident_rows = [{"parameter": r["parameter"], "std_natural_units": r["std_natural_units"],
                    "std_inflation": inflation.get(r["parameter"])} for r in identifiability]
@@ -324,9 +344,9 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
                                "Dead-reckoning error per run (from the first ground-truth pose)",
                                columns=[k for k, _ in RUN_COLUMNS], headers=dict(RUN_COLUMNS)),
             error_summary_table(errs_nominal, errs_calibrated, "Over the runs")]
-    sections = [Section("Fit summary", fit_items), Section("Parameters", [params]),
+    sections = [Section("Plots", [*noise_items, *(Figure(src, cap) for src, cap in FIGURES)]),
+                Section("Parameters", [params]), Section("Fit summary", fit_items),
                 Section("Identifiability", ident), Section("Runs", runs),
-                Section("Plots", [*noise_items, *(Figure(src, cap) for src, cap in FIGURES)]),
                 *extra_sections,
                 Section("Files", [Files(["summary.json", "identifiability.md"])])]
     return Page(title or f"Calibration of {summary.get('name', nominal.name)}", sections, sub)
@@ -334,16 +354,17 @@ def report_page(summary: Mapping[str, Any], nominal: Robot,
 
 def gyro_tables(gyro: Mapping[str, Any]) -> list[Table]:
     """The fit's gyro section (``fit.gyro``) as tables: scale error and delay, bias per run."""
-    main = Table(("quantity", "estimate", "std"), [
-        ("scale error c (true rate = (1 - c) (measured - bias))", gyro.get("scale_error"),
-         gyro.get("scale_error_std")),
-        ("delay of its stamps on the encoders' clock, ms", 1e3 * gyro.get("delay_s", np.nan),
-         1e3 * gyro.get("delay_std_s", np.nan)),
-        ("spacing of the pose variables between the fixes, s", gyro.get("knot_step_s"), None),
+    main = Table(("quantity", "estimate ± std"), [
+        ("scale error c (true rate = (1 - c) (measured - bias))",
+         Measured(gyro.get("scale_error"), gyro.get("scale_error_std"))),
+        ("delay of its stamps on the encoders' clock (ms)",
+         Measured(1e3 * gyro.get("delay_s", np.nan), 1e3 * gyro.get("delay_std_s", np.nan))),
+        ("spacing of the pose variables between the fixes (s)", gyro.get("knot_step_s")),
     ], "Gyro (estimated with the calibration)")
     std = gyro.get("bias_std_radps", {})
-    bias = Table(("run", "bias, rad/s", "std, rad/s"),
-                 [(run, b, std.get(run)) for run, b in gyro.get("bias_radps", {}).items()],
+    biases = gyro.get("bias_radps", {})
+    bias = Table(("run", "bias ± std (rad/s)"),
+                 [(run, Measured(b, std.get(run))) for run, b in biases.items()],
                  "Gyro bias per run")
     return [main, bias]
 

@@ -65,7 +65,7 @@ from calib.demo import evaluate_robots, filter_track_at_truth
 from calib.errors import InputError, OmnicalError, RobotFileError
 from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
 from calib.evaluate import track_errors
-from calib.html import Figure, Files, Page, Section, Table, Text, write_index
+from calib.html import Figure, Files, Measured, Page, Section, Table, Text, write_index
 from calib.odometry.batch import run_batch
 from calib.odometry.ekf import OdometryConfig
 from calib.report import pyplot, save_png
@@ -1414,36 +1414,72 @@ def plot_sweep(summary: Mapping[str, Any], scenario: Scenario, path: PathLike) -
     return save_png(fig, path)
 
 
-def _parameter_table(point: Mapping[str, Any], model: str) -> Table:
+#: Columns of the page's parameter table (:func:`parameter_table`).
+PARAMETER_COLUMNS = ("parameter", "unit (of RMSE, bound, std)", "RMSE ± SE", "bound",
+                     "RMSE / bound ± SE", "mean reported std", "coverage of the 95 % interval "
+                     "(%) ± SE")
+
+
+def parameter_table(point: Mapping[str, Any], model: str) -> Table:
+    """One model's parameter figures of a sweep point, for a person to read.
+
+    The RMSE and RMSE / bound carry their standard error over the ``n`` reliable robots
+    (relative ``1 / sqrt(2 n)``, that of a root-mean-square of Gaussian errors), the coverage
+    its binomial standard error (``sqrt(p (1 - p) / n)``), each rounded to it
+    (:func:`calib.html.format_with_std`); the bound and the mean reported std, whose spread the
+    summary does not keep, to 6 significant digits.
+
+    Parameters
+    ----------
+    point : mapping
+        A point of the batch summary (``points[k]``).
+    model : str
+
+    Returns
+    -------
+    calib.html.Table
+        :data:`PARAMETER_COLUMNS`, one row per parameter.
+    """
     s = point["models"][model]
-    recs = [{"parameter": p, "unit": v["unit"], "RMSE": v["rmse"], "bound": v["crb"],
-             "RMSE/bound": v["rmse_over_crb"], "mean reported std": v["mean_reported_std"],
-             "coverage 95 %": v["coverage_95"]} for p, v in s["parameters"].items()]
+    n = int(s["ok"])
+    rel = 1.0 / math.sqrt(2 * n) if n else math.nan
+    rows = []
+    for p, v in s["parameters"].items():
+        cov = 100.0 * v["coverage_95"]
+        cov_se = math.sqrt(cov * (100.0 - cov) / n) if n else math.nan
+        rows.append((p, v["unit"], Measured(v["rmse"], v["rmse"] * rel), v["crb"],
+                     Measured(v["rmse_over_crb"], v["rmse_over_crb"] * rel),
+                     v["mean_reported_std"], Measured(cov, cov_se)))
     caption = (f"{_short(model)} model: {s['ok']} of {s['robots']} robots reliable, "
                f"{s['unreliable']} unreliable, {s['failed']} failed")
-    return Table.from_records(recs, caption=caption)
+    return Table(PARAMETER_COLUMNS, rows, caption=caption)
 
 
 def write_page(results_dir: PathLike, scenario: Scenario, summary: Mapping[str, Any],
                figures: Sequence[tuple[str, str]], files: Sequence[str]) -> Path:
-    """The folder's ``index.html`` (:mod:`calib.html`): scenario, tables, plots, files."""
-    sections = [Section("Scenario", [Text(scenario.description or scenario.name),
+    """The folder's ``index.html`` (:mod:`calib.html`): plots, scenario, tables, files.
+
+    The plots come first; the tables give units in their headers and each figure with a
+    standard error rounded to it (:func:`parameter_table`).
+    """
+    sections = [Section("Plots", [Figure(name, caption) for name, caption in figures]),
+                Section("Scenario", [Text(scenario.description or scenario.name),
                                      Table.from_mapping(scenario.as_dict())])]
     for point in summary["points"]:
         title = ("Results" if point["sweep_value"] is None else
                  f"{scenario.sweep_parameter} = {point['sweep_value']:g}")
-        items: list[Any] = [_parameter_table(point, m) for m in point["models"]]
+        items: list[Any] = [parameter_table(point, m) for m in point["models"]]
         odo = point["odometry"]
         items.append(Table(
-            ["robot", "dead reckoning final (median, m)", "EKF final (median, m)",
+            ["robot", "dead reckoning final error (median, mm)",
+             "EKF final error (median, mm)",
              "dead reckoning improvement over nominal (median ratio)"],
-            [[_short(r), odo["dr_final_median_m"][r], odo["ekf_final_median_m"][r],
+            [[_short(r), 1e3 * odo["dr_final_median_m"][r], 1e3 * odo["ekf_final_median_m"][r],
               odo["dr_final_improvement"].get(r, math.nan) if r != "nominal" else 1.0]
              for r in ODOMETRY_ROBOTS],
             caption=f"held-out run, {point['robots']} robots, "
                     f"{point['seconds_per_robot']:.2f} s per robot"))
         sections.append(Section(title, items))
-    sections.append(Section("Plots", [Figure(name, caption) for name, caption in figures]))
     sections.append(Section("Files", [Files(list(files))]))
     page = Page(f"Validation batch: {scenario.name}", sections,
                 subtitle=f"{summary['robots']} robots")

@@ -172,7 +172,7 @@ def test_demo_report_folder(demo) -> None:
     _, result, _ = demo
     folder = result.report
     page = read_page((folder / "index.html").read_text(encoding="utf-8"))
-    assert page.headings[1:] == ["Fit summary", "Parameters", "Identifiability", "Runs", "Plots",
+    assert page.headings[1:] == ["Plots", "Parameters", "Fit summary", "Identifiability", "Runs",
                                  "Against the true robot", f"Held-out run ({HELD_OUT_RUN})",
                                  "Odometry EKF on the held-out run",
                                  "Real robot (OptiOdom omni3, Sousa et al. 2022)",

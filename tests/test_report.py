@@ -10,8 +10,14 @@ import pytest
 
 from calib.estimate import EstimationOptions, calibrate
 from calib.evaluate import dead_reckon_run, track_errors
-from calib.html import Figure, Section, Table, read_page
-from calib.report import identifiability_markdown, pyplot, save_png, write_report
+from calib.html import Figure, Section, Table, format_with_std, read_page
+from calib.report import (
+    PARAMETER_CAPTION,
+    identifiability_markdown,
+    pyplot,
+    save_png,
+    write_report,
+)
 from calib.robot import Robot
 from sim import draw_truth, exciting, simulate_run
 
@@ -102,8 +108,9 @@ def test_index_shows_the_calibration(fitted) -> None:
     folder, summary, written, result = fitted
     assert written[-1] == folder / "index.html"
     page = read_page((folder / "index.html").read_text(encoding="utf-8"))
-    assert page.headings == ["Calibration of omr4", "Fit summary", "Parameters",
-                             "Identifiability", "Runs", "Plots", "Held out", "Files"]
+    # The plots first, then the parameters a person came for.
+    assert page.headings == ["Calibration of omr4", "Plots", "Parameters", "Fit summary",
+                             "Identifiability", "Runs", "Held out", "Files"]
     # Every picture and link is a file of the folder; nothing points outside it.
     assert page.images == ["trajectories.png", "run_errors.png", "residuals.png", "extra/x.png"]
     assert page.links == ["summary.json", "identifiability.md"]
@@ -112,16 +119,25 @@ def test_index_shows_the_calibration(fitted) -> None:
     text = (folder / "index.html").read_text(encoding="utf-8")
     assert "http:" not in text and "https:" not in text and "script" not in page.tags
 
-    params = page.table("Calibrated parameters (std: one standard deviation)")
-    assert params[0][:3] == ["wheel", "skew (deg)", "skew std (deg)"]
+    params = page.table(PARAMETER_CAPTION)
+    assert params[0] == ["wheel", "skew (deg)", "radius (mm)", "arm L (mm)",
+                         "nominal skew (deg)", "nominal radius (mm)", "nominal L (mm)"]
     assert len(params) == 4
     for row, wheel in zip(params[1:], summary["wheels"], strict=True):
         assert row[0] == wheel["name"]
-        got = [float(c) for c in row[1:7]]
-        want = [wheel["skew_deg"], wheel["std"]["skew_deg"], wheel["radius_m"] * 1e3,
-                wheel["std"]["radius_m"] * 1e3, wheel["arm_m"] * 1e3, wheel["std"]["arm_m"] * 1e3]
-        np.testing.assert_allclose(got, want, rtol=1e-5)
-        assert [float(c) for c in row[7:]] == [0.0, 40.0, 200.0]  # the nominal OMR IV
+        # Each value ± its std, rounded to the std (units in the headers, not the cells).
+        std = wheel["std"]
+        assert row[1:4] == [format_with_std(wheel["skew_deg"], std["skew_deg"]),
+                            format_with_std(wheel["radius_m"] * 1e3, std["radius_m"] * 1e3),
+                            format_with_std(wheel["arm_m"] * 1e3, std["arm_m"] * 1e3)]
+        for cell, value, s in zip(row[1:4], (wheel["skew_deg"], wheel["radius_m"] * 1e3,
+                                             wheel["arm_m"] * 1e3),
+                                  (std["skew_deg"], std["radius_m"] * 1e3, std["arm_m"] * 1e3),
+                                  strict=True):
+            shown, shown_std = (float(x) for x in cell.split(" ± "))
+            assert abs(shown - value) <= 0.5 * shown_std and shown_std == pytest.approx(s,
+                                                                                      rel=0.26)
+        assert [float(c) for c in row[4:]] == [0.0, 40.0, 200.0]  # the nominal OMR IV
 
     fit = dict(page.table("Fit")[1:])
     assert fit["estimator"] == "graph" and fit["runs"] == "2" and fit["converged"] == "yes"

@@ -15,10 +15,11 @@ import pandas as pd
 import pytest
 
 from calib.errors import InputError
-from calib.html import read_page
+from calib.html import format_with_std, read_page
 from sim.cli.validate import register
 from sim.validation import (
     BATCH_FILE,
+    PARAMETER_COLUMNS,
     SCENARIO_DIR,
     BatchProgress,
     Scenario,
@@ -247,6 +248,18 @@ def test_command_writes_table_summary_plots_and_page(tmp_path: Path,
     page = read_page((out / "index.html").read_text())
     assert {"bound.png", "normalised.png", "odometry.png"} <= set(page.images)
     assert "results.parquet" in page.links
+    assert page.headings[1:3] == ["Plots", "Scenario"]  # the plots first
+    table = page.table(next(c for c in page.captions if c.startswith("shared model:")))
+    assert table[0] == list(PARAMETER_COLUMNS)
+    for row in table[1:]:
+        v = shared[row[0]]
+        # RMSE and RMSE / bound with a standard error of 1 / sqrt(2 n), coverage (%) with its
+        # binomial one, each rounded to it
+        rel = 1 / math.sqrt(2 * 3)
+        cov = 100 * v["coverage_95"]
+        assert row[2] == format_with_std(v["rmse"], v["rmse"] * rel)
+        assert row[4] == format_with_std(v["rmse_over_crb"], v["rmse_over_crb"] * rel)
+        assert row[6] == format_with_std(cov, math.sqrt(cov * (100 - cov) / 3))
     for img in page.images:
         assert (out / img).stat().st_size > 1000
     # a second run into the same folder is refused, with --resume nothing is recomputed

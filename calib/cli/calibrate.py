@@ -14,7 +14,9 @@ default when the ground truth is mocap, with the shared model (the per-wheel mod
 it), never with pose fixes (``--fixes``, ``--reference fixes``: :mod:`calib.cli.fixes`). The
 choice, the statistic and a misfit warning are in the file's ``fit`` section and on stderr.
 The report (``--report``) opens its plots with the noise study (:mod:`calib.noise_plots`): the
-fitted wheels' residuals against the noise section's model (not drawn for pose fixes).
+fitted wheels' residuals against the noise section's model (not drawn for pose fixes). Its
+``index.html`` shows the plots first, then each parameter as value ± std rounded to the std
+(:func:`calib.html.format_with_std`), units in the column headers.
 Without ``--estimator`` the back end is ``graph``, or ``windowed`` when the graph fit's errors
 are correlated in time far beyond its white-noise model (as on real robots; the
 ``fit.estimator_selection`` record says which and why).
