@@ -29,7 +29,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-import yaml
 
 from calib._typing import Array
 from calib.errors import InputError, LogError, OmnicalError
@@ -535,6 +534,8 @@ def robot_file_text(robot: Robot, notes: Sequence[str] = ()) -> str:
                           joints=_scalar(robot.topics.joints), pose=_scalar(robot.topics.pose),
                           imu=_scalar(robot.topics.imu))
     text = header + extra + body
+    import yaml  # here: importing this module (plausibility does) needs no YAML
+
     back = Robot.from_dict(yaml.safe_load(text), "<robot file text>")
     if back != robot:  # a value YAML would read otherwise: a bug here, not bad input
         raise ValueError(f"robot file text does not read back as robot {robot.name!r}")

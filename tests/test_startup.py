@@ -18,14 +18,15 @@ from calib.cli.main import build_parser, main
 ROOT = Path(__file__).resolve().parents[1]
 #: Modules that only a command that needs them may load.
 HEAVY = ("gtsam", "dask", "distributed", "scipy.stats", "matplotlib", "filterpy", "pyarrow")
-#: What ``omnical info`` needs for no log: the other subcommands, the bag writer and rosbags'
-#: type stores (ROS 2 Humble's loads every older store too).
+#: What ``omnical info`` needs for no log: the other subcommands, the mcap library (rosbags
+#: reads the bag, the ``omnical`` record is found through the summary) and rosbags' type stores
+#: (ROS 2 Humble's loads every older store too).
 NOT_FOR_INFO = ("calib.cli.calibrate", "calib.cli.odom", "calib.report", "sim", "mcap.writer",
-                "rosbags.typesys.stores.ros2_humble", "rosbags.typesys.stores.ros2_foxy")
+                "mcap.reader", "rosbags.typesys.stores.ros2_humble",
+                "rosbags.typesys.stores.ros2_foxy")
 #: The bag readers, which a CSV or OptiOdom log does not need (nor the plug-in lookup's
 #: importlib.metadata, which rosbags' MCAP storage imports).
-BAG_READERS = ("calib.io.mcap_io", "rosbags.highlevel", "rosbags.rosbag2", "mcap.reader",
-               "importlib.metadata")
+BAG_READERS = ("calib.io.mcap_io", "rosbags.highlevel", "rosbags.rosbag2", "importlib.metadata")
 #: Bundled logs ``info`` is measured on: a bag and an OptiOdom run (CSV).
 BAG = ROOT / "datasets" / "omr4_c_circle.mcap"
 OPTIODOM_RUN = (ROOT / "datasets" / "optiodom-omni3" / "square" / "221220201934"
@@ -62,7 +63,8 @@ def test_info_on_a_bundled_log_loads_no_heavy_module() -> None:
 def test_the_type_store_loads_when_a_bag_is_written(tmp_path: Path) -> None:
     out = tmp_path / "c.mcap"
     code = f"from calib.cli.main import main\nmain(['convert', {str(BAG)!r}, '-o', {str(out)!r}])"
-    assert _loaded_after(code, NOT_FOR_INFO[-2:]) == list(NOT_FOR_INFO[-2:])
+    writing = ("mcap.writer", *NOT_FOR_INFO[-2:])  # and the type stores
+    assert _loaded_after(code, writing) == list(writing)
     assert out.stat().st_size > 0
 
 
@@ -78,6 +80,43 @@ def test_the_deferred_type_store_is_the_humble_store() -> None:
     assert mcap_io._DEFAULT_TYPESTORE.fielddefs is mcap_io.typestore().fielddefs
     with pytest.raises(AttributeError, match="no attribute 'NOPE'"):
         mcap_io.NOPE  # noqa: B018
+
+
+@pytest.mark.parametrize("summary", [True, False])
+def test_the_omnical_record_is_read_without_the_mcap_library(tmp_path: Path,
+                                                              summary: bool) -> None:
+    """Through the summary's metadata index as the mcap library reads it; a file without a
+    summary is scanned by that library, as before."""
+    from mcap.reader import make_reader
+    from mcap.writer import IndexType, Writer
+
+    from calib.io.mcap_io import _read_record, _summary_metadata
+
+    with BAG.open("rb") as fh:
+        record = next(r.metadata for r in make_reader(fh).iter_metadata() if r.name == "omnical")
+    with BAG.open("rb") as fh:
+        assert _summary_metadata(fh, BAG.stat().st_size, "omnical") == record
+    path = tmp_path / "r.mcap"
+    with path.open("wb") as fh:
+        options = {} if summary else {"index_types": IndexType.NONE, "repeat_channels": False,
+                                      "repeat_schemas": False, "use_statistics": False,
+                                      "use_summary_offsets": False}
+        w = Writer(fh, **options)
+        w.start(profile="ros2", library="test")
+        w.add_metadata("other", {"k": "v"})
+        w.add_metadata("omnical", record)
+        w.finish()
+    assert _read_record(path) == _read_record(BAG) is not None
+    with path.open("rb") as fh:
+        if not summary:
+            with pytest.raises(LookupError):
+                _summary_metadata(fh, path.stat().st_size, "omnical")
+            return
+        assert _summary_metadata(fh, path.stat().st_size, "nope") is None
+    data = bytearray(path.read_bytes())
+    data[-28:-20] = b"\xff" * 8  # the footer's summary start: no record, the main read says why
+    path.write_bytes(bytes(data))
+    assert _read_record(path) is None
 
 
 def test_a_named_subcommand_builds_a_parser_with_it_alone() -> None:
