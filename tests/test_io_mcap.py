@@ -497,3 +497,47 @@ def test_damaged_mcap_files_only_ever_raise_our_errors(tmp_path: Path,
         except OmnicalError:
             outcomes["refused"] += 1
     assert outcomes["refused"] > 60, outcomes
+
+
+# ---------------------------------------------------------------- the fast decoders
+def _fields(msg: object) -> object:
+    """A decoded message as nested plain values (either decoder's objects)."""
+    if isinstance(msg, (int, float, str)):
+        return msg
+    if isinstance(msg, (list, tuple, np.ndarray)):
+        return [_fields(v) for v in msg]
+    return {k: _fields(v) for k, v in vars(msg).items() if not k.startswith("_")}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(frame=st.text(max_size=9), names=st.lists(st.text(min_size=0, max_size=7), max_size=4),
+       n_pos=st.integers(0, 4), n_vel=st.integers(0, 4), n_eff=st.integers(0, 2),
+       sec=st.integers(0, 2**31 - 1), nsec=st.integers(0, 999_999_999),
+       values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=14,
+                       max_size=14))
+def test_fast_decoders_read_what_rosbags_reads(frame, names, n_pos, n_vel, n_eff, sec, nsec,
+                                               values) -> None:
+    """Every alignment of names, arrays and frame ids; anything else falls back (None)."""
+    from calib.io.mcap_io import _fast_decode
+
+    stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+    head = T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    v = np.array(values)
+    js = T["sensor_msgs/msg/JointState"](header=head, name=names, position=v[:n_pos],
+                                         velocity=v[4:4 + n_vel], effort=v[8:8 + n_eff])
+    pose = T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=v[0], y=v[1], z=v[2]),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=v[3], y=v[4], z=v[5], w=v[6]))
+    ps = T["geometry_msgs/msg/PoseStamped"](header=head, pose=pose)
+    for msg, typ in ((js, "sensor_msgs/msg/JointState"), (ps, "geometry_msgs/msg/PoseStamped")):
+        raw = bytes(TS.serialize_cdr(msg, typ))
+        fast = _fast_decode(raw, typ)
+        assert fast is not None
+        want, got = _fields(TS.deserialize_cdr(raw, typ)), _fields(fast)
+        np.testing.assert_equal(got, want)  # NaN equal to NaN
+        # Damaged bytes are left to the generic deserialiser, which says what is wrong.
+        assert _fast_decode(raw[:-9], typ) is None
+        assert _fast_decode(raw + b"\0" * 8, typ) is None
+        assert _fast_decode(b"\x00\x00" + raw[2:], typ) is None  # big-endian
+    assert _fast_decode(bytes(TS.serialize_cdr(head, "std_msgs/msg/Header")),
+                        "std_msgs/msg/Header") is None  # no fast decoder for it
