@@ -65,7 +65,12 @@ def cpu_seconds(argv: Sequence[str], src: Path | None = None) -> float:
 
 def median_cpu(argv: Sequence[str], repeat: int, src: Path | None = None) -> float:
     """Median of :func:`cpu_seconds` over ``repeat`` runs."""
-    return statistics.median(cpu_seconds(argv, src) for _ in range(repeat))
+    return statistics.median(cpu_runs(argv, repeat, src))
+
+
+def cpu_runs(argv: Sequence[str], repeat: int, src: Path | None = None) -> list[float]:
+    """:func:`cpu_seconds` of ``repeat`` runs, in order."""
+    return [cpu_seconds(argv, src) for _ in range(repeat)]
 
 
 def main() -> None:
@@ -81,15 +86,17 @@ def main() -> None:
                 "info-csv": ["info", str(a.csv_log.resolve())]}
     labels = {"--help": "omnical --help", "info": f"omnical info {a.log.name}",
               "info-csv": f"omnical info {a.csv_log.name}"}
-    print(f"CPU time (user + system), median of {a.repeat} runs; target {TARGET_CPU_S:g} s")
+    print(f"CPU time (user + system), median of {a.repeat} runs (and the least, which other "
+          f"jobs on the machine inflate least); target {TARGET_CPU_S:g} s for the median")
     width = max(len(v) for v in labels.values())
-    print(f"{'command':<{width}} {'baseline_s':>10} {'now_s':>8} {'ratio':>6}")
+    print(f"{'command':<{width}} {'baseline_s':>10} {'now_s':>8} {'least_s':>8} {'ratio':>6}")
     for name, argv in commands.items():
-        now = median_cpu(argv, a.repeat)
+        runs = cpu_runs(argv, a.repeat)
+        now = statistics.median(runs)
         base = (median_cpu(argv, a.repeat, a.baseline_src.resolve()) if a.baseline_src
                 else BASELINE_CPU_S.get(name))
         shown = (f"{base:>10.2f}", f"{base / now:>6.1f}") if base else (f"{'-':>10}", f"{'-':>6}")
-        print(f"{labels[name]:<{width}} {shown[0]} {now:>8.2f} {shown[1]}"
+        print(f"{labels[name]:<{width}} {shown[0]} {now:>8.2f} {min(runs):>8.2f} {shown[1]}"
               + ("" if now <= TARGET_CPU_S else "  (above target)"))
     if not a.baseline_src:
         print("baseline: measured on main at 2dc683e (--baseline-src DIR measures it now)")

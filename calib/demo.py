@@ -674,7 +674,7 @@ def run_demo(out: PathLike = "demo-output", *, datasets: PathLike = DATASETS,
         real = study.summary()
         tick("real_robot")
         say(f"real robot (OptiOdom omni3 in {optiodom}/): calibrated on {', '.join(train)} "
-            f"({len(study.train)} runs) in {seconds['real_robot']:.1f} s")
+            f"({len(study.train)} runs), evaluated and reported in {seconds['real_robot']:.1f} s")
         say(f"held-out runs of {', '.join(test)} ({len(study.test)} runs), dead reckoning "
             "(mean final / max final position error / mean final heading error):")
         for label, v in real.items():
