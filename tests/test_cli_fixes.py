@@ -21,6 +21,7 @@ import yaml
 from calib.cli.common import add_estimation_arguments, estimation_options
 from calib.cli.fixes import add_fix_arguments, fix_ground_truth
 from calib.cli.main import main
+from calib.errors import InputError
 from calib.estimate.problem import is_fixes
 from calib.io import read_logs, read_optiodom_robot
 from calib.io.csv_io import write_csv_run
@@ -210,3 +211,64 @@ def test_optiodom_start_and_end_poses_through_the_cli(optiodom_dir, tmp_path, ca
     assert "the pose fixes are on closed paths" in err
     assert "is weakly determined" in err
     assert not cal.exists()
+
+
+def _rewritten_fixes(path: Path, out: Path, change) -> Path:
+    """The fixes file with each row's (x, y, yaw) passed through ``change``."""
+    lines = path.read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith("#") or ln.startswith("run,")]
+    rows = []
+    for ln in lines[len(head):]:
+        run, t, x, y, yaw = ln.split(",")
+        rows.append(",".join([run, t, *(repr(float(v)) for v in change(float(x), float(y),
+                                                                    float(yaw)))]))
+    out.write_text("\n".join(head + rows) + "\n")
+    return out
+
+
+@pytest.mark.parametrize(("name", "change", "message"), [
+    ("radians", lambda x, y, yaw: (x, y, np.radians(yaw)),
+     r"every pose fix's yaw_deg lies within \+-3\.14 while the wheels turn up to \d+ deg "
+     r"between fixes: the yaw looks like radians; give yaw_deg in degrees"),
+    ("swapped", lambda x, y, yaw: (y, x, yaw),
+     r"the pose fixes' positions are a mirror image of the wheels' motion \(the fitted map has "
+     r"determinant -0\.9\d\): are x_m and y_m swapped, or one of them negated\?"),
+    ("mirrored", lambda x, y, yaw: (x, -y, -yaw),
+     r"a mirror image of the wheels' motion"),
+])
+def test_fixes_in_the_wrong_unit_or_frame_are_named(fix_logs, tmp_path, capsys, name, change,
+                                                     message):
+    bad = _rewritten_fixes(fix_logs["fixes"], tmp_path / f"{name}.csv", change)
+    out = tmp_path / "cal.yaml"
+    code = main(["calibrate", *fix_logs["bare"], "--robot", "omr4", "--fixes", str(bad),
+                 "-o", str(out), "--quiet"])
+    line = _one_line_error(capsys)
+    assert code == 2, line
+    assert re.search(message, line), line
+    assert not out.exists()
+
+
+def test_the_fix_policy_is_a_library_function(fix_logs):
+    """What ``--fixes`` does, without argparse: calib.pose_fixes.fix_calibration."""
+    from calib.estimate import EstimationOptions
+    from calib.io.fixes import read_fixes
+    from calib.pose_fixes import FIXES_ESTIMATOR, FixSettings, fix_calibration
+
+    runs = read_logs(fix_logs["bare"], NOMINAL)
+    base = EstimationOptions()
+    fixed = fix_calibration(runs, base, FixSettings(sigma_mm=4.0, sigma_deg=1.0),
+                            table=read_fixes(fix_logs["fixes"]))
+    assert fixed.estimator == FIXES_ESTIMATOR and all(is_fixes(r) for r in fixed.runs)
+    assert fixed.options.noise.sigma_pos_m == pytest.approx(4e-3)
+    assert fixed.options.noise.sigma_yaw_deg == 1.0 and not fixed.options.estimate_noise
+    assert any("16 pose fixes of 8 runs" in n for n in fixed.notes)
+    assert fix_calibration(runs, base, table=read_fixes(fix_logs["fixes"]),
+                           estimator="lsq").estimator == "lsq"
+    from dataclasses import replace as dc_replace
+
+    with pytest.raises(InputError, match="clock offset cannot be estimated from pose fixes"):
+        fix_calibration(runs, dc_replace(base, clock_offset=True))
+    with pytest.raises(InputError, match="none of the runs has a gyro"):
+        fix_calibration(runs, base, FixSettings(gyro=True), table=read_fixes(fix_logs["fixes"]))
+    with pytest.raises(InputError, match="settings of the gyro"):
+        FixSettings(gyro_step_s=0.5)
