@@ -8,7 +8,7 @@ CPU time (user + system) of each child is taken from ``resource.getrusage`` and 
 printed beside the baseline: the figures measured on ``main`` at 2dc683e (before the lazy
 imports of the subcommand registration), or, with ``--baseline-src DIR``, measured now from
 the sources in ``DIR`` (a checkout, or ``git archive main calib sim | tar -x -C DIR``), run
-with the same interpreter and installed packages.
+with the same interpreter and installed packages, alternately with the runs of the sources here.
 
     python benchmarks/bench_startup.py [--repeat 5] [--log datasets/omr4_c_circle.mcap]
                                        [--csv-log RUN.csv] [--baseline-src DIR]
@@ -91,10 +91,15 @@ def main() -> None:
     width = max(len(v) for v in labels.values())
     print(f"{'command':<{width}} {'baseline_s':>10} {'now_s':>8} {'least_s':>8} {'ratio':>6}")
     for name, argv in commands.items():
-        runs = cpu_runs(argv, a.repeat)
+        if a.baseline_src:  # alternately, so that both see the same load
+            pairs = [(cpu_seconds(argv), cpu_seconds(argv, a.baseline_src.resolve()))
+                     for _ in range(a.repeat)]
+            runs = [now_s for now_s, _ in pairs]
+            base: float | None = statistics.median(b for _, b in pairs)
+        else:
+            runs = cpu_runs(argv, a.repeat)
+            base = BASELINE_CPU_S.get(name)
         now = statistics.median(runs)
-        base = (median_cpu(argv, a.repeat, a.baseline_src.resolve()) if a.baseline_src
-                else BASELINE_CPU_S.get(name))
         shown = (f"{base:>10.2f}", f"{base / now:>6.1f}") if base else (f"{'-':>10}", f"{'-':>6}")
         print(f"{labels[name]:<{width}} {shown[0]} {now:>8.2f} {min(runs):>8.2f} {shown[1]}"
               + ("" if now <= TARGET_CPU_S else "  (above target)"))

@@ -10,20 +10,23 @@ field named, and quote file content at most :data:`MAX_QUOTE` characters long.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import re
 import reprlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from calib._files import atomic_write
 from calib._json import to_json_types
 from calib._typing import Array, PathLike
 from calib.errors import RobotFileError
+
+if TYPE_CHECKING:
+    import yaml
 
 __all__ = [
     "MAX_QUOTE",
@@ -51,7 +54,10 @@ MAX_YAML_NODES = 200_000
 MAX_QUOTE = 60
 
 # -------------------------------------------------------------------- reading
-class _Loader(yaml.SafeLoader):
+# PyYAML is imported where a file is read or written, not by importing this module (which
+# ``omnical info`` does, through calib.robot, without reading any YAML file).
+@functools.cache
+def _loader() -> type[yaml.SafeLoader]:
     """PyYAML's SafeLoader with three changes for robot and calibration files.
 
     - Numbers with an exponent and no dot (``4e-2``, ``2.8e4``, ``1E5``) are floats, as in YAML
@@ -61,32 +67,35 @@ class _Loader(yaml.SafeLoader):
     - A document larger than :data:`MAX_YAML_NODES` nodes once its aliases are expanded (an
       "alias bomb"), or one with a recursive alias, is refused before it is constructed.
     """
+    import yaml
 
-    def construct_document(self, node: yaml.Node) -> Any:
-        _check_expanded_size(node)
-        return super().construct_document(node)
+    class Loader(yaml.SafeLoader):
+        def construct_document(self, node: yaml.Node) -> Any:
+            _check_expanded_size(node)
+            return super().construct_document(node)
 
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        if isinstance(node, yaml.MappingNode):
-            seen: dict[tuple[str, str], Any] = {}
-            for key, _value in node.value:
-                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
-                    ident = (key.tag, key.value)
-                    if ident in seen:
-                        raise yaml.constructor.ConstructorError(
-                            None, None, f"duplicate key {quote(key.value)}", key.start_mark)
-                    seen[ident] = key
-        return super().construct_mapping(node, deep=deep)
+        def construct_mapping(self, node: yaml.MappingNode,
+                              deep: bool = False) -> dict[Any, Any]:
+            if isinstance(node, yaml.MappingNode):
+                seen: dict[tuple[str, str], Any] = {}
+                for key, _value in node.value:
+                    if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                        ident = (key.tag, key.value)
+                        if ident in seen:
+                            raise yaml.constructor.ConstructorError(
+                                None, None, f"duplicate key {quote(key.value)}", key.start_mark)
+                        seen[ident] = key
+            return super().construct_mapping(node, deep=deep)
+
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+        list("-+0123456789."),
+    )
+    return Loader
 
 
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
-class _TooLarge(yaml.YAMLError):
+class _TooLarge(Exception):
     """A document beyond :data:`MAX_YAML_NODES` nodes, or with a recursive alias."""
 
 
@@ -116,6 +125,8 @@ def _check_expanded_size(root: yaml.Node) -> None:
 
 
 def _children(node: yaml.Node) -> list[yaml.Node]:
+    import yaml
+
     if isinstance(node, yaml.SequenceNode):
         return list(node.value)
     if isinstance(node, yaml.MappingNode):
@@ -159,8 +170,10 @@ def load_yaml(path: PathLike, what: str = "robot file") -> Any:
         raise RobotFileError(f"{p}: cannot read {what}: not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
         raise RobotFileError(f"{p}: cannot read {what} ({exc.strerror or exc})") from exc
+    import yaml
+
     try:
-        return yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader: no object tags
+        return yaml.load(text, Loader=_loader())  # a SafeLoader: no object tags
     except _TooLarge as exc:
         raise RobotFileError(f"{p}: {exc}") from None
     except yaml.YAMLError as exc:
@@ -190,6 +203,8 @@ def plain_number(v: Any) -> Any:
 
 
 def write_yaml(path: PathLike, data: Mapping[str, Any]) -> None:
+    import yaml
+
     with atomic_write(path) as fh:
         yaml.safe_dump(to_json_types(data), fh, sort_keys=False, default_flow_style=None, width=100)
 

@@ -18,11 +18,11 @@ from calib.cli.main import build_parser, main
 ROOT = Path(__file__).resolve().parents[1]
 #: Modules that only a command that needs them may load.
 HEAVY = ("gtsam", "dask", "distributed", "scipy.stats", "matplotlib", "filterpy", "pyarrow")
-#: What ``omnical info`` needs for no log: the other subcommands, the mcap library (rosbags
-#: reads the bag, the ``omnical`` record is found through the summary) and rosbags' type stores
-#: (ROS 2 Humble's loads every older store too).
-NOT_FOR_INFO = ("calib.cli.calibrate", "calib.cli.odom", "calib.report", "sim", "mcap.writer",
-                "mcap.reader", "rosbags.typesys.stores.ros2_humble",
+#: What ``omnical info`` needs for no log: the other subcommands, PyYAML (no robot file is
+#: read), the mcap library (rosbags reads the bag, the ``omnical`` record is found through the
+#: summary) and rosbags' type stores (ROS 2 Humble's loads every older store too).
+NOT_FOR_INFO = ("calib.cli.calibrate", "calib.cli.odom", "calib.report", "sim", "yaml",
+                "mcap.writer", "mcap.reader", "rosbags.typesys.stores.ros2_humble",
                 "rosbags.typesys.stores.ros2_foxy")
 #: The bag readers, which a CSV or OptiOdom log does not need (nor the plug-in lookup's
 #: importlib.metadata, which rosbags' MCAP storage imports).
