@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calib import kinematics
 from calib._typing import Array, IntArray
@@ -52,6 +53,7 @@ __all__ = [
     "data_notes",
     "find_gaps",
     "findings",
+    "median",
     "motion_ratios",
     "split_at_gaps",
 ]
@@ -151,6 +153,23 @@ class Gap:
         return f"a {self.length_s:.3g} s gap in the {self.stream} at {self.start_s:.3f} s"
 
 
+def median(values: ArrayLike) -> float:
+    """The median of ``values`` (flattened) as :func:`numpy.median` gives it, NaN when they
+    hold a NaN or are empty.
+
+    Computed with :func:`numpy.partition`: :func:`numpy.median` imports ``numpy.ma`` on its
+    first call, a noticeable part of the start-up of ``omnical info``.
+    """
+    a = np.asarray(values, dtype=float).ravel()
+    if a.size == 0 or np.isnan(a).any():
+        return math.nan
+    k = a.size // 2
+    if a.size % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float(0.5 * (part[k - 1] + part[k]))
+
+
 # ---------------------------------------------------------------------- motion
 def motion_ratios(run: RunLog, robot: Robot, window_s: float = WINDOW_S) -> MotionRatios:
     """Median ratios of ground-truth motion to the motion the nominal robot's wheels imply.
@@ -225,8 +244,8 @@ def motion_ratios(run: RunLog, robot: Robot, window_s: float = WINDOW_S) -> Moti
         moving &= dist_w >= MOVING_SHARE * np.quantile(dist_w[moving], 0.9)
     if turning.any():
         turning &= turn_w >= MOVING_SHARE * np.quantile(turn_w[turning], 0.9)
-    pos = float(np.median(dist_g[moving] / dist_w[moving])) if moving.any() else math.nan
-    head = float(np.median(turn_g[turning] / turn_w[turning])) if turning.any() else math.nan
+    pos = median(dist_g[moving] / dist_w[moving]) if moving.any() else math.nan
+    head = median(turn_g[turning] / turn_w[turning]) if turning.any() else math.nan
     return MotionRatios(pos, head, int(moving.sum()), int(turning.sum()), bool(dense))
 
 
@@ -367,7 +386,7 @@ def check_wheel_directions(run: RunLog, robot: Robot) -> None:
 
 # ---------------------------------------------------------------------- time
 def _median_interval(t: Array) -> float:
-    return float(np.median(np.diff(t))) if t.size > 1 else math.nan
+    return median(np.diff(t)) if t.size > 1 else math.nan
 
 
 def _time_unit(interval_s: float) -> tuple[float, str] | None:
@@ -495,7 +514,7 @@ def _gaps(t: Array, stream: str) -> list[Gap]:
     if t.size < MIN_RATE_SAMPLES:
         return []
     d = np.diff(t)
-    limit = max(GAP_MIN_S, GAP_FACTOR * float(np.median(d)))
+    limit = max(GAP_MIN_S, GAP_FACTOR * median(d))
     return [Gap(stream, float(t[k]), float(d[k])) for k in np.flatnonzero(d > limit)]
 
 

@@ -32,6 +32,7 @@ from calib.plausibility import (
     check_time_units,
     find_gaps,
     findings,
+    median,
     motion_ratios,
     split_at_gaps,
 )
@@ -371,3 +372,14 @@ def test_the_checks_never_crash(n_enc: int, n_gt: int, enc_dt: float, gt_dt: flo
         assert a.gt_t[-1] < b.gt_t[0] and a.enc_t[-1] < b.enc_t[0]
     for part in parts:
         assert part.gt_t.size == 0 or run.gt_t[0] <= part.gt_t[0] <= part.gt_t[-1] <= run.gt_t[-1]
+
+
+def test_median_is_numpys() -> None:
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 10, 11, 200):
+        x = rng.normal(size=n) * 10.0 ** rng.integers(-6, 6)
+        assert median(x) == float(np.median(x))
+        x[0] = np.inf
+        assert median(x) == float(np.median(x))
+    assert median(np.ones((2, 3))) == 1.0  # flattened
+    assert math.isnan(median([1.0, math.nan, 2.0])) and math.isnan(median([]))

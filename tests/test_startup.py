@@ -19,10 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Modules that only a command that needs them may load.
 HEAVY = ("gtsam", "dask", "distributed", "scipy.stats", "matplotlib", "filterpy", "pyarrow")
 #: What ``omnical info`` needs for no log: the other subcommands, PyYAML (no robot file is
-#: read), the mcap library (rosbags reads the bag, the ``omnical`` record is found through the
-#: summary) and rosbags' type stores (ROS 2 Humble's loads every older store too).
+#: read), numpy.ma (numpy.median imports it), the mcap library (rosbags reads the bag, the
+#: ``omnical`` record is found through the summary) and rosbags' type stores (ROS 2 Humble's
+#: loads every older store too).
 NOT_FOR_INFO = ("calib.cli.calibrate", "calib.cli.odom", "calib.report", "sim", "yaml",
-                "mcap.writer", "mcap.reader", "rosbags.typesys.stores.ros2_humble",
+                "numpy.ma", "mcap.writer", "mcap.reader", "rosbags.typesys.stores.ros2_humble",
                 "rosbags.typesys.stores.ros2_foxy")
 #: The bag readers, which a CSV or OptiOdom log does not need (nor the plug-in lookup's
 #: importlib.metadata, which rosbags' MCAP storage imports).
@@ -57,7 +58,9 @@ def test_info_on_a_bundled_log_loads_no_heavy_module() -> None:
     assert _loaded_after(_info(BAG)) == []
     # Nor another subcommand, the plug-ins or a type store: the bag brings its definitions.
     assert _loaded_after(_info(BAG), NOT_FOR_INFO + BAG_READERS) == list(BAG_READERS)
-    assert _loaded_after(_info(OPTIODOM_RUN), HEAVY + NOT_FOR_INFO + BAG_READERS) == []
+    # (numpy.ma may load there: with the session's robot the motion checks take quantiles.)
+    csv_not = tuple(m for m in NOT_FOR_INFO if m != "numpy.ma")
+    assert _loaded_after(_info(OPTIODOM_RUN), HEAVY + csv_not + BAG_READERS) == []
 
 
 def test_the_type_store_loads_when_a_bag_is_written(tmp_path: Path) -> None:

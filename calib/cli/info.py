@@ -33,7 +33,7 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
-from calib.plausibility import find_gaps, findings
+from calib.plausibility import find_gaps, findings, median
 from calib.robot import Robot
 from calib.runlog import RunLog
 
@@ -77,7 +77,7 @@ def stream_stats(t: ArrayLike) -> dict[str, Any]:
     out.update(start_s=float(tt[0]), end_s=float(tt[-1]), duration_s=float(tt[-1] - tt[0]))
     if tt.size > 1:
         d = np.diff(tt)
-        med = float(np.median(d))
+        med = median(d)
         out.update(rate_hz=1.0 / med, median_period_s=med, largest_gap_s=float(d.max()),
                    gaps=int(np.count_nonzero(d > 2.0 * med)))
     return out
