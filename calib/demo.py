@@ -557,9 +557,10 @@ def real_robot_section(folder: PathLike, study: RealRobotStudy) -> Section:
     ])
     write_report(folder, study.train, study.nominal, res.calibration.robot,
                  res.calibration.to_dict(), res.identifiability.table(), [test_section],
-                 "OptiOdom omni3: calibration on the reference split")
+                 "OptiOdom omni3: calibration on the "
+                 + ("reference split" if study.reference_split else "bundled sessions"))
     s = study.summary()
-    labels = ("nominal", "calibrated", "lin_et_al")[:len(s)]
+    labels = tuple(s)  # nominal, calibrated and, on the reference split, lin_et_al
     where = ("" if study.reference_split else " (the bundled part of the sample, "
              "datasets/optiodom-omni3/; Lin et al.'s figures are for the reference split's "
              "test runs, so they are not compared here)")
