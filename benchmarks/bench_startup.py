@@ -1,14 +1,17 @@
 """First contact: CPU time of ``omnical --help`` and ``omnical info LOG`` against a baseline.
 
+``info`` runs on two bundled logs: a bag (``--log``, default the smallest synthetic MCAP) and a
+real OptiOdom run (a CSV file, ``--csv-log``); each should take at most :data:`TARGET_CPU_S`.
+
 Each command runs ``--repeat`` times in a fresh interpreter (the way a user starts it); the
 CPU time (user + system) of each child is taken from ``resource.getrusage`` and the median is
 printed beside the baseline: the figures measured on ``main`` at 2dc683e (before the lazy
 imports of the subcommand registration), or, with ``--baseline-src DIR``, measured now from
 the sources in ``DIR`` (a checkout, or ``git archive main calib sim | tar -x -C DIR``), run
-with the same interpreter and installed packages.
+with the same interpreter and installed packages, alternately with the runs of the sources here.
 
     python benchmarks/bench_startup.py [--repeat 5] [--log datasets/omr4_c_circle.mcap]
-                                       [--baseline-src DIR]
+                                       [--csv-log RUN.csv] [--baseline-src DIR]
 """
 
 from __future__ import annotations
@@ -25,11 +28,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: The smallest bundled log.
 DEFAULT_LOG = ROOT / "datasets" / "omr4_c_circle.mcap"
+#: One run of the bundled real OptiOdom session (CSV, read without any bag reader).
+DEFAULT_CSV_LOG = (ROOT / "datasets" / "optiodom-omni3" / "square" / "221220201934"
+                   / "221220201934_run-01.csv")
 #: CPU s (user + system) measured on main at 2dc683e, two runs each, the machine's two cores
 #: shared (load about 3): omnical --help 2.30 and 2.35, omnical info omr4_a_exciting.mcap 2.47
 #: and 2.36.
-BASELINE_CPU_S = {"--help": 2.3, "info": 2.4}
-#: The goal of issue 17, item 7.
+#: (No recorded baseline for ``info`` on the OptiOdom run: ``--baseline-src`` measures one.)
+BASELINE_CPU_S: dict[str, float] = {"--help": 2.3, "info": 2.4}
+#: The goal of issue 17, item 7 (``--help``) and of its later item on ``info``.
 TARGET_CPU_S = 0.5
 _RUN = "import sys; from calib.cli.main import main; sys.argv[0] = 'omnical'; sys.exit(main())"
 
@@ -58,25 +65,43 @@ def cpu_seconds(argv: Sequence[str], src: Path | None = None) -> float:
 
 def median_cpu(argv: Sequence[str], repeat: int, src: Path | None = None) -> float:
     """Median of :func:`cpu_seconds` over ``repeat`` runs."""
-    return statistics.median(cpu_seconds(argv, src) for _ in range(repeat))
+    return statistics.median(cpu_runs(argv, repeat, src))
+
+
+def cpu_runs(argv: Sequence[str], repeat: int, src: Path | None = None) -> list[float]:
+    """:func:`cpu_seconds` of ``repeat`` runs, in order."""
+    return [cpu_seconds(argv, src) for _ in range(repeat)]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=5, help="runs per command (median)")
-    ap.add_argument("--log", type=Path, default=DEFAULT_LOG, help="log for omnical info")
+    ap.add_argument("--log", type=Path, default=DEFAULT_LOG, help="bag for omnical info")
+    ap.add_argument("--csv-log", type=Path, default=DEFAULT_CSV_LOG,
+                    help="CSV (OptiOdom) log for omnical info")
     ap.add_argument("--baseline-src", type=Path, metavar="DIR",
                     help="measure the baseline from the sources in DIR")
     a, _ = ap.parse_known_args()
-    commands = {"--help": ["--help"], "info": ["info", str(a.log.resolve())]}
-    print(f"CPU time (user + system), median of {a.repeat} runs; target {TARGET_CPU_S:g} s")
-    print(f"{'command':<24} {'baseline_s':>10} {'now_s':>8} {'ratio':>6}")
+    commands = {"--help": ["--help"], "info": ["info", str(a.log.resolve())],
+                "info-csv": ["info", str(a.csv_log.resolve())]}
+    labels = {"--help": "omnical --help", "info": f"omnical info {a.log.name}",
+              "info-csv": f"omnical info {a.csv_log.name}"}
+    print(f"CPU time (user + system), median of {a.repeat} runs (and the least, which other "
+          f"jobs on the machine inflate least); target {TARGET_CPU_S:g} s for the median")
+    width = max(len(v) for v in labels.values())
+    print(f"{'command':<{width}} {'baseline_s':>10} {'now_s':>8} {'least_s':>8} {'ratio':>6}")
     for name, argv in commands.items():
-        now = median_cpu(argv, a.repeat)
-        base = (median_cpu(argv, a.repeat, a.baseline_src.resolve()) if a.baseline_src
-                else BASELINE_CPU_S[name])
-        label = f"omnical {name}" if name == "--help" else f"omnical info {a.log.name}"
-        print(f"{label:<24} {base:>10.2f} {now:>8.2f} {base / now:>6.1f}"
+        if a.baseline_src:  # alternately, so that both see the same load
+            pairs = [(cpu_seconds(argv), cpu_seconds(argv, a.baseline_src.resolve()))
+                     for _ in range(a.repeat)]
+            runs = [now_s for now_s, _ in pairs]
+            base: float | None = statistics.median(b for _, b in pairs)
+        else:
+            runs = cpu_runs(argv, a.repeat)
+            base = BASELINE_CPU_S.get(name)
+        now = statistics.median(runs)
+        shown = (f"{base:>10.2f}", f"{base / now:>6.1f}") if base else (f"{'-':>10}", f"{'-':>6}")
+        print(f"{labels[name]:<{width}} {shown[0]} {now:>8.2f} {min(runs):>8.2f} {shown[1]}"
               + ("" if now <= TARGET_CPU_S else "  (above target)"))
     if not a.baseline_src:
         print("baseline: measured on main at 2dc683e (--baseline-src DIR measures it now)")

@@ -33,7 +33,7 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
-from calib.plausibility import find_gaps, findings
+from calib.plausibility import find_gaps, findings, median
 from calib.robot import Robot
 from calib.runlog import RunLog
 
@@ -77,7 +77,7 @@ def stream_stats(t: ArrayLike) -> dict[str, Any]:
     out.update(start_s=float(tt[0]), end_s=float(tt[-1]), duration_s=float(tt[-1] - tt[0]))
     if tt.size > 1:
         d = np.diff(tt)
-        med = float(np.median(d))
+        med = median(d)
         out.update(rate_hz=1.0 / med, median_period_s=med, largest_gap_s=float(d.max()),
                    gaps=int(np.count_nonzero(d > 2.0 * med)))
     return out
@@ -242,9 +242,8 @@ UNITS_NOTE = ("the motion units (m or mm, rad or deg, ticks per revolution) are 
 
 def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
-    # the log readers load when the command runs
+    # the log readers load when the command runs, the bag reader only for a bag
     from calib.io import detect_format, read_logs
-    from calib.io.mcap_io import list_topics, topic_choices
 
     given = robot_argument(args)
     robot = robot_for_log(args, path)
@@ -253,6 +252,8 @@ def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     streams = topics = None
     runs: list[RunLog] = []
     if fmt in ("mcap", "rosbag2"):
+        from calib.io.mcap_io import list_topics, topic_choices
+
         topics = list_topics(path)
         streams = topic_choices(topics, options["topics"], robot)
     if streams is None or streams["joints"]["used"] or args.joints_topic:

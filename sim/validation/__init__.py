@@ -40,7 +40,9 @@ from sim.validation.batch import (
     run_validation,
 )
 from sim.validation.page import (
+    PARAMETER_COLUMNS,
     draw_normalised,
+    parameter_table,
     plot_bound,
     plot_normalised,
     plot_odometry,
@@ -143,6 +145,7 @@ __all__ = [
     "MAX_ROBOTS",
     "MAX_TASKS",
     "ODOMETRY_ROBOTS",
+    "PARAMETER_COLUMNS",
     "REPORT_NAMES",
     "REPORT_UNITS",
     "RESULTS_CSV",
@@ -178,6 +181,7 @@ __all__ = [
     "one_line",
     "output_names",
     "parameter_names",
+    "parameter_table",
     "parse_scheduler",
     "parse_sweep_option",
     "plot_bound",
