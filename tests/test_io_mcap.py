@@ -28,7 +28,8 @@ from rosbags.typesys import Stores, get_typestore
 from calib.errors import InputError, OmnicalError, RobotMismatchError, WheelMismatchError
 from calib.io import read_log, read_logs, read_tum, write_log, write_odometry
 from calib.io.api import check_distinct, run_fingerprint
-from calib.io.mcap_io import infer_ticks_per_rev, write_mcap
+from calib.io.joint_states import infer_ticks_per_rev
+from calib.io.mcap_write import write_mcap
 from calib.io.records import StreamBuffer, check_wheel_speeds
 from calib.odometry import UNUSED_VARIANCE, OdometryTrack, covariance_3x3, covariance_6x6
 from calib.robot import Robot, Topics
@@ -518,7 +519,7 @@ def _fields(msg: object) -> object:
 def test_fast_decoders_read_what_rosbags_reads(frame, names, n_pos, n_vel, n_eff, sec, nsec,
                                                values) -> None:
     """Every alignment of names, arrays and frame ids; anything else falls back (None)."""
-    from calib.io.mcap_io import _fast_decode
+    from calib.io.cdr import fast_decode as _fast_decode
 
     stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
     head = T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)

@@ -74,15 +74,15 @@ def test_the_type_store_loads_when_a_bag_is_written(tmp_path: Path) -> None:
 def test_the_deferred_type_store_is_the_humble_store() -> None:
     from rosbags.typesys import Stores, get_typestore
 
-    from calib.io import mcap_io
+    from calib.io import ros_types
 
     humble = get_typestore(Stores.ROS2_HUMBLE)
-    assert mcap_io.typestore() is mcap_io.typestore() is mcap_io.TYPESTORE
-    assert mcap_io.typestore().fielddefs == humble.fielddefs
+    assert ros_types.typestore() is ros_types.typestore() is ros_types.TYPESTORE
+    assert ros_types.typestore().fielddefs == humble.fielddefs
     # What AnyReader is given: it reads fielddefs only for a bag without definitions.
-    assert mcap_io._DEFAULT_TYPESTORE.fielddefs is mcap_io.typestore().fielddefs
+    assert ros_types.DEFAULT_TYPESTORE.fielddefs is ros_types.typestore().fielddefs
     with pytest.raises(AttributeError, match="no attribute 'NOPE'"):
-        mcap_io.NOPE  # noqa: B018
+        ros_types.NOPE  # noqa: B018
 
 
 @pytest.mark.parametrize("summary", [True, False])
@@ -93,7 +93,8 @@ def test_the_omnical_record_is_read_without_the_mcap_library(tmp_path: Path,
     from mcap.reader import make_reader
     from mcap.writer import IndexType, Writer
 
-    from calib.io.mcap_io import _read_record, _summary_metadata
+    from calib.io.mcap_record import read_record as _read_record
+    from calib.io.mcap_record import summary_metadata as _summary_metadata
 
     with BAG.open("rb") as fh:
         record = next(r.metadata for r in make_reader(fh).iter_metadata() if r.name == "omnical")

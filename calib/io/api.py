@@ -396,9 +396,9 @@ def write_log(
     if robot is not None:
         run = order_for_robot(run, robot)
     if fmt == "mcap":
-        from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+        from calib.io import mcap_write  # the writer (mcap, rosbags' type store): only to write
 
-        return [mcap_io.write_mcap(path, run, robot, topics=topics, odometry=odometry)]
+        return [mcap_write.write_mcap(path, run, robot, topics=topics, odometry=odometry)]
     if fmt == "csv":
         if odometry is not None:
             raise InputError("odometry can only be written to MCAP (or with write_odometry)")
@@ -459,6 +459,6 @@ def write_odometry(
         return csv_io.write_tum(p, track.t, track.pose, time_origin_ns=time_origin_ns)
     if p.suffix != ".mcap":
         raise InputError(f"{p}: odometry files must end in .mcap or .tum")
-    from calib.io import mcap_io  # the bag readers (rosbags): only for a bag
+    from calib.io import mcap_write  # the writer (mcap, rosbags' type store): only to write
 
-    return mcap_io.write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)
+    return mcap_write.write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)

@@ -1,5 +1,10 @@
 """MCAP (ROS 2, CDR) logs: read bare ``.mcap`` files and rosbag2 folders, write bare ``.mcap``.
 
+This module reads; beside it :mod:`calib.io.mcap_write` writes, :mod:`calib.io.ros_types` holds
+the message types and the type store, :mod:`calib.io.mcap_record` the file's own checks and the
+``omnical`` record, :mod:`calib.io.cdr` the fast decoders and :mod:`calib.io.joint_states` the
+joint states' wheel angles.
+
 Reading goes through rosbags' :class:`~rosbags.highlevel.AnyReader` (bare ``.mcap`` and ``.db3``
 files and rosbag2 folders with either storage), message by message into preallocated arrays
 (sizes from the file's per-topic message counts); well-formed little-endian ``JointState`` and
@@ -33,50 +38,61 @@ Stamps, the time origin and that record come from :mod:`calib.io.records`, quate
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.exceptions import McapError
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, TypesysError, get_typestore
+from rosbags.typesys import TypesysError
 
 if TYPE_CHECKING:
-    from rosbags.typesys.store import Typestore
+    pass
 
-from calib import __version__
-from calib._files import atomic_write
-from calib._typing import Array, IntArray, PathLike
+from calib._typing import PathLike
 from calib.errors import (
     InputError,
     LogFormatError,
     MissingTopicError,
-    WheelMismatchError,
 )
+from calib.io.cdr import fast_decode
+from calib.io.joint_states import (
+    TICK_RESIDUAL_WARN,
+    JointReader,
+    infer_ticks_per_rev,
+    integrate_rates,
+)
+from calib.io.mcap_record import check_mcap_file, read_record
 from calib.io.records import (
     MCAP_MAGIC,
-    NS_PER_S,
     StreamBuffer,
     check_ticks_per_rev,
     check_wheel_speeds,
     ns_to_s,
-    parse_run_record,
-    record_strings,
-    run_record,
-    s_to_ns,
     time_origin_ns,
 )
-from calib.odometry.track import BASE_FRAME, OdometryTrack, covariance_6x6
-from calib.robot import DEFAULT_TOPICS, Robot
+from calib.io.ros_types import (
+    DEFAULT_TYPESTORE,
+    GROUND_TRUTH_TYPES,
+    ODOMETRY,
+    POSE_COV_STAMPED,
+    POSE_STAMPED,
+    STREAM_TYPES,
+    TF_MESSAGE,
+    TOPIC_FLAGS,
+    TRANSFORM_STAMPED,
+    stamp_ns,
+    topic_names,
+    typestore,
+)
+from calib.robot import Robot
 from calib.runlog import RunLog
-from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
+from calib.se2 import yaw_from_quaternion
 
 __all__ = [
     "GROUND_TRUTH_TYPES",
@@ -88,72 +104,15 @@ __all__ = [
     "read_mcap",
     "topic_choices",
     "typestore",
-    "write_mcap",
-    "write_odometry_mcap",
 ]
 
 
-
-@functools.cache
-def typestore() -> Typestore:
-    """The type store every written message is serialised with (ROS 2 Humble's).
-
-    Loaded on first use (a few tenths of a second): reading a bag that carries its own message
-    definitions (every MCAP file, rosbag2 since Iron) never needs it, so ``omnical info`` on such
-    a bag does not load it. The module attribute ``TYPESTORE`` is the same object.
-    """
-    return get_typestore(Stores.ROS2_HUMBLE)
-
-
-def __getattr__(name: str) -> Any:
-    """``TYPESTORE``, the former module constant, now :func:`typestore` (PEP 562)."""
-    if name == "TYPESTORE":
-        return typestore()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-class _TypestoreOnUse:
-    """Stands for :func:`typestore` as AnyReader's ``default_typestore``, which AnyReader reads
-    only for a bag without message definitions of its own: loaded then, not before."""
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(typestore(), name)
-
-
-#: What the readers give AnyReader as ``default_typestore``.
-_DEFAULT_TYPESTORE = cast("Typestore", _TypestoreOnUse())
-
-JOINT_STATE = "sensor_msgs/msg/JointState"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-IMU = "sensor_msgs/msg/Imu"
-ODOMETRY = "nav_msgs/msg/Odometry"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
-POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
-TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
-
-#: The message types a ground-truth (pose) topic may have.
-GROUND_TRUTH_TYPES = (POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY, TRANSFORM_STAMPED, TF_MESSAGE)
-#: The types each stream key accepts.
-STREAM_TYPES = {"joints": (JOINT_STATE,), "pose": GROUND_TRUTH_TYPES, "imu": (IMU,)}
-#: The flag that picks each stream's topic.
-TOPIC_FLAGS = {"joints": "--joints-topic", "pose": "--pose-topic", "imu": "--imu-topic"}
 
 #: A ``/tf`` child frame counts as moving when it travels more than this (m) from its first
 #: pose or turns more than :data:`MOVING_RAD` (rad): a mocap body that only jitters does not.
 MOVING_M = 0.01
 MOVING_RAD = 0.02
 
-#: Topic of the odom -> base_link transforms written beside an odometry track.
-TF_TOPIC = "/tf"
-
-#: Frame ids of the written messages.
-WORLD_FRAME = "world"
-
-#: Uncompressed bytes per MCAP chunk the writer aims at (the mcap library's default).
-CHUNK_SIZE = 1 << 20
-
-#: A joint position further than this (in ticks) from a whole tick gets a warning.
-TICK_RESIDUAL_WARN = 0.05
 
 try:  # the zstd module rosbags decompresses MCAP chunks with
     from compression.zstd import ZstdError  # type: ignore[import-not-found]
@@ -228,26 +187,17 @@ def read_mcap(
     src = str(p)
     kind = "rosbag2" if p.is_dir() or p.suffix == ".db3" else "mcap"
     if kind == "mcap":
-        _check_mcap_file(p)
-    names = _topic_names(robot, topics)
+        check_mcap_file(p)
+    names = topic_names(robot, topics)
     required = {"joints", *(topics or {}), *(("pose",) if require_pose else ())}
     frame = parse_pose_frame(pose_frame) if pose_frame is not None else None
-    record = _read_record(p) if kind == "mcap" else None
+    record = read_record(p) if kind == "mcap" else None
     try:
-        with AnyReader([p], default_typestore=_DEFAULT_TYPESTORE) as reader:
+        with AnyReader([p], default_typestore=DEFAULT_TYPESTORE) as reader:
             return _read_run(reader, p, kind, robot, names, required, record, frame)
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{src}: corrupt {kind} log ({exc}); expected a readable ROS 2 "
                              "bag with CDR messages") from exc
-
-
-def _topic_names(robot: Robot | None, topics: Mapping[str, str] | None) -> dict[str, str]:
-    """Topic per stream key: the defaults, then the robot's, then the overrides."""
-    names = dict(DEFAULT_TOPICS)
-    if robot is not None:
-        names.update(joints=robot.topics.joints, pose=robot.topics.pose, imu=robot.topics.imu)
-    names.update(topics or {})
-    return names
 
 
 def parse_pose_frame(spec: str) -> tuple[str, str]:
@@ -259,13 +209,13 @@ def parse_pose_frame(spec: str) -> tuple[str, str]:
         Unless it is two non-empty frame ids around one colon.
     """
     parts = str(spec).split(":")
-    if len(parts) != 2 or not all(_frame(x) for x in parts):
+    if len(parts) != 2 or not all(frame_name(x) for x in parts):
         raise InputError(f"--pose-frame must be PARENT:CHILD (two frame ids, such as "
                          f"world:robot), got {spec!r}")
-    return _frame(parts[0]), _frame(parts[1])
+    return frame_name(parts[0]), frame_name(parts[1])
 
 
-def _frame(frame_id: str) -> str:
+def frame_name(frame_id: str) -> str:
     """A tf frame id as tf2 compares it (no leading slash, no surrounding blanks)."""
     return str(frame_id).strip().lstrip("/")
 
@@ -290,9 +240,9 @@ def list_topics(path: PathLike) -> list[dict[str, Any]]:
     """
     p = Path(path)
     if p.is_file() and p.suffix != ".db3":
-        _check_mcap_file(p)
+        check_mcap_file(p)
     try:
-        with AnyReader([p], default_typestore=_DEFAULT_TYPESTORE) as reader:
+        with AnyReader([p], default_typestore=DEFAULT_TYPESTORE) as reader:
             return _listing(reader)
     except _READ_ERRORS as exc:
         raise LogFormatError(f"{p}: corrupt log ({exc}); expected a readable ROS 2 bag with CDR "
@@ -328,7 +278,7 @@ def topic_choices(topics: Sequence[Mapping[str, Any]], names: Mapping[str, str] 
         ``accepted`` (the types the stream takes), ``candidates`` (other topics with messages
         of an accepted type) and ``flag`` (the option that picks another topic).
     """
-    want = _topic_names(robot, names)
+    want = topic_names(robot, names)
     by_topic = {str(t["topic"]): t for t in topics}
     out: dict[str, dict[str, Any]] = {}
     for key, accepted in STREAM_TYPES.items():
@@ -348,122 +298,6 @@ def _hint(choice: Mapping[str, Any]) -> str:
     return (f"; topics of a type it takes: {', '.join(choice['candidates'])} (pick one with "
             f"{choice['flag']})")
 
-
-def _check_mcap_file(p: Path) -> None:
-    """Empty, non-MCAP and truncated files get a message of their own."""
-    size = p.stat().st_size
-    if size == 0:
-        raise LogFormatError(f"{p}: empty file; expected an MCAP file")
-    with p.open("rb") as fh:
-        head = fh.read(8)
-        fh.seek(max(0, size - 8))
-        tail = fh.read(8)
-    if head != MCAP_MAGIC:
-        raise LogFormatError(
-            f"{p}: not an MCAP file (it starts with {head[:8]!r}, expected the MCAP magic "
-            f"{MCAP_MAGIC!r})"
-        )
-    if size < 2 * len(MCAP_MAGIC) + 37 or tail != MCAP_MAGIC:
-        raise LogFormatError(
-            f"{p}: truncated MCAP file: no footer at the end (was the recording interrupted?); "
-            "expected a complete MCAP file ending in the MCAP magic"
-        )
-
-
-#: MCAP record opcodes (MCAP specification) :func:`_summary_metadata` reads.
-_OP_FOOTER, _OP_METADATA, _OP_METADATA_INDEX = 0x02, 0x0C, 0x0D
-#: Bytes of a footer record: opcode, length, summary start, summary offset start, CRC.
-_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
-
-
-def _mcap_string(buf: bytes, at: int) -> tuple[str, int]:
-    """The MCAP string (uint32 length, UTF-8) at ``at`` in ``buf``, and the offset after it."""
-    (n,) = struct.unpack_from("<I", buf, at)
-    end = at + 4 + n
-    if end > len(buf):
-        raise ValueError("string beyond its record")
-    return buf[at + 4:end].decode("utf-8"), end
-
-
-def _summary_metadata(fh: Any, size: int, name: str) -> dict[str, str] | None:
-    """The metadata record ``name`` found through the summary section's metadata index.
-
-    A few reads at the end of the file instead of the ``mcap`` library's reader (a good part of
-    ``omnical info``'s start-up). Returns None when the file has no such record.
-
-    Raises
-    ------
-    LookupError
-        If the file has no summary section (then only a scan of the file can tell).
-    struct.error, ValueError, UnicodeDecodeError
-        On a damaged footer, summary or record.
-    """
-    fh.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)
-    footer = fh.read(_FOOTER_BYTES)
-    opcode, length, start, offset_start, _crc = struct.unpack("<BQQQI", footer)
-    if opcode != _OP_FOOTER or length != _FOOTER_BYTES - 9:
-        raise ValueError("no MCAP footer record")
-    if start == 0:
-        raise LookupError("no summary section")
-    end = offset_start or size - len(MCAP_MAGIC) - _FOOTER_BYTES
-    if not 0 < start <= end <= size:
-        raise ValueError("summary section outside the file")
-    fh.seek(start)
-    summary = fh.read(end - start)
-    at = 0
-    while at + 9 <= len(summary):
-        opcode, length = struct.unpack_from("<BQ", summary, at)
-        body = at + 9
-        at = body + length
-        if opcode != _OP_METADATA_INDEX:
-            continue
-        offset, rec_length = struct.unpack_from("<QQ", summary, body)
-        if _mcap_string(summary, body + 16)[0] != name:
-            continue
-        fh.seek(offset)
-        rec = fh.read(rec_length)
-        opcode, length = struct.unpack_from("<BQ", rec, 0)
-        if opcode != _OP_METADATA or 9 + length > len(rec):
-            raise ValueError("the metadata index points at no metadata record")
-        rec_name, pos = _mcap_string(rec, 9)
-        if rec_name != name:
-            raise ValueError("the metadata index points at another record")
-        (map_bytes,) = struct.unpack_from("<I", rec, pos)
-        pos += 4
-        stop = pos + map_bytes
-        entries: dict[str, str] = {}
-        while pos < stop:
-            key, pos = _mcap_string(rec, pos)
-            entries[key], pos = _mcap_string(rec, pos)
-        return entries
-    return None
-
-
-def _read_record(p: Path) -> dict[str, Any] | None:
-    """The ``omnical`` metadata record of a bare MCAP file, if any.
-
-    Read through the file's summary (:func:`_summary_metadata`); a file without one is scanned
-    with the ``mcap`` library's reader (imported only then).
-    """
-    errors = (McapError, struct.error, ValueError, EOFError, OverflowError, MemoryError,
-              KeyError, IndexError)
-    try:
-        with p.open("rb") as fh:
-            try:
-                entries = _summary_metadata(fh, p.stat().st_size, "omnical")
-            except LookupError:
-                from mcap.reader import make_reader
-
-                fh.seek(0)
-                entries = next((rec.metadata for rec in make_reader(fh).iter_metadata()
-                                if rec.name == "omnical"), None)
-    except errors:
-        return None  # the main read reports what is wrong with the file
-    return None if entries is None else parse_run_record(entries, str(p))
-
-
-def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
@@ -505,7 +339,7 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
         if note:
             notes.append(note)
 
-    joints = _JointReader(src, names["joints"], robot, counts["joints"])
+    joints = JointReader(src, names["joints"], robot, counts["joints"])
     where_pose = f"message {{}} on {names['pose']}"
     if pair is not None:
         where_pose += f" ({pair[0]} -> {pair[1]})"
@@ -526,7 +360,7 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
             for stamp, position, q in _ground_truth_poses(msg, conn.msgtype, pair):
                 gt.append(stamp, _planar_pose(position, q, src, k, conn.topic), k)
         else:
-            gyro.append(_stamp_ns(msg.header.stamp), (float(msg.angular_velocity.z),), k)
+            gyro.append(stamp_ns(msg.header.stamp), (float(msg.angular_velocity.z),), k)
 
     enc_ns, pos = joints.arrays()
     gt_ns, gt_v = gt.arrays()
@@ -614,94 +448,10 @@ def _read_run(reader: AnyReader, p: Path, kind: str, robot: Robot | None,
     return run
 
 
-class _Fields:
-    """A decoded message's fields as attributes (what :func:`_fast_decode` returns)."""
-
-    def __init__(self, **fields: Any) -> None:
-        self.__dict__.update(fields)
-
-
-_HEADER_LE = struct.Struct("<iiI")  # stamp sec, nanosec (read signed, as a bound), frame_id length
-_U32_LE = struct.Struct("<I")
-_POSE_LE = struct.Struct("<7d")
-
-
-def _cdr_header(b: memoryview) -> tuple[_Fields, int]:
-    """A little-endian CDR ``std_msgs/Header`` at the start of ``b`` and the offset after it."""
-    sec, nanosec, n = _HEADER_LE.unpack_from(b, 0)
-    if n == 0 or nanosec < 0 or b[11 + n] != 0:
-        raise ValueError("not a header")
-    frame = bytes(b[12:11 + n]).decode("utf-8")
-    return _Fields(stamp=_Fields(sec=sec, nanosec=nanosec), frame_id=frame), 12 + n
-
-
-def _cdr_doubles(b: memoryview, pos: int) -> tuple[tuple[float, ...], int]:
-    """A little-endian CDR ``float64[]`` at ``pos`` (aligned as CDR aligns it), and after it."""
-    pos = (pos + 3) & ~3
-    (m,) = _U32_LE.unpack_from(b, pos)
-    pos += 4
-    if not m:
-        return (), pos
-    pos = (pos + 7) & ~7
-    if pos + 8 * m > len(b):
-        raise ValueError("array beyond the message")
-    return struct.unpack_from(f"<{m}d", b, pos), pos + 8 * m
-
-
-def _joint_state_le(b: memoryview) -> tuple[_Fields, int]:
-    header, pos = _cdr_header(b)
-    pos = (pos + 3) & ~3
-    (count,) = _U32_LE.unpack_from(b, pos)
-    pos += 4
-    if count > len(b):
-        raise ValueError("more names than bytes")
-    names = []
-    for _ in range(count):
-        pos = (pos + 3) & ~3
-        (n,) = _U32_LE.unpack_from(b, pos)
-        if n == 0 or b[pos + 3 + n] != 0:
-            raise ValueError("not a string")
-        names.append(bytes(b[pos + 4:pos + 3 + n]).decode("utf-8"))
-        pos += 4 + n
-    position, pos = _cdr_doubles(b, pos)
-    velocity, pos = _cdr_doubles(b, pos)
-    effort, pos = _cdr_doubles(b, pos)
-    return _Fields(header=header, name=names, position=position, velocity=velocity,
-                   effort=effort), pos
-
-
-def _pose_stamped_le(b: memoryview) -> tuple[_Fields, int]:
-    header, pos = _cdr_header(b)
-    pos = (pos + 7) & ~7
-    x, y, z, qx, qy, qz, qw = _POSE_LE.unpack_from(b, pos)
-    pose = _Fields(position=_Fields(x=x, y=y, z=z),
-                   orientation=_Fields(x=qx, y=qy, z=qz, w=qw))
-    return _Fields(header=header, pose=pose), pos + _POSE_LE.size
-
-
-#: Decoders of the two messages a log holds most of (little-endian CDR, the ROS 2 default):
-#: several times faster than the generic deserialiser, which reads everything else.
-_FAST_DECODERS = {JOINT_STATE: _joint_state_le, POSE_STAMPED: _pose_stamped_le}
-
-
-def _fast_decode(raw: bytes, msgtype: str) -> Any | None:
-    """``raw`` decoded by :data:`_FAST_DECODERS` with the fields the readers use, or None
-    when there is no fast decoder for the type or the bytes are anything but a well-formed
-    little-endian message (the generic deserialiser then reads it, or says what is wrong)."""
-    decoder = _FAST_DECODERS.get(msgtype)
-    if decoder is None or raw[:4] != b"\x00\x01\x00\x00":
-        return None
-    try:
-        msg, end = decoder(memoryview(raw)[4:])
-    except (struct.error, ValueError, IndexError, UnicodeDecodeError):
-        return None
-    # The generic deserialiser's size check: at most the 3 bytes of padding CDR allows.
-    return msg if end <= len(raw) - 4 <= end + 3 else None
-
 
 def _decode(reader: AnyReader, conn: Any, raw: bytes, k: int, src: str) -> Any:
     """Message ``k`` on ``conn`` deserialised, or a LogFormatError naming it."""
-    fast = _fast_decode(raw, conn.msgtype)
+    fast = fast_decode(raw, conn.msgtype)
     if fast is not None:
         return fast
     try:
@@ -737,16 +487,16 @@ def _ground_truth_poses(msg: Any, msgtype: str, pair: tuple[str, str] | None
     A ``TFMessage`` gives its transforms of the ``pair`` (parent, child), usually one or none.
     """
     if msgtype == POSE_STAMPED:
-        return [(_stamp_ns(msg.header.stamp), msg.pose.position, msg.pose.orientation)]
+        return [(stamp_ns(msg.header.stamp), msg.pose.position, msg.pose.orientation)]
     if msgtype in (POSE_COV_STAMPED, ODOMETRY):
         pose = msg.pose.pose
-        return [(_stamp_ns(msg.header.stamp), pose.position, pose.orientation)]
+        return [(stamp_ns(msg.header.stamp), pose.position, pose.orientation)]
     if msgtype == TRANSFORM_STAMPED:
         tr = msg.transform
-        return [(_stamp_ns(msg.header.stamp), tr.translation, tr.rotation)]
-    return [(_stamp_ns(t.header.stamp), t.transform.translation, t.transform.rotation)
+        return [(stamp_ns(msg.header.stamp), tr.translation, tr.rotation)]
+    return [(stamp_ns(t.header.stamp), t.transform.translation, t.transform.rotation)
             for t in msg.transforms
-            if (_frame(t.header.frame_id), _frame(t.child_frame_id)) == pair]
+            if (frame_name(t.header.frame_id), frame_name(t.child_frame_id)) == pair]
 
 
 def _pick_tf_pair(reader: AnyReader, src: str, topic: str, frame: tuple[str, str] | None
@@ -773,7 +523,7 @@ def _pick_tf_pair(reader: AnyReader, src: str, topic: str, frame: tuple[str, str
     conns = [c for c in reader.connections if c.topic == topic]
     for k, (conn, _t, raw) in enumerate(reader.messages(connections=conns), start=1):
         for t in _decode(reader, conn, raw, k, src).transforms:
-            pair = (_frame(t.header.frame_id), _frame(t.child_frame_id))
+            pair = (frame_name(t.header.frame_id), frame_name(t.child_frame_id))
             pose = _planar_pose(t.transform.translation, t.transform.rotation, src, k, topic)
             entry = stats.setdefault(pair, [0, pose, False])
             entry[0] += 1
@@ -802,382 +552,3 @@ def _pick_tf_pair(reader: AnyReader, src: str, topic: str, frame: tuple[str, str
     return pair, int(stats[pair][0]), (
         f"{src}: ground truth from {topic}: the transform {pair[0]} -> {pair[1]}, the only one "
         "that moves (another one: --pose-frame PARENT:CHILD)")
-
-
-class _JointReader:
-    """Joint states to wheel positions: picks the wheels by name in every message."""
-
-    def __init__(self, src: str, topic: str, robot: Robot | None, capacity: int) -> None:
-        self.src, self.topic, self.capacity = src, topic, capacity
-        self.wheel_names: tuple[str, ...] = robot.wheel_names if robot is not None else ()
-        self.robot = robot
-        self.buf: StreamBuffer | None = None
-        self._index: dict[tuple[str, ...], list[int]] = {}
-        #: Whether the messages carry velocities only (set by the first message).
-        self.velocity_only = False
-
-    def _resolve(self, names: tuple[str, ...], k: int) -> list[int]:
-        if not self.wheel_names:
-            if len(set(names)) != len(names) or not names:
-                raise LogFormatError(
-                    f"{self.src}: message {k} on {self.topic} names joints {list(names)}; "
-                    "expected distinct joint names"
-                )
-            self.wheel_names = names
-        missing = [w for w in self.wheel_names if w not in names]
-        if missing:
-            if self.robot is not None:
-                raise WheelMismatchError(
-                    f"{self.src}: wheel names {missing} of the robot {self.robot.name!r} are not "
-                    f"in the joint states on {self.topic}, which name {list(names)}"
-                )
-            raise LogFormatError(
-                f"{self.src}: message {k} on {self.topic} lacks joints {missing}; it names "
-                f"{list(names)}, the first message {list(self.wheel_names)}"
-            )
-        return [names.index(w) for w in self.wheel_names]
-
-    def add(self, msg: Any, k: int) -> None:
-        names = tuple(msg.name)
-        idx = self._index.get(names)
-        if idx is None:
-            idx = self._index[names] = self._resolve(names, k)
-        position = msg.position
-        velocity_only = len(position) == 0 and len(msg.velocity) == len(names) > 0
-        if self.buf is None:
-            self.velocity_only = velocity_only
-        elif velocity_only != self.velocity_only:
-            had = "velocities only" if self.velocity_only else "positions"
-            raise LogFormatError(
-                f"{self.src}: message {k} on {self.topic} has {len(position)} positions and "
-                f"{len(msg.velocity)} velocities, the messages before it {had}; expected one "
-                "kind throughout"
-            )
-        if velocity_only:
-            position = msg.velocity
-        elif len(position) != len(names):
-            raise LogFormatError(
-                f"{self.src}: message {k} on {self.topic} has {len(names)} names but "
-                f"{len(position)} positions; expected one position (or, without positions, "
-                "one velocity) per joint"
-            )
-        if self.buf is None:
-            self.buf = StreamBuffer(len(self.wheel_names), self.capacity, what="encoder",
-                                    source=self.src, where=f"message {{}} on {self.topic}")
-        self.buf.append(_stamp_ns(msg.header.stamp), [float(position[i]) for i in idx], k)
-
-    def arrays(self) -> tuple[IntArray, Array]:
-        """Stamps (ns) and wheel angles (rad): the positions, or the integrated velocities."""
-        if self.buf is None or self.buf.n == 0:
-            raise MissingTopicError(f"{self.src}: no joint states on {self.topic}")
-        t_ns, v = self.buf.arrays()
-        if self.velocity_only:
-            v = integrate_rates(t_ns, v)
-        return t_ns, v
-
-
-def integrate_rates(t_ns: IntArray, rates: Array) -> Array:
-    """Angles from rates at their stamps by the trapezoidal rule, zero at the first stamp.
-
-    Parameters
-    ----------
-    t_ns : ndarray of int64, shape (N,)
-        Stamps in ns, increasing.
-    rates : ndarray, shape (N, n)
-        Rates in rad/s at those stamps.
-
-    Returns
-    -------
-    ndarray, shape (N, n)
-        Angles in rad.
-    """
-    out = np.zeros_like(rates, dtype=float)
-    if rates.shape[0] > 1:
-        dt = np.diff(t_ns).astype(float) / NS_PER_S
-        np.cumsum(0.5 * (rates[1:] + rates[:-1]) * dt[:, None], axis=0, out=out[1:])
-    return out
-
-
-def infer_ticks_per_rev(positions: Array, source: str = "<log>",
-                        names: Sequence[str] = ()) -> float:
-    """The tick resolution implied by quantised wheel angles.
-
-    The positions are whole multiples of a step ``q = 2pi / ticks_per_rev``. The smallest
-    non-zero change between samples is ``q`` or a small multiple of it; the largest step that
-    every position is a whole multiple of (within 1 % of a tick) is refined by least squares.
-
-    Parameters
-    ----------
-    positions : ndarray, shape (N, n)
-        Wheel angles in rad.
-    source : str
-        For messages.
-
-    Returns
-    -------
-    float
-        Ticks per revolution, rounded to an integer when within 1e-6 of one.
-
-    Raises
-    ------
-    LogFormatError
-        If the wheels never move or the positions are not quantised.
-    """
-    x = np.asarray(positions, dtype=float)
-    step = _quantisation_step(x)
-    if step is None:
-        bad = [str(names[j]) if j < len(names) else f"column {j + 1}" for j in range(x.shape[1])
-               if _quantisation_step(x[:, j : j + 1]) is None and np.any(x[:, j] != 0)]
-        which = f" (not quantised: {bad})" if bad else ""
-        raise LogFormatError(
-            f"{source}: cannot infer ticks_per_rev: the joint positions are not whole multiples "
-            f"of one step{which}; pass a robot (--robot) with ticks_per_rev and wheel names"
-        )
-    tpr = 2.0 * np.pi / step
-    return float(round(tpr)) if abs(tpr - round(tpr)) < 1e-6 * tpr else float(tpr)
-
-
-def _quantisation_step(x: Array) -> float | None:
-    """The largest step every value of ``x`` is a whole multiple of, or None."""
-    d = np.abs(np.diff(x, axis=0)).ravel()
-    floor = 1e-12 * max(1.0, float(np.abs(x).max(initial=0.0)))
-    d = d[d > floor]
-    if d.size == 0:
-        return None
-    q0 = float(d.min())
-    flat = x.ravel()
-    for m in range(1, 17):
-        q = q0 / m
-        k = np.rint(flat / q)
-        if np.abs(flat / q - k).max() < 0.01:
-            kk = float(np.dot(k, k))
-            return float(np.dot(k, flat)) / kk if kk > 0 else q
-    return None
-
-
-# ============================================================================ writing
-@dataclass(frozen=True)
-class _Stream:
-    topic: str
-    typename: str
-    stamps_ns: IntArray
-    build: Callable[[int], Any]
-
-
-def _types() -> dict[str, Any]:
-    return typestore().types
-
-
-def _header(t_ns: int, frame_id: str) -> Any:
-    T = _types()
-    sec, nsec = divmod(int(t_ns), NS_PER_S)
-    if not -(2**31) <= sec < 2**31:
-        raise InputError(f"stamp {t_ns} ns does not fit a ROS time (int32 seconds)")
-    return T["std_msgs/msg/Header"](
-        stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame_id
-    )
-
-
-def _pose_msg(x: float, y: float, q: Sequence[float]) -> Any:
-    T = _types()
-    return T["geometry_msgs/msg/Pose"](
-        position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
-        orientation=T["geometry_msgs/msg/Quaternion"](
-            x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
-        ),
-    )
-
-
-def _run_streams(run: RunLog, tpr: float, topics: Mapping[str, str]) -> list[_Stream]:
-    T = _types()
-    origin = int(run.meta.get("time_origin_ns", 0))
-    streams = []
-    names = list(run.wheel_names)
-    angles = run.ticks * (2.0 * np.pi / tpr)
-    empty = np.zeros(0)
-
-    def joint(i: int, ns: IntArray) -> Any:
-        return T[JOINT_STATE](header=_header(ns[i], ""), name=names,
-                              position=angles[i].copy(), velocity=empty, effort=empty)
-
-    enc_ns = s_to_ns(run.enc_t, origin)
-    streams.append(_Stream(topics["joints"], JOINT_STATE, enc_ns, lambda i: joint(i, enc_ns)))
-    if run.gt_t.size:
-        gt_ns = s_to_ns(run.gt_t, origin)
-        quat = quaternion_from_yaw(run.gt_pose[:, 2])
-
-        def pose(i: int) -> Any:
-            return T[POSE_STAMPED](header=_header(gt_ns[i], WORLD_FRAME),
-                                   pose=_pose_msg(run.gt_pose[i, 0], run.gt_pose[i, 1], quat[i]))
-
-        streams.append(_Stream(topics["pose"], POSE_STAMPED, gt_ns, pose))
-    if run.gyro_t.size:
-        gy_ns = s_to_ns(run.gyro_t, origin)
-        unknown = np.zeros(9)
-        unknown[0] = -1.0  # sensor_msgs/Imu: element 0 = -1 means "not provided"
-        vec = T["geometry_msgs/msg/Vector3"]
-
-        def imu(i: int) -> Any:
-            return T[IMU](
-                header=_header(gy_ns[i], BASE_FRAME),
-                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-                orientation_covariance=unknown,
-                angular_velocity=vec(x=0.0, y=0.0, z=float(run.gyro_z[i])),
-                angular_velocity_covariance=np.zeros(9),
-                linear_acceleration=vec(x=0.0, y=0.0, z=0.0),
-                linear_acceleration_covariance=unknown,
-            )
-
-        streams.append(_Stream(topics["imu"], IMU, gy_ns, imu))
-    return streams
-
-
-def _odometry_stream(track: OdometryTrack, origin_ns: int) -> _Stream:
-    T = _types()
-    ns = s_to_ns(track.t, origin_ns)
-    quat = quaternion_from_yaw(track.pose[:, 2])
-    pcov = covariance_6x6(track.pose_cov)
-    tcov = covariance_6x6(track.twist_cov)
-    vec = T["geometry_msgs/msg/Vector3"]
-
-    def odom(i: int) -> Any:
-        return T[ODOMETRY](
-            header=_header(ns[i], track.frame_id),
-            child_frame_id=track.child_frame_id,
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                pose=_pose_msg(track.pose[i, 0], track.pose[i, 1], quat[i]),
-                covariance=pcov[i].copy()),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](
-                    linear=vec(x=float(track.twist[i, 0]), y=float(track.twist[i, 1]), z=0.0),
-                    angular=vec(x=0.0, y=0.0, z=float(track.twist[i, 2]))),
-                covariance=tcov[i].copy()),
-        )
-
-    return _Stream(track.topic, ODOMETRY, ns, odom)
-
-
-def _tf_stream(track: OdometryTrack, origin_ns: int) -> _Stream:
-    """``/tf``: the track's ``frame_id -> child_frame_id`` transform at each of its stamps."""
-    T = _types()
-    ns = s_to_ns(track.t, origin_ns)
-    quat = quaternion_from_yaw(track.pose[:, 2])
-    vec = T["geometry_msgs/msg/Vector3"]
-
-    def tf(i: int) -> Any:
-        transform = T["geometry_msgs/msg/Transform"](
-            translation=vec(x=float(track.pose[i, 0]), y=float(track.pose[i, 1]), z=0.0),
-            rotation=T["geometry_msgs/msg/Quaternion"](
-                x=float(quat[i, 0]), y=float(quat[i, 1]), z=float(quat[i, 2]),
-                w=float(quat[i, 3])))
-        stamped = T["geometry_msgs/msg/TransformStamped"](
-            header=_header(ns[i], track.frame_id), child_frame_id=track.child_frame_id,
-            transform=transform)
-        return T[TF_MESSAGE](transforms=[stamped])
-
-    return _Stream(TF_TOPIC, TF_MESSAGE, ns, tf)
-
-
-def _write(path: PathLike, streams: Sequence[_Stream], record: Mapping[str, Any] | None,
-           chunk_size: int = CHUNK_SIZE) -> Path:
-    """Write streams merged in stamp order (log time = header stamp), atomically."""
-    target = Path(path)
-    topics = [s.topic for s in streams]
-    if len(set(topics)) != len(topics):
-        raise InputError(f"{target}: two streams share a topic: {topics}")
-    stamps = np.concatenate([s.stamps_ns for s in streams])
-    which = np.concatenate([np.full(s.stamps_ns.shape[0], k) for k, s in enumerate(streams)])
-    within = np.concatenate([np.arange(s.stamps_ns.shape[0]) for s in streams])
-    order = np.argsort(stamps, kind="stable")
-    from mcap.writer import CompressionType, Writer  # here: reading never needs the writer
-
-    with atomic_write(target, "wb") as fh:
-        writer = Writer(fh, chunk_size=int(chunk_size), compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library=f"omnical {__version__}")
-        schema_ids: dict[str, int] = {}
-        channels = []
-        for s in streams:
-            if s.typename not in schema_ids:
-                msgdef, _ = typestore().generate_msgdef(s.typename, ros_version=2)
-                schema_ids[s.typename] = writer.register_schema(
-                    name=s.typename, encoding="ros2msg", data=msgdef.encode())
-            channels.append(writer.register_channel(
-                topic=s.topic, message_encoding="cdr", schema_id=schema_ids[s.typename]))
-        for j in order:
-            k, i = int(which[j]), int(within[j])
-            s = streams[k]
-            data = typestore().serialize_cdr(s.build(i), s.typename)
-            t = int(stamps[j])
-            writer.add_message(channels[k], log_time=t, data=bytes(data), publish_time=t,
-                               sequence=i)
-        if record is not None:
-            writer.add_metadata("omnical", record_strings(record))
-        writer.finish()
-    return target
-
-
-def write_mcap(
-    path: PathLike,
-    run: RunLog,
-    robot: Robot | None = None,
-    *,
-    topics: Mapping[str, str] | None = None,
-    odometry: OdometryTrack | None = None,
-    chunk_size: int = CHUNK_SIZE,
-) -> Path:
-    """Write a run as a bare MCAP file (ROS 2 profile, CDR), whole or not at all.
-
-    Parameters
-    ----------
-    path : path-like
-        The ``.mcap`` file.
-    run : RunLog
-        Its stamps are offset by ``meta["time_origin_ns"]`` if present.
-    robot : Robot, optional
-        ``ticks_per_rev`` for the joint positions and topic names; default the run's own.
-    topics : mapping, optional
-        Overrides for ``joints``, ``pose``, ``imu`` (and ``odom``, default the track's topic).
-    odometry : OdometryTrack, optional
-        Written on its topic, on the run's time base.
-    chunk_size : int
-        Uncompressed bytes per zstd chunk; a reader holds about one chunk at a time.
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    InputError
-        Without a tick resolution (no robot and ``run.ticks_per_rev`` is None).
-    """
-    tpr = robot.ticks_per_rev if robot is not None else run.ticks_per_rev
-    if tpr is None:
-        raise InputError(
-            f"{run.source}: writing MCAP joint positions needs ticks_per_rev; pass a robot "
-            "(--robot)"
-        )
-    names = _topic_names(robot, topics)
-    streams = _run_streams(run, float(tpr), names)
-    if odometry is not None:
-        origin = int(run.meta.get("time_origin_ns", 0))
-        odo = _odometry_stream(odometry, origin)
-        if "odom" in names:
-            odo = _Stream(names["odom"], odo.typename, odo.stamps_ns, odo.build)
-        streams += [odo, _tf_stream(odometry, origin)]
-    return _write(path, streams, run_record(run, float(tpr)), chunk_size)
-
-
-def write_odometry_mcap(path: PathLike, track: OdometryTrack, *, time_origin_ns: int = 0) -> Path:
-    """Write an odometry track alone as a bare MCAP file: ``nav_msgs/msg/Odometry`` on the
-    track's topic and ``tf2_msgs/msg/TFMessage`` on ``/tf`` (odom -> base_link), same stamps.
-
-    Parameters
-    ----------
-    path : path-like
-    track : OdometryTrack
-    time_origin_ns : int
-        Added to the track's stamps.
-    """
-    return _write(path, [_odometry_stream(track, time_origin_ns),
-                         _tf_stream(track, time_origin_ns)], None)
