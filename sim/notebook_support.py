@@ -8,11 +8,11 @@ library function) and prints or plots the result.
   for the wheel commands of the nominal model, when its wheels are skewed; and with the
   dynamics of motors and platform);
 - :func:`plot_optiodom_summary`, :func:`plot_optiodom_runs`: ``optiodom.ipynb``, the real
-  robot's study of :func:`calib.demo.optiodom_study`;
+  robot's study of :func:`calib.studies.optiodom_study`;
 - :func:`plot_normalised_errors`, :func:`plot_rmse_against_bound`: ``estimation_error.ipynb``,
   the error study of :func:`sim.validation.summarise`;
 - :func:`plot_gyro_effect`: ``odometry_ekf.ipynb``, the filter cases of
-  :func:`calib.demo.filter_runs` per robot, with and without the gyro;
+  :func:`calib.studies.filter_runs` per robot, with and without the gyro;
 - :func:`plot_fix_zscores`, :func:`plot_fix_std_ratio`, :func:`plot_fix_layouts`:
   ``pose_fixes.ipynb``, the batch of :mod:`sim.fix_study` and the runs' layouts;
 - :func:`fast_mode`: the notebooks' small settings under ``OMNICAL_FAST=1`` (CI).
@@ -33,12 +33,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib._typing import Array
-from calib.demo import LIN_ET_AL, FilterCase, RealRobotStudy
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run
 from calib.report import pyplot
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.studies import LIN_ET_AL, FilterCase, RealRobotStudy
 from sim.kinematic import simulate_kinematic
 from sim.plan import PlannedRun
 from sim.sensors import SensorSettings, simulate_run
