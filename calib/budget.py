@@ -31,7 +31,7 @@ __all__ = ["available_memory", "check_count", "check_memory", "format_bytes"]
 
 #: Address space kept free under ``RLIMIT_AS`` for the libraries a command maps after its
 #: size checks: the commands import the estimators, readers and plotting on first use
-#: (:mod:`calib._lazy`), and scipy, filterpy or pyarrow each take 60-180 MB of address space
+#: (:mod:`calib.lazy`), and scipy, filterpy or pyarrow each take 60-180 MB of address space
 #: when they load (measured).
 LIBRARY_RESERVE = 256 * 2**20
 

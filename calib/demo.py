@@ -40,14 +40,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from calib._files import atomic_write
-from calib._json import to_json_types
-from calib._typing import PathLike
 from calib.errors import EstimateUnreliable, InputError, OmnicalError
 from calib.estimate import CalibrationResult, EstimationOptions, calibrate
 from calib.evaluate import dead_reckon_run, position_errors
+from calib.files import atomic_write
 from calib.html import Figure, Files, Section, Table, Text
 from calib.io import read_log
+from calib.json_types import to_json_types
 from calib.report import RUN_COLUMNS, pyplot, run_rows, save_png, write_report
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
@@ -65,6 +64,7 @@ from calib.studies import (
     optiodom_study,
     shared_optiodom,
 )
+from calib.types import PathLike
 
 __all__ = [
     "BUNDLED_OPTIODOM",

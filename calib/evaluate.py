@@ -16,10 +16,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from calib import kinematics, se2
-from calib._typing import Array
 from calib.errors import EstimationError
 from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
+from calib.types import Array
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib._typing import Array
+from calib.types import Array
 
 __all__ = [
     "GYRO_LAG_MAX_S",

@@ -48,9 +48,9 @@ from numbers import Integral, Real
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from calib._files import atomic_write
-from calib._typing import PathLike
 from calib.errors import InputError
+from calib.files import atomic_write
+from calib.types import PathLike
 
 __all__ = [
     "INDEX_NAME",

@@ -26,9 +26,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import se2
-from calib._typing import MODEL_NAMES, Array
+from calib.types import MODEL_NAMES, Array
 
-#: The parameter models (the names of :data:`calib._typing.MODEL_NAMES`).
+#: The parameter models (the names of :data:`calib.types.MODEL_NAMES`).
 MODELS = MODEL_NAMES
 
 

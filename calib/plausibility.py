@@ -32,11 +32,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import kinematics
-from calib._typing import Array, IntArray
 from calib.errors import LogError, LogFormatError, OmnicalError, RobotMismatchError, TimestampError
 from calib.robot import Robot
 from calib.robot_init import wheel_fixes
 from calib.runlog import RunLog
+from calib.types import Array, IntArray
 
 __all__ = [
     "GAP_FACTOR",

@@ -28,13 +28,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from calib._files import atomic_write
-from calib._json import to_json_types
-from calib._typing import PathLike
 from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
+from calib.files import atomic_write
 from calib.html import Figure, Files, Item, Measured, Page, Section, Table, Text, write_index
+from calib.json_types import to_json_types
 from calib.robot import MocapExtrinsic, Robot
 from calib.runlog import RunLog
+from calib.types import PathLike
 
 if TYPE_CHECKING:
     from calib.estimate.noise_study import NoiseStudy

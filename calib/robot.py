@@ -20,14 +20,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import kinematics
-from calib._json import to_json_types
-from calib._typing import Array, PathLike
 from calib.errors import RobotFileError
+from calib.json_types import to_json_types
 from calib.robot_checks import (
     MAX_DIRECTION_CONDITION,
     check_uncertainty,
     direction_condition,
 )
+from calib.types import Array, PathLike
 from calib.yaml_fields import (
     bool_field,
     check_fields,

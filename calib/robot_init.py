@@ -30,10 +30,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib._typing import Array
 from calib.errors import InputError, LogError, OmnicalError
 from calib.robot import ROBOT_FORMAT, Robot, Topics, Wheel
 from calib.runlog import RunLog
+from calib.types import Array
 
 __all__ = [
     "BETA_GRID_DEG",

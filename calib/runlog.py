@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array
 from calib.errors import LogFormatError, TimestampError, WheelMismatchError
+from calib.types import Array
 
 #: Largest ground-truth position magnitude (m, beyond UTM or any other map frame), heading
 #: magnitude (rad, continuous) and gyro rate magnitude (rad/s) a run may hold: a larger value is

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array, BoolArray
+from calib.types import Array, BoolArray
 
 #: Below this |theta| the closed forms switch to their Taylor series.
 _SMALL = 1e-4

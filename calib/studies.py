@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array, EstimatorName, PathLike
 from calib.errors import EstimateUnreliable, InputError
 from calib.estimate import CalibrationResult, EstimationOptions, NoiseModel, calibrate
 from calib.evaluate import RunErrors, dead_reckon_run, position_errors, summarise, track_errors
@@ -31,6 +30,7 @@ from calib.odometry.ekf import GyroNoise, OdometryConfig
 from calib.odometry.runs import OdometryRun
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
+from calib.types import Array, EstimatorName, PathLike
 
 REPO = Path(__file__).resolve().parents[1]
 

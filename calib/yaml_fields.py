@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from calib._files import atomic_write
-from calib._json import to_json_types
-from calib._typing import Array, PathLike
 from calib.errors import RobotFileError
+from calib.files import atomic_write
+from calib.json_types import to_json_types
+from calib.types import Array, PathLike
 
 if TYPE_CHECKING:
     import yaml

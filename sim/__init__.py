@@ -37,7 +37,7 @@ points): :mod:`sim.cli.simulate` (``omnical simulate``) and :mod:`sim.cli.power`
 
 from typing import TYPE_CHECKING
 
-from calib._lazy import lazy_exports
+from calib.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from sim.kinematic import Motion, SlipSettings, simulate_kinematic

@@ -35,10 +35,10 @@ from typing import Any
 
 import yaml
 
-from calib._files import atomic_write
-from calib._typing import PathLike
 from calib.cli.main import main as omnical
 from calib.errors import InputError, OmnicalError
+from calib.files import atomic_write
+from calib.types import PathLike
 from sim.cli.simulate import truth_path
 
 __all__ = [

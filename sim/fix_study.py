@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array
 from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
 from calib.estimate.problem import as_fixes
 from calib.robot import Robot
+from calib.types import Array
 from sim.kinematic import SlipSettings
 from sim.plan import PlanNoise, ends_only, open_line_runs
 from sim.sensors import GyroSettings, simulate_run

@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run
 from calib.report import pyplot
 from calib.robot import Robot
 from calib.runlog import RunLog
 from calib.studies import LIN_ET_AL, FilterCase, RealRobotStudy
+from calib.types import Array
 from sim.kinematic import simulate_kinematic
 from sim.plan import PlannedRun
 from sim.sensors import SensorSettings, simulate_run

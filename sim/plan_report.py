@@ -10,7 +10,7 @@ For each run ``run_NN`` of a :class:`sim.plan.Plan` the plan folder gets
 and, once per plan, ``plan.png`` (paths, wheel speeds against the limit, predicted standard
 deviations, with a gyro also those without it) and ``plan.json`` (:func:`plan_summary`; with a
 gyro its ``gyro`` section, :func:`gyro_summary`). The writers write into a folder the
-caller stages (:class:`calib._files.Outputs`), so a plan is written whole or not at all.
+caller stages (:class:`calib.files.Outputs`), so a plan is written whole or not at all.
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from calib._files import atomic_write
-from calib._json import to_json_types
-from calib._typing import PathLike
+from calib.files import atomic_write
 from calib.io import write_tum
+from calib.json_types import to_json_types
 from calib.report import pyplot, save_png
+from calib.types import PathLike
 from sim.plan import Plan, PlannedRun, motion_peaks, report_std
 
 #: Rate of the reference poses, Hz (CONVENTIONS: motion plans).
@@ -165,7 +165,7 @@ def write_plan(plan: Plan, folder: PathLike, target: Mapping[str, float] | None 
                time_needed_s: float | None = None) -> dict[str, Any]:
     """Write every file of a plan into ``folder`` (which must exist); returns the summary.
 
-    Each file is written whole or not at all (:func:`calib._files.atomic_write`); the caller
+    Each file is written whole or not at all (:func:`calib.files.atomic_write`); the caller
     makes the set all or none by staging ``folder``.
     """
     out = Path(folder)

@@ -36,9 +36,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
 from calib.robot import Robot
+from calib.types import Array, BoolArray, IntArray
 from sim.dynamic import DynamicParams
 from sim.motor import RPM
 

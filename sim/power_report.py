@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from calib._files import atomic_write
-from calib._typing import Array, PathLike
+from calib.files import atomic_write
 from calib.report import pyplot, save_png
 from calib.robot import Robot
+from calib.types import Array, PathLike
 from sim.dynamic import DynamicParams
 from sim.power import (
     HARD_LIMITS,

@@ -36,10 +36,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import se2
-from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
+from calib.types import Array, BoolArray, IntArray
 from sim.kinematic import (
     DRIVES,
     SlipSettings,

@@ -34,8 +34,8 @@ from test_cli_bad_input import (
     synthetic_run,
 )
 
-from calib._files import Outputs, atomic_write
 from calib.cli.main import main
+from calib.files import Outputs, atomic_write
 from calib.odometry import GyroNoise, OdometryConfig, run_odometry
 from calib.plausibility import DataWarning
 from calib.robot import Calibration, Robot

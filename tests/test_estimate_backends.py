@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib._typing import ESTIMATOR_NAMES
 from calib.errors import InputError
 from calib.estimate import (
     BACKENDS,
@@ -15,6 +14,7 @@ from calib.estimate import (
     calibrate,
 )
 from calib.robot import Robot
+from calib.types import ESTIMATOR_NAMES
 from sim.kinematic import SlipSettings
 from sim.sensors import MocapSettings, SensorSettings, simulate_run
 from sim.trajectories import exciting

@@ -1,7 +1,7 @@
-"""A user's files are never at risk: the classes of :mod:`calib._files`, each with a test.
+"""A user's files are never at risk: the classes of :mod:`calib.files`, each with a test.
 
 - names read from files become one safe path component (hypothesis over arbitrary strings);
-- an :class:`~calib._files.Outputs` transaction checks every output before the work, writes all
+- an :class:`~calib.files.Outputs` transaction checks every output before the work, writes all
   outputs or none (an exception or Ctrl-C in the block, a failing rename in the commit), never
   writes over an input or into an input log folder, keeps the permissions of what it replaces,
   merges into an existing folder without touching other files, and works for 255-byte names.
@@ -17,7 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from calib._files import (
+from calib.errors import InputError
+from calib.files import (
     MAX_COMPONENT_BYTES,
     STAGE_PREFIX,
     Outputs,
@@ -26,7 +27,6 @@ from calib._files import (
     safe_component,
     same_file,
 )
-from calib.errors import InputError
 
 # ---------------------------------------------------------------------- names
 

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from calib._files import atomic_write
+from calib.files import atomic_write
 
 
 def test_atomic_write_keeps_old_file_on_error(tmp_path):

@@ -1,4 +1,4 @@
-"""calib._json.to_json_types: numpy values, paths, tuples, NaN; agrees with json's own rules."""
+"""calib.json_types.to_json_types: numpy values, paths, tuples, NaN; json's own rules."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from calib._json import to_json_types
+from calib.json_types import to_json_types
 
 plain = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(),

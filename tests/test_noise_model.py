@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib._typing import Array
 from calib.estimate import EstimationOptions
 from calib.estimate.noise import (
     QUANTISATION_SHARE,
@@ -25,6 +24,7 @@ from calib.estimate.noise import (
 from calib.estimate.problem import prepare_runs
 from calib.estimate.terms import body_increments, odometry_terms, window_prediction
 from calib.robot import Robot
+from calib.types import Array
 from sim.sensors import SimResult, simulate_run
 from sim.trajectories import make_trajectory
 from sim.validation import Scenario, _sensors, draw_robot, robot_seed

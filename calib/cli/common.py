@@ -14,7 +14,7 @@ Every subcommand module imports its shared pieces from here and never from anoth
   :func:`noise_level` (a noise level, by the calibration file's rule): a bad value is bad
   input (exit 2, one line naming the flag) before any work;
 - :func:`command_inputs`, :func:`check_outputs` and :func:`guarded_outputs`: what a command
-  reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
+  reads, and the :class:`calib.files.Outputs` transaction that writes all of its outputs or
   none and never over an input; :func:`check_memory` (of :mod:`calib.budget`, where the
   capabilities check the sizes a user sets) for commands whose size the user sets;
 - :func:`emit_json` and :class:`Progress`.
@@ -37,14 +37,14 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from calib._files import Outputs
-from calib._json import to_json_types
-from calib._typing import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
 from calib.budget import available_memory as available_memory
 from calib.budget import check_memory as check_memory
 from calib.errors import InputError
+from calib.files import Outputs
+from calib.json_types import to_json_types
 from calib.robot import Robot, load_robot, noise_level_problem
 from calib.runlog import RunLog
+from calib.types import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
 
 if TYPE_CHECKING:
     from calib.estimate import EstimationOptions
@@ -508,7 +508,7 @@ def emit_json(obj: Any) -> None:
     Raises
     ------
     TypeError
-        If ``obj`` holds a value :func:`calib._json.to_json_types` does not know.
+        If ``obj`` holds a value :func:`calib.json_types.to_json_types` does not know.
     """
     text = json.dumps(to_json_types(obj, nonfinite="null"), indent=2, allow_nan=False)
     sys.stdout.write(text + "\n")

@@ -9,7 +9,7 @@ run of IN gets its own output (multi-run MCAP files are not written):
   to ``DIR/<run>/`` each.
 
 Run names come from the log (its ``omnical`` record, the OptiOdom run id): they are data, so
-each becomes one safe path component (:func:`calib._files.safe_component`) under the output.
+each becomes one safe path component (:func:`calib.files.safe_component`) under the output.
 
 The robot gives MCAP joint positions their tick resolution (and the topics); it defaults to the
 one an OptiOdom session's metadata implies. The output path is checked against the input before
@@ -24,7 +24,6 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from calib._files import safe_component
 from calib.cli.common import (
     Progress,
     add_read_options,
@@ -36,6 +35,7 @@ from calib.cli.common import (
     robot_for_log,
 )
 from calib.errors import InputError
+from calib.files import safe_component
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -15,7 +15,6 @@ import argparse
 import os
 import sys
 
-from calib._files import safe_component
 from calib.cli.common import (
     add_log_arguments,
     command_inputs,
@@ -26,6 +25,7 @@ from calib.cli.common import (
 )
 from calib.errors import InputError
 from calib.evaluate import dead_reckon_run, summarise, track_errors
+from calib.files import safe_component
 from calib.robot import PRESETS, Calibration, MocapExtrinsic, load_robot
 
 _COLS = (("final_position_m", "final m"), ("max_position_m", "max m"),

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from calib._files import atomic_write, display_path
 from calib.cli.common import (
     command_inputs,
     deferred_argument,
@@ -25,6 +24,7 @@ from calib.cli.common import (
     guarded_outputs,
     positive_float,
 )
+from calib.files import atomic_write, display_path
 from calib.robot import Calibration
 
 if TYPE_CHECKING:

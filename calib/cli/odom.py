@@ -37,7 +37,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from calib._files import safe_component
 from calib.cli.common import (
     add_read_options,
     command_inputs,
@@ -47,6 +46,7 @@ from calib.cli.common import (
     noise_level,
 )
 from calib.errors import InputError
+from calib.files import safe_component
 from calib.robot import NOISE_MAX, Calibration, Robot, load_robot
 from calib.runlog import RunLog
 

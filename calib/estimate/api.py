@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from calib import kinematics, se2
-from calib._typing import MODEL_NAMES, Array, EstimatorChoice, EstimatorName
 from calib.errors import EstimateUnreliable, EstimationError, InputError
 from calib.estimate.backends import BACKENDS, ESTIMATORS
 from calib.estimate.consistency import MIN_CLUSTER_RUNS
@@ -42,6 +41,7 @@ from calib.estimate.variance import estimate_noise
 from calib.estimate.windowed import scaled_window_noise
 from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
+from calib.types import MODEL_NAMES, Array, EstimatorChoice, EstimatorName
 
 __all__ = ["CORRELATED_INFLATION", "ESTIMATORS", "PLAUSIBLE_FACTOR", "CalibrationResult",
            "calibrate", "check_plausible", "cramer_rao_bound", "dense_ground_truth",

@@ -4,7 +4,7 @@ Every back end is a :data:`Solver`: it takes the prepared runs, the layout of th
 vector, the linear initialiser's start ``p0``, the nominal drive directions and the options, and
 returns a :class:`calib.estimate.solution.Solution` built by the shared finishing step
 (:func:`calib.estimate.solution.finish`). Adding a back end is one module and one entry here
-(and its name in :data:`calib._typing.EstimatorName`).
+(and its name in :data:`calib.types.EstimatorName`).
 """
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import TypeAlias
 
-from calib._typing import Array, EstimatorName
 from calib.estimate.graph import solve_graph
 from calib.estimate.lsq import solve_lsq
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.solution import Solution
 from calib.estimate.windowed import solve_windowed
+from calib.types import Array, EstimatorName
 
 __all__ = ["BACKENDS", "ESTIMATORS", "Solver"]
 
@@ -35,5 +35,5 @@ BACKENDS: dict[EstimatorName, Solver] = {
     "windowed": solve_windowed,
 }
 
-#: The estimator names, in the order of :data:`calib._typing.ESTIMATOR_NAMES`.
+#: The estimator names, in the order of :data:`calib.types.ESTIMATOR_NAMES`.
 ESTIMATORS: tuple[EstimatorName, ...] = tuple(BACKENDS)

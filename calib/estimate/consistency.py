@@ -15,7 +15,7 @@ import numpy as np
 from scipy import stats
 from scipy.stats import chi2
 
-from calib._typing import Array
+from calib.types import Array
 
 #: Fewest runs for the run-to-run (cluster) covariance check; fewer give too noisy a scatter.
 MIN_CLUSTER_RUNS = 8

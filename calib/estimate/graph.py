@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable
 from calib.estimate.consistency import run_scales
 from calib.estimate.noise import NoiseModel, describe_noise, whiten
@@ -43,6 +42,7 @@ from calib.estimate.terms import (
     right_chart,
 )
 from calib.estimate.variance import next_noise
+from calib.types import Array, IntArray, LossName
 
 CAL = gtsam.symbol("c", 0)
 #: Poses per proxy of the calibration variable (see :func:`_gaussian_graph`).

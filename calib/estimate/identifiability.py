@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib._typing import Array
 from calib.estimate.problem import Layout, RunData
+from calib.types import Array
 
 MAX_CONDITION = 1e10
 

@@ -19,9 +19,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from calib import se2
-from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.problem import RunData, window_group
+from calib.types import Array
 
 
 def linear_forward_matrix(runs: Sequence[RunData], window_s: float = 0.5) -> Array:

@@ -19,7 +19,6 @@ from scipy.optimize import OptimizeResult, least_squares
 from scipy.sparse import csc_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
-from calib._typing import Array, LossName
 from calib.estimate.consistency import run_scales
 from calib.estimate.noise import describe_noise, whiten
 from calib.estimate.options import EstimationOptions
@@ -29,6 +28,7 @@ from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import base_poses, mocap_terms, odometry_terms, prior_weights
 from calib.estimate.variance import next_noise
+from calib.types import Array, LossName
 
 __all__ = ["Objective", "least_squares_pass", "pass_limit_message", "solve_lsq"]
 

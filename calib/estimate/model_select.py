@@ -30,13 +30,13 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from calib._typing import Array, EstimatorName
 from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation
 from calib.estimate.graph import run_scores
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.solution import Solution
 from calib.estimate.terms import base_poses
+from calib.types import Array, EstimatorName
 
 __all__ = [
     "BLOCK_S",

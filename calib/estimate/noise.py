@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import stats
 
-from calib._typing import Array, IntArray
+from calib.types import Array, IntArray
 
 __all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
            "residual_scale", "scaled_noise", "whiten", "window_covariance"]

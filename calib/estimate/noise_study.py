@@ -27,10 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib import kinematics, se2
-from calib._typing import Array, IntArray
 from calib.estimate.noise import NoiseModel
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.terms import base_poses
+from calib.types import Array, IntArray
 
 __all__ = ["NoiseStudy", "RunResiduals", "noise_study", "wheel_residuals"]
 

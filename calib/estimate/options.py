@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calib._typing import LOSS_NAMES, MODEL_CHOICES, LossName, ModelChoice
 from calib.errors import InputError
 from calib.estimate.noise import NoiseModel
+from calib.types import LOSS_NAMES, MODEL_CHOICES, LossName, ModelChoice
 
 __all__ = ["MIN_GYRO_STEP_S", "EstimationOptions", "SolverParams"]
 

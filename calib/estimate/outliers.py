@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array, BoolArray
 from calib.estimate.problem import RunData
+from calib.types import Array, BoolArray
 
 #: How many spans and stamps per run the report lists (the counts are always complete).
 MAX_LISTED = 20

@@ -23,13 +23,13 @@ from functools import cached_property
 import numpy as np
 
 from calib import kinematics, se2
-from calib._typing import Array, IntArray
 from calib.budget import check_memory
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.options import EstimationOptions
 from calib.gyro_check import gyro_turn_problem
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.types import Array, IntArray
 
 #: Fewest mocap samples a run needs inside the encoder span.
 MIN_SAMPLES = 20

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from calib._typing import Array, LossName
+from calib.types import Array, LossName
 
 __all__ = ["loss_phases", "robust_cost", "robust_weights", "scipy_loss"]
 

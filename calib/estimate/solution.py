@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array
 from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation
 from calib.estimate.problem import RunData
+from calib.types import Array
 
 __all__ = ["Fit", "Solution", "finish"]
 

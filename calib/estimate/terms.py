@@ -39,9 +39,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib import kinematics, se2
-from calib._typing import Array, IntArray
 from calib.estimate.noise import NoiseModel, increment_variances, whiten, window_covariance
 from calib.estimate.problem import Layout, RunData
+from calib.types import Array, IntArray
 
 
 def body_increments(

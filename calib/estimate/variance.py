@@ -30,13 +30,13 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from calib._typing import Array, IntArray
 from calib.errors import EstimationError
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odometry_terms
+from calib.types import Array, IntArray
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
 

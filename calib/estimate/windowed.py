@@ -25,7 +25,6 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from calib._typing import Array
 from calib.errors import EstimationError
 from calib.estimate.consistency import run_scales
 from calib.estimate.lsq import least_squares_pass
@@ -35,6 +34,7 @@ from calib.estimate.problem import Layout, RunData, window_group
 from calib.estimate.robust import loss_phases, robust_weights
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import OdometryTerms, base_poses, odometry_terms
+from calib.types import Array
 
 __all__ = ["solve_windowed"]
 

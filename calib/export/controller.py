@@ -10,9 +10,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import se2
-from calib._typing import Array
 from calib.errors import InputError
 from calib.robot import Robot
+from calib.types import Array
 
 #: The plugin name a ``controller_manager`` configuration gives as the controller's ``type``.
 CONTROLLER_TYPE = "omni_wheel_drive_controller/OmniWheelDriveController"

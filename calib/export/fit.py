@@ -12,7 +12,6 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calib import kinematics, se2
-from calib._typing import Array, IntArray
 from calib.errors import InputError
 from calib.export.controller import (
     JointMapping,
@@ -23,6 +22,7 @@ from calib.export.controller import (
 from calib.export.motions import Motion
 from calib.export.values import ControllerFit, ExportOptions, OmniWheelDriveParams
 from calib.robot import Calibration, Robot, check_uncertainty
+from calib.types import Array, IntArray
 
 #: Variance written for z, roll and pitch (and their rates), which a planar robot never measures.
 UNUSED_VARIANCE = 1e6

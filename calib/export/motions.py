@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib import kinematics
-from calib._typing import Array
 from calib.errors import InputError
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.types import Array
 
 
 # ------------------------------------------------------------------ motions

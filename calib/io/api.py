@@ -20,9 +20,8 @@ from pathlib import Path
 from numpy.typing import ArrayLike
 
 from calib import plausibility
-from calib._files import same_file
-from calib._typing import PathLike
 from calib.errors import InputError, LogError, LogFormatError, MissingTopicError
+from calib.files import same_file
 from calib.io import csv_io, optiodom
 from calib.io.counters import check_counter_bits
 from calib.io.detect import detect_format, expand_logs
@@ -36,6 +35,7 @@ from calib.io.records import (
 from calib.odometry.track import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, OdometryTrack
 from calib.robot import DEFAULT_TOPICS, Robot
 from calib.runlog import RunLog
+from calib.types import PathLike
 
 __all__ = ["check_distinct", "read_log", "read_logs", "require_ground_truth", "run_fingerprint",
            "unique_run_names", "write_log", "write_odometry"]

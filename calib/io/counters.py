@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import IntArray
 from calib.errors import InputError, LogFormatError
+from calib.types import IntArray
 
 __all__ = ["COUNTER_BITS", "check_counter_bits", "unwrap_counter"]
 

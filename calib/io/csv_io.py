@@ -32,9 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._files import atomic_write
-from calib._typing import Array, IntArray, PathLike
 from calib.errors import InputError, LogError, LogFormatError
+from calib.files import atomic_write
 from calib.io.counters import unwrap_counter
 from calib.io.records import (
     StreamBuffer,
@@ -56,6 +55,7 @@ from calib.io.text import (
 )
 from calib.runlog import RunLog
 from calib.se2 import quaternion_from_yaw, yaw_from_quaternion
+from calib.types import Array, IntArray, PathLike
 
 __all__ = [
     "ENCODERS",

@@ -14,11 +14,11 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.csv_io import ENCODERS, IMU, RECORD
 from calib.io.optiodom import METADATA_FILE, RUN_FILE
 from calib.io.records import MCAP_MAGIC
+from calib.types import PathLike
 
 __all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "bags_in", "detect_format", "expand_logs",
            "log_footprint"]
@@ -132,7 +132,7 @@ def expand_logs(paths: PathLike | Iterable[PathLike]) -> list[Path]:
 def log_footprint(path: PathLike) -> tuple[list[Path], list[Path]]:
     """The files a reader of ``path`` reads, and the log folders they belong to.
 
-    A command must never write over these (:class:`calib._files.Outputs` protects them): a log
+    A command must never write over these (:class:`calib.files.Outputs` protects them): a log
     folder (rosbag2 bag, OptiOdom session, CSV run folder with ``encoders.csv``) is protected
     whole, since a new file in it can change what it reads as; a bare CSV encoders file brings
     the TUM, ``imu.csv`` and ``omnical.json`` beside it; an OptiOdom run file its session

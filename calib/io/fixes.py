@@ -36,9 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calib._files import atomic_write
-from calib._typing import Array, PathLike
 from calib.errors import InputError, LogFormatError
+from calib.files import atomic_write
 from calib.io.records import format_ns, s_to_ns
 from calib.io.text import (
     check_position,
@@ -49,6 +48,7 @@ from calib.io.text import (
     text_lines,
 )
 from calib.runlog import RunLog
+from calib.types import Array, PathLike
 
 __all__ = ["ANCHORS", "HEADER", "MIN_FIXES_PER_RUN", "FixTable", "PoseFix", "apply_fixes",
            "read_fixes", "write_fixes"]

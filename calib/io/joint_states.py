@@ -11,7 +11,6 @@ import numpy as np
 if TYPE_CHECKING:
     pass
 
-from calib._typing import Array, IntArray
 from calib.errors import (
     LogFormatError,
     MissingTopicError,
@@ -23,6 +22,7 @@ from calib.io.records import (
 )
 from calib.io.ros_types import stamp_ns
 from calib.robot import Robot
+from calib.types import Array, IntArray
 
 #: A joint position further than this (in ticks) from a whole tick gets a warning.
 TICK_RESIDUAL_WARN = 0.05

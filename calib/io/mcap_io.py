@@ -54,7 +54,6 @@ from rosbags.typesys import TypesysError
 if TYPE_CHECKING:
     pass
 
-from calib._typing import PathLike
 from calib.errors import (
     InputError,
     LogFormatError,
@@ -93,6 +92,7 @@ from calib.io.ros_types import (
 from calib.robot import Robot
 from calib.runlog import RunLog
 from calib.se2 import yaw_from_quaternion
+from calib.types import PathLike
 
 __all__ = [
     "GROUND_TRUTH_TYPES",

@@ -14,11 +14,10 @@ if TYPE_CHECKING:
     pass
 
 from calib import __version__
-from calib._files import atomic_write
-from calib._typing import IntArray, PathLike
 from calib.errors import (
     InputError,
 )
+from calib.files import atomic_write
 from calib.io.records import (
     NS_PER_S,
     record_strings,
@@ -38,6 +37,7 @@ from calib.odometry.track import BASE_FRAME, OdometryTrack, covariance_6x6
 from calib.robot import Robot
 from calib.runlog import RunLog
 from calib.se2 import quaternion_from_yaw
+from calib.types import IntArray, PathLike
 
 #: Topic of the odom -> base_link transforms written beside an odometry track.
 TF_TOPIC = "/tf"

@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.records import StreamBuffer, ns_to_s
 from calib.io.text import (
@@ -36,6 +35,7 @@ from calib.io.text import (
 )
 from calib.robot import LENGTH_RANGE_M, TICKS_PER_REV_RANGE, Robot
 from calib.runlog import RunLog
+from calib.types import PathLike
 
 __all__ = [
     "METADATA_FILE",

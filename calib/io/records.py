@@ -29,11 +29,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib._json import to_json_types
-from calib._typing import Array, IntArray
 from calib.errors import LogFormatError, RobotMismatchError, TimestampError, WheelMismatchError
+from calib.json_types import to_json_types
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.types import Array, IntArray
 
 __all__ = [
     "DERIVED_META",
@@ -358,7 +358,7 @@ def persisted_meta(run: RunLog) -> dict[str, Any]:
     Returns
     -------
     dict
-        Plain JSON types (:func:`calib._json.to_json_types`; NaN kept, a value JSON cannot
+        Plain JSON types (:func:`calib.json_types.to_json_types`; NaN kept, a value JSON cannot
         hold becomes its ``repr``).
     """
     keep = {k: v for k, v in run.meta.items() if k not in DERIVED_META}

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from calib._lazy import lazy_exports
+from calib.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from calib.odometry.batch import BatchResult, filter_batch, run_batch

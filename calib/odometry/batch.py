@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
 from calib.odometry import model
 from calib.odometry.ekf import OdometryConfig
@@ -32,6 +31,7 @@ from calib.odometry.runs import (
 )
 from calib.odometry.track import OdometryTrack
 from calib.runlog import RunLog
+from calib.types import Array, BoolArray, IntArray
 
 __all__ = ["BatchResult", "filter_batch", "run_batch"]
 

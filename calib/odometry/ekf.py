@@ -38,10 +38,10 @@ from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
 from calib import kinematics, se2
-from calib._typing import MODEL_NAMES, Array, BoolArray, ModelName
 from calib.errors import InputError
 from calib.odometry import model as odom_model
 from calib.robot import Calibration, Robot
+from calib.types import MODEL_NAMES, Array, BoolArray, ModelName
 
 __all__ = ["GyroNoise", "OdometryConfig", "OdometryEKF", "StepInfo", "config_summary",
            "make_filter"]

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from calib._typing import Array, IntArray
+from calib.types import Array, IntArray
 
 __all__ = ["interval_rate", "interval_rates"]
 

@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import se2
-from calib._typing import Array, BoolArray
+from calib.types import Array, BoolArray
 
 __all__ = [
     "BIAS",

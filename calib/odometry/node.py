@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calib import kinematics
-from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError
 from calib.odometry.ekf import OdometryConfig, OdometryEKF, make_filter
 from calib.odometry.gyro import interval_rate
@@ -53,6 +52,7 @@ from calib.odometry.runs import (
 )
 from calib.odometry.track import OdometryTrack
 from calib.runlog import RunLog
+from calib.types import Array, BoolArray, IntArray
 
 __all__ = ["EncoderSample", "GyroSample", "Odometry", "OdometryNode", "run_odometry"]
 

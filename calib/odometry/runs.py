@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib import kinematics
-from calib._typing import Array, BoolArray, IntArray
 from calib.errors import InputError, WheelMismatchError
 from calib.gyro_check import gyro_lag_problem, gyro_turn_problem
 from calib.odometry.ekf import OdometryConfig
@@ -25,6 +24,7 @@ from calib.odometry.gyro import interval_rates
 from calib.odometry.track import OdometryTrack
 from calib.plausibility import DataWarning
 from calib.runlog import RunLog
+from calib.types import Array, BoolArray, IntArray
 
 __all__ = [
     "EVENT_JOIN_INTERVALS",

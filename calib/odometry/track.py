@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array
 from calib.errors import InputError
+from calib.types import Array
 
 __all__ = ["BASE_FRAME", "COVARIANCE_FLOOR", "ODOM_FRAME", "ODOM_TOPIC", "PLANAR_INDEX",
            "UNUSED_VARIANCE", "OdometryTrack", "covariance_3x3", "covariance_6x6",

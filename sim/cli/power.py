@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from calib._typing import Array
 from calib.cli.common import (
     command_inputs,
     deferred_argument,
@@ -37,6 +36,7 @@ from calib.cli.common import (
 )
 from calib.errors import InputError
 from calib.robot import load_robot
+from calib.types import Array
 
 
 def _power_target(name: str) -> float:

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import Array, PathLike
 from calib.cli.common import (
     Progress,
     check_memory,
@@ -33,6 +32,7 @@ from calib.cli.common import (
 from calib.errors import InputError
 from calib.robot import Calibration, load_robot
 from calib.runlog import RunLog
+from calib.types import Array, PathLike
 from sim.kinematic import DRIVES, SlipSettings
 from sim.sensors import (
     MODES,

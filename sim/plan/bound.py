@@ -11,13 +11,13 @@ from typing import Any
 import numpy as np
 
 from calib import kinematics
-from calib._typing import Array
 from calib.errors import EstimateUnreliable, InputError
 from calib.estimate import EstimationOptions, cramer_rao_bound
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.problem import Layout, as_fixes
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.types import Array
 from sim.kinematic import SlipSettings
 from sim.plan.limits import PlanLimits
 from sim.plan.motion import PlannedRun

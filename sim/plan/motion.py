@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from calib._typing import Array
 from calib.errors import InputError
 from calib.robot import Robot
+from calib.types import Array
 from sim.plan.limits import PlanLimits, positive_duration, robot_limits
 from sim.trajectories import Trajectory, waypoints
 

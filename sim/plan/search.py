@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from calib._typing import Array
 from calib.errors import EstimateUnreliable, InputError
 from calib.robot import Robot
+from calib.types import Array
 from sim.plan.bound import Plan, check_determined, gyro_comparison, objective, plan_bound
 from sim.plan.limits import PlanLimits, check_plan_size, motion_peaks, positive_duration
 from sim.plan.motion import PlannedRun, line_waypoints, pattern_waypoints

@@ -8,13 +8,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from calib._files import atomic_write, is_within, same_file
-from calib._json import to_json_types
-from calib._typing import (
-    PathLike,
-)
 from calib.budget import check_count
 from calib.errors import InputError
+from calib.files import atomic_write, is_within, same_file
+from calib.json_types import to_json_types
+from calib.types import (
+    PathLike,
+)
 from sim.validation.page import plot_bound, plot_normalised, plot_odometry, plot_sweep, write_page
 from sim.validation.scenario import Scenario
 from sim.validation.scheduling import (

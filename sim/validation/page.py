@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import (
+from calib.html import Figure, Files, Measured, Page, Section, Table, Text, write_index
+from calib.report import pyplot, save_png
+from calib.types import (
     Array,
     PathLike,
 )
-from calib.html import Figure, Files, Measured, Page, Section, Table, Text, write_index
-from calib.report import pyplot, save_png
 from sim.validation.robots import model_key, parameter_names
 from sim.validation.scenario import ODOMETRY_ROBOTS, SWEEP_UNITS, Scenario
 from sim.validation.summary import column

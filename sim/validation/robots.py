@@ -12,9 +12,6 @@ from typing import Any
 import numpy as np
 
 from calib import kinematics
-from calib._typing import (
-    ModelName,
-)
 from calib.errors import OmnicalError
 from calib.estimate import EstimationOptions, calibrate, cramer_rao_bound
 from calib.evaluate import track_errors
@@ -23,6 +20,9 @@ from calib.odometry.ekf import OdometryConfig
 from calib.robot import Calibration, Robot
 from calib.runlog import RunLog
 from calib.studies import evaluate_robots, filter_track_at_truth
+from calib.types import (
+    ModelName,
+)
 from sim.kinematic import SlipSettings
 from sim.sensors import EncoderSettings, MocapSettings, SensorSettings, simulate_run
 from sim.trajectories import make_trajectory

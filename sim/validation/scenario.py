@@ -10,15 +10,15 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from calib._typing import (
+from calib.errors import InputError, RobotFileError
+from calib.estimate import NoiseModel
+from calib.types import (
     ESTIMATOR_NAMES,
     MODEL_NAMES,
     EstimatorName,
     ModelName,
     PathLike,
 )
-from calib.errors import InputError, RobotFileError
-from calib.estimate import NoiseModel
 from calib.yaml_fields import load_yaml
 from sim.trajectories import TRAJECTORY_NAMES
 

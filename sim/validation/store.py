@@ -12,12 +12,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import calib
-from calib._files import atomic_write
-from calib._json import to_json_types
-from calib._typing import (
+from calib.errors import InputError
+from calib.files import atomic_write
+from calib.json_types import to_json_types
+from calib.types import (
     PathLike,
 )
-from calib.errors import InputError
 from sim.validation.robots import one_line
 from sim.validation.scenario import Scenario
 

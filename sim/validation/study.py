@@ -14,13 +14,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calib import kinematics
-from calib._typing import (
-    Array,
-    EstimatorName,
-)
 from calib.estimate import EstimationOptions, calibrate, cramer_rao_bound
 from calib.robot import Robot
 from calib.runlog import RunLog
+from calib.types import (
+    Array,
+    EstimatorName,
+)
 from sim.kinematic import SlipSettings
 from sim.sensors import SensorSettings, SimResult, simulate_run
 from sim.trajectories import exciting

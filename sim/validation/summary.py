@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from calib._typing import (
+from calib.types import (
     Array,
     ModelName,
 )

@@ -40,8 +40,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO
 
-from calib._typing import PathLike
 from calib.errors import InputError, OmnicalError
+from calib.types import PathLike
 
 __all__ = [
     "STAGE_PREFIX",
