@@ -18,13 +18,15 @@ calibration last) and ``gtsam.Marginals`` gives the calibration covariance at th
 from __future__ import annotations
 
 import functools
+import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Literal
 
 import gtsam
 import numpy as np
-from scipy import stats
+from scipy import linalg, stats
 
 from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable, EstimationError
@@ -57,19 +59,17 @@ def pose_key(i: int) -> int:
 
 @dataclass
 class _Linear:
-    """The whitened, robustly weighted linear system at one linearisation point."""
+    """The whitened, robustly weighted linear system at one linearisation point.
 
-    # odometry: (W, 3, 3) blocks for start, end, (W, 3, P) for the calibration, (W, 3) rhs
-    oa: Array
-    ob: Array
-    oc: Array
-    orhs: Array
+    Each factor's rows side by side, ``[pose blocks | calibration block | rhs]``: ``odo`` (W, r,
+    7 + P) for the odometry factors (start pose, end pose; r = 3, or 4 with a gyro), ``moc``
+    (M, 3, 4 + P) for the mocap priors; :attr:`oa` and the other blocks are views.
+    """
+
+    odo: Array
     o_ka: IntArray
     o_kb: IntArray
-    # mocap priors: (M, 3, 3) pose block, (M, 3, P) calibration block, (M, 3) rhs
-    ma: Array
-    mc: Array
-    mrhs: Array
+    moc: Array
     cost: float
     weighted_chi2: float  # sum of IRLS weight x squared whitened norm
     chi2_run: list[float]
@@ -83,6 +83,43 @@ class _Linear:
     # (P,) scale of the calibration variable in the linear system: the columns of oc and mc
     # are the Jacobian's times cal_scale (unit norm), its solution is dc / cal_scale
     cal_scale: Array
+    run_poses: tuple[int, ...] = ()  # pose variables of each run, in order
+    normal: _Normal | None = None  # its normal equations, built once (:func:`_normal_of`)
+
+    @property
+    def oa(self) -> Array:
+        """(W, r, 3) odometry block of the start pose."""
+        return self.odo[:, :, 0:3]
+
+    @property
+    def ob(self) -> Array:
+        """(W, r, 3) odometry block of the end pose."""
+        return self.odo[:, :, 3:6]
+
+    @property
+    def oc(self) -> Array:
+        """(W, r, P) odometry block of the (scaled) calibration."""
+        return self.odo[:, :, 6:-1]
+
+    @property
+    def orhs(self) -> Array:
+        """(W, r) odometry right-hand side."""
+        return self.odo[:, :, -1]
+
+    @property
+    def ma(self) -> Array:
+        """(M, 3, 3) mocap prior block of the pose."""
+        return self.moc[:, :, 0:3]
+
+    @property
+    def mc(self) -> Array:
+        """(M, 3, P) mocap prior block of the (scaled) calibration."""
+        return self.moc[:, :, 3:-1]
+
+    @property
+    def mrhs(self) -> Array:
+        """(M, 3) mocap prior right-hand side."""
+        return self.moc[:, :, -1]
 
 
 def _robust(norm: Array, k: float, loss: LossName) -> tuple[Array, float, float, int]:
@@ -97,7 +134,7 @@ def _linearize(
     noise: NoiseModel, robust_k: float, run_scale: Array, offsets: list[int],
     loss: LossName = "huber",
 ) -> _Linear:
-    oa, ob, oc, orhs, ka, kb, ma, mc, mrhs = ([] for _ in range(9))
+    odo, ka, kb, moc = ([] for _ in range(4))
     cost, wr2, chi2, n_down, n_f, n_rows = 0.0, 0.0, [], 0, 0, 0
     dof_run: list[float] = []
     chi2_total: list[float] = []
@@ -108,16 +145,17 @@ def _linearize(
         chart = right_chart(x)
         t = odometry_terms(run, k, layout, p, x, beta, noise, 1)
         wl = whiten(t.cov * run_scale[k])
-        r = np.einsum("wab,wb->wa", wl, t.e)
-        norm = np.linalg.norm(r, axis=1)
+        # [start | end | calibration | residual], whitened in one product.
+        rows_o = wl @ np.concatenate([t.ja @ chart[t.ia], t.jb @ chart[t.ib], t.jp,
+                                      t.e[:, :, None]], axis=2)
+        norm = np.linalg.norm(rows_o[:, :, -1], axis=1)
         odo_norms.append(norm)
         sw, c_, w_, d_ = _robust(norm, robust_k, loss)
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
         chi2_odo = float(np.sum(norm**2))
-        oa.append(sw * (wl @ t.ja @ chart[t.ia]))
-        ob.append(sw * (wl @ t.jb @ chart[t.ib]))
-        oc.append(sw * (wl @ t.jp))
-        orhs.append(-sw[:, :, 0] * r)
+        rows_o *= sw
+        rows_o[:, :, -1] *= -1.0  # the right-hand side is minus the residual
+        odo.append(rows_o)
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
@@ -127,12 +165,13 @@ def _linearize(
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
-        ma.append(msw * (sig_inv[:, :, None] * (jx @ chart)))
-        jc = np.zeros((x.shape[0], 3, layout.size))
+        rows_m = np.zeros((x.shape[0], 3, 4 + layout.size))
+        rows_m[:, :, 0:3] = sig_inv[:, :, None] * (jx @ chart)
         if layout.marker:
-            jc[:, :, layout.marker_slice] = sig_inv[:, :, None] * jm
-        mc.append(msw * jc)
-        mrhs.append(-msw[:, :, 0] * rm)
+            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = sig_inv[:, :, None] * jm
+        rows_m[:, :, -1] = -rm
+        rows_m *= msw
+        moc.append(rows_m)
         # Per run: whitened chi^2 per residual over both factor kinds.
         rows = t.n_rows + 3 * int(run.prior.sum())
         chi2_total.append(chi2_odo + float(np.sum(mnorm**2)))
@@ -141,16 +180,156 @@ def _linearize(
         n_f += t.e.shape[0] + int(run.prior.sum())
         n_rows += rows
     cat = np.concatenate
-    oc_all, mc_all = cat(oc), cat(mc)
+    odo_all, moc_all = cat(odo), cat(moc)
+    oc_all, mc_all = odo_all[:, :, 6:-1], moc_all[:, :, 3:-1]
     # The calibration variable in units of its own Jacobian column norms: lengths in metres
     # give whitened columns 1e2-1e4 times the skews' (for two poses per run, one factor
     # spanning a whole run), where GTSAM's elimination of the constrained proxy ties judges a
     # well-posed system indeterminate; scaled to unit columns it does not.
     norm = np.sqrt(np.sum(oc_all**2, axis=(0, 1)) + np.sum(mc_all**2, axis=(0, 1)))
     scale = np.where(norm > 0.0, 1.0 / np.where(norm > 0.0, norm, 1.0), 1.0)
-    return _Linear(cat(oa), cat(ob), oc_all * scale, cat(orhs), cat(ka), cat(kb), cat(ma),
-                   mc_all * scale, cat(mrhs), cost, wr2, chi2, chi2_total, dof_run, odo_norms,
-                   moc_norms, n_down, n_f, n_rows, scale)
+    oc_all *= scale
+    mc_all *= scale
+    return _Linear(odo_all, cat(ka), cat(kb), moc_all, cost, wr2, chi2, chi2_total, dof_run,
+                   odo_norms, moc_norms, n_down, n_f, n_rows, scale,
+                   tuple(r.n_poses for r in runs))
+
+
+#: Upper bandwidth of the pose block of the normal equations: each pose (3 unknowns) couples
+#: only to its neighbours in its run's chain (block-tridiagonal with 3x3 blocks).
+BAND = 5
+
+
+@dataclass
+class _Normal:
+    """The normal equations ``H d = g`` of a :class:`_Linear` (undamped), poses banded.
+
+    ``H = [[H_xx, H_xc], [H_xc^T, H_cc]]`` over the pose unknowns (3 per pose, runs
+    concatenated, each pose in GTSAM's local chart) and the scaled calibration. ``H_xx`` is
+    block-tridiagonal along each run's chain and is held in LAPACK's upper banded storage
+    (``band[BAND + i - j, j] = H_xx[i, j]``); runs do not couple (their boundary blocks are 0).
+    """
+
+    band: Array  # (BAND + 1, 3N)
+    hxc: Array  # (3N, P)
+    hcc: Array  # (P, P)
+    gx: Array  # (3N,)
+    gc: Array  # (P,)
+    # per run: the calibration's own information and gradient (for the per-run scores)
+    hcc_run: Array  # (R, P, P)
+    gc_run: Array  # (R, P)
+
+
+def _chain_factors(lin: _Linear) -> bool:
+    """Whether every odometry factor joins a pose to the next one, each pose starting at most
+    one (the banded structure :func:`_normal_equations` relies on)."""
+    ka, kb = lin.o_ka, lin.o_kb
+    return bool(np.array_equal(kb, ka + 1) and np.all(np.diff(ka) > 0))
+
+
+def _normal_equations(lin: _Linear, run_poses: Sequence[int]) -> _Normal:
+    """The undamped normal equations of ``lin`` in bulk (no loop over factors).
+
+    One batched Gram matrix per factor kind (``[A | B | C | rhs]^T [A | B | C | rhs]``) holds
+    every block; its pose blocks go to the banded ``H_xx`` and the rest is summed.
+
+    Parameters
+    ----------
+    lin : _Linear
+        Whitened linear system; its odometry factors chain consecutive poses
+        (:func:`_chain_factors`).
+    run_poses : sequence of int
+        Poses of each run, in order (their sum is the number of poses ``N``).
+    """
+    n_poses = int(sum(run_poses))
+    size = lin.odo.shape[2] - 7
+    ka, kb = lin.o_ka, lin.o_kb
+    go = lin.odo.transpose(0, 2, 1) @ lin.odo  # (W, 7 + P, 7 + P)
+    gm = lin.moc.transpose(0, 2, 1) @ lin.moc  # (N, 4 + P, 4 + P)
+    # The poses' rows of H and g: [pose block | calibration | gradient], per pose.
+    hx = gm[:, 0:3, :].copy()  # (N, 3, 4 + P): mocap [x | c | g]
+    hx[ka, :, 0:3] += go[:, 0:3, 0:3]
+    hx[kb, :, 0:3] += go[:, 3:6, 3:6]
+    hx[ka, :, 3:] += go[:, 0:3, 6:]
+    hx[kb, :, 3:] += go[:, 3:6, 6:]
+    band = np.zeros((BAND + 1, 3 * n_poses))
+    cols = 3 * np.arange(n_poses)
+    for a in range(3):
+        for b in range(a, 3):  # the diagonal blocks' upper triangle
+            band[BAND + a - b, cols + b] = hx[:, a, b]
+        for b in range(3):  # the upper blocks H_xx[k, k + 1] = A_k^T B_k
+            band[BAND - 3 + a - b, 3 * kb + b] = go[:, a, 3 + b]
+    # The calibration's information and gradient [H_cc | g_c] per run (both factor kinds).
+    ends = np.cumsum(run_poses)
+    starts = ends - np.asarray(run_poses)
+    cc_run = np.add.reduceat(gm[:, 3:-1, 3:], starts, axis=0)
+    # Each run's odometry factors are contiguous (ka increases); a run may have none.
+    o_starts, o_ends = np.searchsorted(ka, starts), np.searchsorted(ka, ends)
+    some = o_starts < o_ends
+    if np.any(some):
+        cc_run[some] += np.add.reduceat(go[:, 6:-1, 6:], o_starts[some], axis=0)
+    cc = cc_run.sum(axis=0)
+    hxc = hx[:, :, 3:-1].reshape(3 * n_poses, size)
+    return _Normal(band, hxc, cc[:, :-1], hx[:, :, -1].reshape(-1), cc[:, -1],
+                   cc_run[:, :, :-1], cc_run[:, :, -1])
+
+
+@dataclass
+class _Schur:
+    """The pose block factored and the system reduced onto the calibration (Schur complement).
+
+    ``s = H_cc - H_xc^T H_xx^-1 H_xc`` and ``r = g_c - H_xc^T H_xx^-1 g_x``; ``y`` holds
+    ``H_xx^-1 [H_xc, g_x]`` for the back-substitution of the poses.
+    """
+
+    s: Array  # (P, P)
+    r: Array  # (P,)
+    y: Array  # (3N, P + 1)
+
+
+def _schur(normal: _Normal, damping: float = 0.0) -> _Schur:
+    """Factor the (damped) pose block and reduce the system onto the calibration.
+
+    Marquardt damping adds ``damping * diag(H)`` to every diagonal entry (floored at ``1e-9``
+    for poses and ``1e-12`` for the calibration, as the damping factors of
+    :func:`_gaussian_graph`). Raises RuntimeError when the pose block is not positive definite.
+    """
+    band, hcc = normal.band, normal.hcc
+    if damping > 0.0:
+        band = band.copy()
+        band[BAND] += damping * np.maximum(normal.band[BAND], 1e-9)
+        hcc = hcc + np.diag(damping * np.maximum(np.diag(normal.hcc), 1e-12))
+    try:
+        chol = linalg.cholesky_banded(band, lower=False, check_finite=False)
+    except linalg.LinAlgError as exc:
+        raise RuntimeError(f"Indeterminate linear system: the pose block is singular ({exc})") \
+            from None
+    y = linalg.cho_solve_banded((chol, False), np.column_stack([normal.hxc, normal.gx]),
+                                check_finite=False)
+    size = hcc.shape[0]
+    s = hcc - normal.hxc.T @ y[:, :size]
+    return _Schur(0.5 * (s + s.T), normal.gc - normal.hxc.T @ y[:, size], y)
+
+
+def _solve_normal(normal: _Normal, damping: float) -> tuple[Array, Array]:
+    """The damped Gauss-Newton step: ``(dc (P,), dx (N, 3))`` in the system's units.
+
+    ``dc`` is the scaled calibration's step (times :attr:`_Linear.cal_scale` gives the
+    calibration's), ``dx`` each pose's in its local chart. Raises RuntimeError when the damped
+    system is not positive definite.
+    """
+    red = _schur(normal, damping)
+    size = red.s.shape[0]
+    s = red.s + (np.diag(damping * np.maximum(np.diag(normal.hcc), 1e-12)) if damping > 0.0
+                 else 0.0)
+    try:
+        dc = linalg.cho_solve(linalg.cho_factor(s, check_finite=False), red.r,
+                              check_finite=False)
+    except linalg.LinAlgError as exc:
+        raise RuntimeError(f"Indeterminate linear system: the calibration block is singular "
+                           f"({exc})") from None
+    dx = red.y[:, size] - red.y[:, :size] @ dc
+    return dc, dx.reshape(-1, 3)
 
 
 def proxy_key(j: int) -> int:
@@ -241,6 +420,53 @@ def _calibration_covariance(gfg: gtsam.GaussianFactorGraph, n_poses: int, size: 
     return np.asarray(gtsam.Marginals(rest, zero).marginalCovariance(CAL))
 
 
+#: The linear solver of each Levenberg-Marquardt step and of the marginals: ``"banded"`` (the
+#: normal equations in bulk, each run's pose chain a banded Cholesky, the Schur complement onto
+#: the calibration; ``benchmarks/bench_speed.py``) or ``"gtsam"`` (the ``GaussianFactorGraph``
+#: of :func:`_gaussian_graph` and GTSAM's sequential elimination: the reference the tests hold
+#: the banded solver to).
+LINEAR_SOLVER: Literal["banded", "gtsam"] = "banded"
+
+
+def _banded(lin: _Linear) -> bool:
+    """Whether ``lin`` goes to the banded solver (:data:`LINEAR_SOLVER`, chained factors)."""
+    return LINEAR_SOLVER == "banded" and bool(lin.run_poses) and _chain_factors(lin)
+
+
+def _normal_of(lin: _Linear) -> _Normal:
+    """The normal equations of ``lin``, built on first use and kept with it."""
+    if lin.normal is None:
+        lin.normal = _normal_equations(lin, lin.run_poses)
+    return lin.normal
+
+
+def _step(lin: _Linear, n_poses: int, damping: float) -> tuple[Array, Array]:
+    """The damped step of the scaled calibration (P,) and of the poses (N, 3, local chart).
+
+    Raises RuntimeError when the damped system is indeterminant.
+    """
+    if _banded(lin):
+        return _solve_normal(_normal_of(lin), damping)
+    ordering = _pose_ordering(n_poses)
+    ordering.push_back(CAL)
+    delta = _gaussian_graph(lin, n_poses, damping).eliminateSequential(ordering).optimize()
+    return (np.asarray(delta.at(CAL)),
+            np.asarray(delta.vector(list(_pose_keys(n_poses)))).reshape(-1, 3))
+
+
+def _marginal(s: Array) -> Array:
+    """Inverse of the calibration's reduced information ``s`` (P, P), by ``gtsam.Marginals``.
+
+    GTSAM's Cholesky judges whether ``s`` is indeterminant (a gauge the data cannot fix) as it
+    does for the whole graph, and raises RuntimeError naming the calibration variable if so.
+    """
+    gfg = gtsam.GaussianFactorGraph()
+    gfg.add(gtsam.HessianFactor(CAL, s, np.zeros(s.shape[0]), 0.0))
+    zero = gtsam.VectorValues()
+    zero.insert(CAL, np.zeros(s.shape[0]))
+    return np.asarray(gtsam.Marginals(gfg, zero).marginalCovariance(CAL))
+
+
 def _covariance(lin: _Linear, n_poses: int) -> Array:
     """Marginal covariance of the calibration at ``lin`` (no damping), shape (P, P).
 
@@ -248,7 +474,10 @@ def _covariance(lin: _Linear, n_poses: int) -> Array:
     RuntimeError when the system is indeterminant.
     """
     size = lin.oc.shape[2]
-    cov = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, size)
+    if _banded(lin):
+        cov = _marginal(_schur(_normal_of(lin)).s)
+    else:
+        cov = _calibration_covariance(_gaussian_graph(lin, n_poses, 0.0), n_poses, size)
     return cov * np.outer(lin.cal_scale, lin.cal_scale)
 
 
@@ -292,19 +521,28 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
     Returns ``(infos (R, P, P), scores (R, P))``. At the optimum the scores sum to zero; their
     spread across runs is what the cluster covariance uses.
     """
+    d = lin.cal_scale  # back from the scaled variable to the calibration's units
+    if _banded(lin):
+        normal = _normal_of(lin)
+        red = _schur(normal)  # H_xx is block-diagonal over runs: one factorisation for all
+        size = d.size
+        starts = 3 * np.cumsum([0, *lin.run_poses])
+        info_s, score_s = [], []
+        for k, (a0, a1) in enumerate(itertools.pairwise(starts.tolist())):
+            hxc = normal.hxc[a0:a1]
+            info_s.append(normal.hcc_run[k] - hxc.T @ red.y[a0:a1, :size])
+            score_s.append(normal.gc_run[k] - hxc.T @ red.y[a0:a1, size])
+        info_a, score_a = np.array(info_s), np.array(score_s)
+        return info_a * np.outer(1.0 / d, 1.0 / d)[None], score_a / d[None]
     infos, scores = [], []
     o0 = m0 = 0
     for run in runs:
         m = run.n_poses
         w = m - 1
-        sub = replace(
-            lin, oa=lin.oa[o0:o0 + w], ob=lin.ob[o0:o0 + w], oc=lin.oc[o0:o0 + w],
-            orhs=lin.orhs[o0:o0 + w], o_ka=lin.o_ka[o0:o0 + w] - m0,
-            o_kb=lin.o_kb[o0:o0 + w] - m0, ma=lin.ma[m0:m0 + m], mc=lin.mc[m0:m0 + m],
-            mrhs=lin.mrhs[m0:m0 + m])
+        sub = replace(lin, odo=lin.odo[o0:o0 + w], o_ka=lin.o_ka[o0:o0 + w] - m0,
+                      o_kb=lin.o_kb[o0:o0 + w] - m0, moc=lin.moc[m0:m0 + m], normal=None)
         _, rest = _gaussian_graph(sub, m, 0.0).eliminatePartialSequential(_pose_ordering(m))
         a, b = gtsam.JacobianFactor(rest).jacobian()
-        d = lin.cal_scale  # back from the scaled variable to the calibration's units
         infos.append((a.T @ a) * np.outer(1.0 / d, 1.0 / d))
         scores.append((a.T @ b) / d)
         o0, m0 = o0 + w, m0 + m
@@ -492,34 +730,25 @@ def solve_graph(
     dof = lin.n_rows - (3 * n_poses + layout.size)
     checked_runs = False
     sd: Array | None = None  # recomputed after every re-linearisation
-    # Eliminate the poses along each run's chain, segment by segment, the calibration last:
-    # linear fill-in (COLAMD, GTSAM's default, is slower on this arrow-shaped graph), and
-    # sequential elimination scales better here than multifrontal.
-    ordering = _pose_ordering(n_poses)
-    ordering.push_back(CAL)
-    pose_keys = list(_pose_keys(n_poses))
     for it in range(1, sp.max_iterations + 1):
         last_phase = phase + 1 == len(phases)
         step_tol = sp.step_tol_sigma * (1.0 if last_phase else sp.start_step_factor)
-        t0 = time.perf_counter()
-        gfg = _gaussian_graph(lin, n_poses, lam)
         t1 = time.perf_counter()
         try:
-            delta = gfg.eliminateSequential(ordering).optimize()
+            dc_scaled, v_all = _step(lin, n_poses, lam)
         except RuntimeError:  # indeterminant at this damping: damp more
             lam *= sp.damping_factor
             if lam > sp.max_damping:
                 status, message = "failed", "the linear system stays singular"
                 break
             continue
-        dc = np.asarray(delta.at(CAL)) * lin.cal_scale
-        v_all = np.asarray(delta.vector(pose_keys)).reshape(-1, 3)
+        dc = dc_scaled * lin.cal_scale
         new_poses = [retract(poses[k], v_all[offsets[k]: offsets[k] + run.n_poses])
                      for k, run in enumerate(runs)]
         p_new = p + dc
         t2 = time.perf_counter()
         lin_new = linearize(p_new, new_poses)
-        t_lin += time.perf_counter() - t2 + (t1 - t0)
+        t_lin += time.perf_counter() - t2
         t_solve += t2 - t1
         if sd is None:
             sd = calibration_std(lin)
