@@ -320,10 +320,8 @@ def _solve_normal(normal: _Normal, damping: float) -> tuple[Array, Array]:
     """
     red = _schur(normal, damping)
     size = red.s.shape[0]
-    s = red.s + (np.diag(damping * np.maximum(np.diag(normal.hcc), 1e-12)) if damping > 0.0
-                 else 0.0)
     try:
-        dc = linalg.cho_solve(linalg.cho_factor(s, check_finite=False), red.r,
+        dc = linalg.cho_solve(linalg.cho_factor(red.s, check_finite=False), red.r,
                               check_finite=False)
     except linalg.LinAlgError as exc:
         raise RuntimeError(f"Indeterminate linear system: the calibration block is singular "
