@@ -27,6 +27,7 @@ from typing import Literal
 import gtsam
 import numpy as np
 from scipy import linalg, stats
+from scipy.linalg import lapack
 
 from calib._typing import Array, IntArray, LossName
 from calib.errors import EstimateUnreliable, EstimationError
@@ -38,6 +39,7 @@ from calib.estimate.problem import Layout, RunData
 from calib.estimate.robust import loss_phases, robust_cost, robust_weights
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.terms import (
+    OdometryTerms,
     base_poses,
     mocap_terms,
     odometry_terms,
@@ -132,8 +134,14 @@ def _robust(norm: Array, k: float, loss: LossName) -> tuple[Array, float, float,
 def _linearize(
     runs: Sequence[RunData], layout: Layout, p: Array, poses: list[Array], beta: Array,
     noise: NoiseModel, robust_k: float, run_scale: Array, offsets: list[int],
-    loss: LossName = "huber",
+    loss: LossName = "huber", cache: dict[int, tuple[bytes, OdometryTerms]] | None = None,
 ) -> _Linear:
+    """The whitened, robustly weighted linear system at ``(p, poses)``.
+
+    ``cache`` (one per fit) keeps each run's odometry terms of the last linearisation: a
+    re-linearisation at the same point and noise levels (a new loss phase, down-weighted runs)
+    reuses them.
+    """
     odo, ka, kb, moc = ([] for _ in range(4))
     cost, wr2, chi2, n_down, n_f, n_rows = 0.0, 0.0, [], 0, 0, 0
     dof_run: list[float] = []
@@ -143,7 +151,13 @@ def _linearize(
     for k, run in enumerate(runs):
         x = poses[k]
         chart = right_chart(x)
-        t = odometry_terms(run, k, layout, p, x, beta, noise, 1)
+        key = p.tobytes() + x.tobytes() + repr(noise).encode()
+        if cache is not None and k in cache and cache[k][0] == key:
+            t = cache[k][1]
+        else:
+            t = odometry_terms(run, k, layout, p, x, beta, noise, 1)
+            if cache is not None:
+                cache[k] = (key, t)
         wl = whiten(t.cov * run_scale[k])
         # [start | end | calibration | residual], whitened in one product.
         rows_o = wl @ np.concatenate([t.ja @ chart[t.ia], t.jb @ chart[t.ib], t.jp,
@@ -230,8 +244,10 @@ def _chain_factors(lin: _Linear) -> bool:
 def _normal_equations(lin: _Linear, run_poses: Sequence[int]) -> _Normal:
     """The undamped normal equations of ``lin`` in bulk (no loop over factors).
 
-    One batched Gram matrix per factor kind (``[A | B | C | rhs]^T [A | B | C | rhs]``) holds
-    every block; its pose blocks go to the banded ``H_xx`` and the rest is summed.
+    Batched products of each factor's pose blocks with its rows (``[A | B]^T [A | B | C |
+    rhs]``) give the poses' rows of ``H`` and ``g``; they are added along each stretch of
+    chained poses (one slice per run) and the diagonal and upper blocks go to the banded
+    ``H_xx``. The calibration's block is one product per run of its stacked rows.
 
     Parameters
     ----------
@@ -243,31 +259,35 @@ def _normal_equations(lin: _Linear, run_poses: Sequence[int]) -> _Normal:
     """
     n_poses = int(sum(run_poses))
     size = lin.odo.shape[2] - 7
-    ka, kb = lin.o_ka, lin.o_kb
-    go = lin.odo.transpose(0, 2, 1) @ lin.odo  # (W, 7 + P, 7 + P)
-    gm = lin.moc.transpose(0, 2, 1) @ lin.moc  # (N, 4 + P, 4 + P)
+    ka = lin.o_ka
+    go = lin.odo[:, :, 0:6].transpose(0, 2, 1) @ lin.odo  # (W, 6, 7 + P)
     # The poses' rows of H and g: [pose block | calibration | gradient], per pose.
-    hx = gm[:, 0:3, :].copy()  # (N, 3, 4 + P): mocap [x | c | g]
-    hx[ka, :, 0:3] += go[:, 0:3, 0:3]
-    hx[kb, :, 0:3] += go[:, 3:6, 3:6]
-    hx[ka, :, 3:] += go[:, 0:3, 6:]
-    hx[kb, :, 3:] += go[:, 3:6, 6:]
+    hx = lin.moc[:, :, 0:3].transpose(0, 2, 1) @ lin.moc  # (N, 3, 4 + P): mocap [x | c | g]
+    # Stretches of factors whose start poses are consecutive (one per run).
+    cuts = np.flatnonzero(np.diff(ka) != 1) + 1
+    for f0, f1 in itertools.pairwise([0, *cuts.tolist(), ka.size]):
+        a0, a1 = int(ka[f0]), int(ka[f1 - 1]) + 1
+        hx[a0:a1, :, 0:3] += go[f0:f1, 0:3, 0:3]
+        hx[a0 + 1:a1 + 1, :, 0:3] += go[f0:f1, 3:6, 3:6]
+        hx[a0:a1, :, 3:] += go[f0:f1, 0:3, 6:]
+        hx[a0 + 1:a1 + 1, :, 3:] += go[f0:f1, 3:6, 6:]
     band = np.zeros((BAND + 1, 3 * n_poses))
     cols = 3 * np.arange(n_poses)
     for a in range(3):
         for b in range(a, 3):  # the diagonal blocks' upper triangle
             band[BAND + a - b, cols + b] = hx[:, a, b]
         for b in range(3):  # the upper blocks H_xx[k, k + 1] = A_k^T B_k
-            band[BAND - 3 + a - b, 3 * kb + b] = go[:, a, 3 + b]
-    # The calibration's information and gradient [H_cc | g_c] per run (both factor kinds).
+            band[BAND - 3 + a - b, 3 * (ka + 1) + b] = go[:, a, 3 + b]
+    # The calibration's information and gradient [H_cc | g_c] per run (both factor kinds):
+    # each run's factors are contiguous (ka increases).
     ends = np.cumsum(run_poses)
     starts = ends - np.asarray(run_poses)
-    cc_run = np.add.reduceat(gm[:, 3:-1, 3:], starts, axis=0)
-    # Each run's odometry factors are contiguous (ka increases); a run may have none.
     o_starts, o_ends = np.searchsorted(ka, starts), np.searchsorted(ka, ends)
-    some = o_starts < o_ends
-    if np.any(some):
-        cc_run[some] += np.add.reduceat(go[:, 6:-1, 6:], o_starts[some], axis=0)
+    cc_run = np.empty((len(run_poses), size, size + 1))
+    for k, (m0, m1, o0, o1) in enumerate(zip(starts, ends, o_starts, o_ends, strict=True)):
+        rows = np.concatenate([lin.odo[o0:o1, :, 6:].reshape(-1, size + 1),
+                               lin.moc[m0:m1, :, 3:].reshape(-1, size + 1)])
+        cc_run[k] = (rows.T @ rows)[:-1]
     cc = cc_run.sum(axis=0)
     hxc = hx[:, :, 3:-1].reshape(3 * n_poses, size)
     return _Normal(band, hxc, cc[:, :-1], hx[:, :, -1].reshape(-1), cc[:, -1],
@@ -278,13 +298,15 @@ def _normal_equations(lin: _Linear, run_poses: Sequence[int]) -> _Normal:
 class _Schur:
     """The pose block factored and the system reduced onto the calibration (Schur complement).
 
-    ``s = H_cc - H_xc^T H_xx^-1 H_xc`` and ``r = g_c - H_xc^T H_xx^-1 g_x``; ``y`` holds
-    ``H_xx^-1 [H_xc, g_x]`` for the back-substitution of the poses.
+    With ``H_xx = U^T U`` (banded Cholesky) and ``z = U^-T [H_xc, g_x]``:
+    ``s = H_cc - z_c^T z_c`` and ``r = g_c - z_c^T z_g``. ``U`` is block-diagonal over the runs,
+    so are the rows of ``z``: a run's rows give its own reduced system.
     """
 
+    chol: Array  # (BAND + 1, 3N) U in LAPACK's upper banded storage
+    z: Array  # (3N, P + 1)
     s: Array  # (P, P)
     r: Array  # (P,)
-    y: Array  # (3N, P + 1)
 
 
 def _schur(normal: _Normal, damping: float = 0.0) -> _Schur:
@@ -299,16 +321,17 @@ def _schur(normal: _Normal, damping: float = 0.0) -> _Schur:
         band = band.copy()
         band[BAND] += damping * np.maximum(normal.band[BAND], 1e-9)
         hcc = hcc + np.diag(damping * np.maximum(np.diag(normal.hcc), 1e-12))
-    try:
-        chol = linalg.cholesky_banded(band, lower=False, check_finite=False)
-    except linalg.LinAlgError as exc:
-        raise RuntimeError(f"Indeterminate linear system: the pose block is singular ({exc})") \
-            from None
-    y = linalg.cho_solve_banded((chol, False), np.column_stack([normal.hxc, normal.gx]),
-                                check_finite=False)
+    chol, info = lapack.dpbtrf(band, lower=0)
+    if info != 0:
+        raise RuntimeError("Indeterminate linear system: the pose block is not positive "
+                           f"definite (pivot {info})")
+    z, info = lapack.dtbtrs(chol, np.column_stack([normal.hxc, normal.gx]), uplo="U",
+                            trans="T")
+    if info != 0:
+        raise RuntimeError(f"Indeterminate linear system: the pose block is singular ({info})")
     size = hcc.shape[0]
-    s = hcc - normal.hxc.T @ y[:, :size]
-    return _Schur(0.5 * (s + s.T), normal.gc - normal.hxc.T @ y[:, size], y)
+    zc = z[:, :size]
+    return _Schur(chol, z, hcc - zc.T @ zc, normal.gc - zc.T @ z[:, size])
 
 
 def _solve_normal(normal: _Normal, damping: float) -> tuple[Array, Array]:
@@ -326,7 +349,7 @@ def _solve_normal(normal: _Normal, damping: float) -> tuple[Array, Array]:
     except linalg.LinAlgError as exc:
         raise RuntimeError(f"Indeterminate linear system: the calibration block is singular "
                            f"({exc})") from None
-    dx = red.y[:, size] - red.y[:, :size] @ dc
+    dx, _ = lapack.dtbtrs(red.chol, (red.z[:, size] - red.z[:, :size] @ dc)[:, None], uplo="U")
     return dc, dx.reshape(-1, 3)
 
 
@@ -527,9 +550,9 @@ def _run_scores(lin: _Linear, runs: Sequence[RunData]) -> tuple[Array, Array]:
         starts = 3 * np.cumsum([0, *lin.run_poses])
         info_s, score_s = [], []
         for k, (a0, a1) in enumerate(itertools.pairwise(starts.tolist())):
-            hxc = normal.hxc[a0:a1]
-            info_s.append(normal.hcc_run[k] - hxc.T @ red.y[a0:a1, :size])
-            score_s.append(normal.gc_run[k] - hxc.T @ red.y[a0:a1, size])
+            zc = red.z[a0:a1, :size]
+            info_s.append(normal.hcc_run[k] - zc.T @ zc)
+            score_s.append(normal.gc_run[k] - zc.T @ red.z[a0:a1, size])
         info_a, score_a = np.array(info_s), np.array(score_s)
         return info_a * np.outer(1.0 / d, 1.0 / d)[None], score_a / d[None]
     infos, scores = [], []
@@ -709,9 +732,11 @@ def solve_graph(
     phase = 0
     noise_updates = 0 if options.estimate_noise else sp.max_noise_updates
 
+    terms_cache: dict[int, tuple[bytes, OdometryTerms]] = {}
+
     def linearize(p: Array, poses: list[Array]) -> _Linear:
         return _linearize(runs, layout, p, poses, beta, noise, options.robust_k, run_scale,
-                          offsets, phases[phase])
+                          offsets, phases[phase], terms_cache)
 
     def calibration_std(lin: _Linear) -> Array:
         """Marginal std of the calibration at ``lin`` times sqrt(max(vf, 1)), shape (P,)."""
