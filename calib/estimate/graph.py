@@ -9,10 +9,21 @@ whose prediction depends on the calibration through the tick increments
 GTSAM's own optimisers call a Python ``CustomFactor`` once per factor and iteration, which
 makes a large graph slow (``benchmarks/bench_gtsam_customfactor.py`` measures it against this
 design; the README quotes the figure). So the linearisation is vectorised in numpy (the same
-residual and Jacobian code as ``lsq``), each factor becomes a whitened ``gtsam.JacobianFactor``
-on the keys it touches, and Levenberg-Marquardt is driven from Python: GTSAM eliminates the
-sparse linear system at every step (sequential elimination, poses in chain order, the
-calibration last) and ``gtsam.Marginals`` gives the calibration covariance at the optimum.
+residual and Jacobian code as ``lsq``) and Levenberg-Marquardt is driven from Python.
+
+The linear system of a step. Each run's poses form a chain (an odometry factor joins a pose
+to the next), so the poses' block of the normal equations is banded (3x3 blocks,
+block-tridiagonal per run) and the calibration variable is the only coupling. The normal
+equations are assembled in bulk from the whitened factor rows, once per linearisation
+(:func:`_normal_equations`); a step factors the damped pose block by LAPACK's banded Cholesky,
+reduces the system onto the calibration (Schur complement, :func:`_schur`) and
+back-substitutes the poses. The calibration's marginal covariance is the inverse of that
+reduced system, taken by ``gtsam.Marginals``, so that GTSAM judges indeterminacy (a gauge) as
+before. ``LINEAR_SOLVER = "gtsam"`` builds the same system as a ``GaussianFactorGraph`` of
+whitened ``gtsam.JacobianFactor`` s (:func:`_gaussian_graph`) and lets GTSAM eliminate it
+(sequential elimination, poses in chain order, the calibration last): the reference
+``tests/test_graph_solver.py`` holds the banded solver to (1e-9 relative), 10-30 times slower
+on the shared sessions (``benchmarks/bench_speed.py``).
 """
 
 from __future__ import annotations
