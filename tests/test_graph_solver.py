@@ -22,7 +22,7 @@ import pytest
 from calib.estimate import EstimationOptions, graph
 from calib.estimate.api import initial_guess
 from calib.estimate.problem import as_fixes, prepare_runs
-from calib.estimate.terms import base_poses
+from calib.estimate.terms import base_poses, prior_weights
 from calib.io.optiodom import read_optiodom, read_optiodom_robot
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
@@ -116,6 +116,27 @@ def test_banded_solver_is_gtsams_on_a_synthetic_log(monkeypatch):
     p = initial_guess(runs, layout, nominal)
     p[:3] += np.radians(1.0)
     lin, n_poses = _system(runs, layout, p, nominal.beta, options)
+    _check(monkeypatch, lin, n_poses, runs)
+
+
+def test_banded_solver_is_gtsams_with_stamp_jitter(monkeypatch):
+    """Stamp jitter in the noise: each mocap prior's covariance is a full 3x3 (the jitter's
+    term couples the pose's components where the robot moves), so are its whitening and the
+    prior's block rows; a short synthetic log (10 s), shared model with the marker offset and
+    a clock offset, away from the optimum."""
+    nominal, _, res = standard_scenario(3, 10.0)
+    noise = replace(EstimationOptions().noise, stamp_jitter_s=3e-3)
+    options = EstimationOptions(model="shared", marker_offset=True, clock_offset=True,
+                                noise=noise)
+    runs, layout = prepare_runs([res.log], nominal, options)
+    p = initial_guess(runs, layout, nominal)
+    p[:3] += np.radians(1.0)
+    wm = prior_weights(runs[0], noise)
+    off = wm - np.einsum("mab,ab->mab", wm, np.eye(3))
+    # The whitening is dense (not diagonal), and not a small correction of a diagonal one.
+    assert np.max(np.abs(off)) > 0.1 * np.max(np.abs(np.diagonal(wm, axis1=1, axis2=2)))
+    lin, n_poses = _system(runs, layout, p, nominal.beta, options)
+    assert graph._chain_factors(lin)
     _check(monkeypatch, lin, n_poses, runs)
 
 

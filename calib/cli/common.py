@@ -10,11 +10,13 @@ Every subcommand module imports its shared pieces from here and never from anoth
 - :func:`add_estimation_arguments` and :func:`estimation_options`: the parameter model, back
   end, noise model and robust loss of the estimators;
 - the option types :func:`positive_int`, :func:`nonnegative_int`, :func:`positive_float`,
-  :func:`nonnegative_float` and :func:`finite_float` (each for one flag): a bad value is bad
+  :func:`nonnegative_float` and :func:`finite_float` (each for one flag), and
+  :func:`noise_level` (a noise level, by the calibration file's rule): a bad value is bad
   input (exit 2, one line naming the flag) before any work;
 - :func:`command_inputs`, :func:`check_outputs` and :func:`guarded_outputs`: what a command
   reads, and the :class:`calib._files.Outputs` transaction that writes all of its outputs or
-  none and never over an input; :func:`check_memory` for commands whose size the user sets;
+  none and never over an input; :func:`check_memory` (of :mod:`calib.budget`, where the
+  capabilities check the sizes a user sets) for commands whose size the user sets;
 - :func:`emit_json` and :class:`Progress`.
 """
 
@@ -23,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -32,17 +33,20 @@ from typing import Any
 from calib._files import Outputs
 from calib._json import to_json_types
 from calib._typing import ESTIMATOR_CHOICES, LOSS_NAMES, MODEL_CHOICES, PathLike
+from calib.budget import available_memory as available_memory
+from calib.budget import check_memory as check_memory
 from calib.errors import InputError
 from calib.estimate import EstimationOptions, NoiseModel, SolverParams
 from calib.estimate.api import dense_ground_truth
 from calib.io import detect_format, read_logs, read_optiodom_robot
-from calib.io.detect import log_footprint
-from calib.robot import Robot, load_robot
+from calib.io.detect import expand_logs, log_footprint
+from calib.robot import Robot, load_robot, noise_level_problem
 from calib.runlog import RunLog
 
 #: Help of the LOG arguments of the commands that read logs.
-LOGS_HELP = ("logs: .mcap, rosbag2 folder, CSV folder, OptiOdom session or run file "
-             "(OptiOdom logs take their robot from the metadata without --robot)")
+LOGS_HELP = ("logs: .mcap, rosbag2 folder, a folder of bags (.mcap/.db3 files, rosbag2 "
+             "folders), CSV folder, OptiOdom session or run file (OptiOdom logs take their "
+             "robot from the metadata without --robot)")
 
 
 # ---------------------------------------------------------------------- option types
@@ -98,17 +102,58 @@ def nonnegative_float(flag: str, at_most: float | None = None) -> Callable[[str]
     return _option_type(flag, float, lambda v: v >= 0, "a finite number >= 0", at_most)
 
 
+def topic_name(flag: str) -> Callable[[str], str]:
+    """An argparse ``type`` for a topic flag: a non-empty name without blanks (an empty one
+    would silently mean the default topic)."""
+    def convert(text: str) -> str:
+        if not text.strip() or any(c.isspace() for c in text):
+            raise InputError(f"{flag} must be a topic name such as /imu, got {text!r}")
+        return text
+
+    convert.__name__ = f"topic_for_{flag.lstrip('-').replace('-', '_')}"
+    return convert
+
+
+def noise_level(flag: str, key: str, *, positive: bool = False) -> Callable[[str], float]:
+    """An argparse ``type`` for ``flag``, a noise level: the calibration file's rule for
+    ``noise.<key>`` (:func:`calib.robot.noise_level_problem`), and > 0 with ``positive``."""
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text) + 0.0
+        except ValueError:
+            value = math.nan
+        problem = noise_level_problem(key, value)
+        if positive and (value == 0 or not math.isfinite(value) or value < 0):
+            problem = "must be positive (a finite number > 0)"
+        if problem:
+            raise InputError(f"{flag} {problem}, got {text!r}")
+        return value
+
+    convert.__name__ = f"noise_level_for_{flag.lstrip('-').replace('-', '_')}"
+    return convert
+
+
 # ---------------------------------------------------------------------- logs and robots
 def add_read_options(p: argparse.ArgumentParser) -> None:
     """The reader options every command that reads logs shares (robot, topics, counters)."""
     p.add_argument("--robot", metavar="R",
                    help="robot or calibration YAML, or a preset (omr4, optiodom-omni3)")
-    p.add_argument("--joints-topic", metavar="TOPIC", help="JointState topic (/joint_states)")
-    p.add_argument("--pose-topic", metavar="TOPIC", help="PoseStamped topic (/mocap/pose)")
-    p.add_argument("--imu-topic", metavar="TOPIC", help="Imu topic (/imu)")
+    p.add_argument("--joints-topic", metavar="TOPIC", type=topic_name("--joints-topic"),
+                   help="JointState topic (/joint_states)")
+    p.add_argument("--pose-topic", metavar="TOPIC", type=topic_name("--pose-topic"),
+                   help="ground-truth topic (/mocap/pose): PoseStamped, PoseWithCovarianceStamped, "
+                        "TransformStamped, Odometry, or TFMessage (/tf, see --pose-frame)")
+    p.add_argument("--pose-frame", metavar="PARENT:CHILD",
+                   help="the ground-truth transform of a /tf pose topic (default: the one child "
+                        "frame that moves)")
+    p.add_argument("--imu-topic", metavar="TOPIC", type=topic_name("--imu-topic"),
+                   help="Imu topic (/imu)")
     p.add_argument("--counter-bits", type=int, choices=(16, 32),
                    help="unwrap CSV tick counters of this width")
-    p.add_argument("--ground-truth", metavar="TUM", help="TUM ground truth of a CSV log")
+    p.add_argument("--ground-truth", metavar="TUM",
+                   help="TUM ground truth of a CSV log or a bag (replacing the bag's own), on "
+                        "the log's clock")
 
 
 def add_log_arguments(p: argparse.ArgumentParser, logs_help: str = LOGS_HELP) -> None:
@@ -123,7 +168,7 @@ def log_read_options(args: argparse.Namespace) -> dict[str, Any]:
     topics = {k: v for k, v in (("joints", args.joints_topic), ("pose", args.pose_topic),
                                 ("imu", args.imu_topic)) if v}
     return {"topics": topics or None, "counter_bits": args.counter_bits,
-            "ground_truth": args.ground_truth}
+            "ground_truth": args.ground_truth, "pose_frame": args.pose_frame}
 
 
 def robot_argument(args: argparse.Namespace) -> Robot | None:
@@ -134,13 +179,15 @@ def robot_argument(args: argparse.Namespace) -> Robot | None:
 def robot_for_log(args: argparse.Namespace, first_log: PathLike) -> Robot | None:
     """``--robot``, else the robot an OptiOdom log's metadata implies, else None."""
     robot = robot_argument(args)
-    if robot is None and detect_format(first_log) == "optiodom":
-        robot = read_optiodom_robot(first_log)
+    first = expand_logs(first_log)[0]
+    if robot is None and detect_format(first) == "optiodom":
+        robot = read_optiodom_robot(first)
     return robot
 
 
 def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
-    """The robot (:func:`robot_for_log` of the first LOG) and every run of ``args.logs``.
+    """The robot (:func:`robot_for_log` of the first LOG) and every run of ``args.logs``, with
+    ground-truth stamps within 1 us of an encoder stamp merged into it (``merge_stamps``).
 
     Raises
     ------
@@ -150,7 +197,7 @@ def load_logs(args: argparse.Namespace) -> tuple[Robot, list[RunLog]]:
     robot = robot_for_log(args, args.logs[0])
     if robot is None:
         raise InputError("--robot is required for logs other than OptiOdom sessions")
-    return robot, read_logs(args.logs, robot, **log_read_options(args))
+    return robot, read_logs(args.logs, robot, merge_stamps=True, **log_read_options(args))
 
 
 # ---------------------------------------------------------------------- estimation
@@ -181,16 +228,20 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                         help="take the mocap body as the base frame")
     p.add_argument("--clock-offset", action="store_true",
                    help="also estimate a clock offset per run between encoders and mocap")
-    p.add_argument("--mocap-sigma-mm", type=positive_float("--mocap-sigma-mm", 1e3),
+    # These land in the calibration's noise section: they obey its bounds.
+    p.add_argument("--mocap-sigma-mm",
+                   type=noise_level("--mocap-sigma-mm", "mocap_sigma_mm", positive=True),
                    default=noise.sigma_pos_m * 1e3,
                    help="mocap position noise std (mm), default %(default)g")
-    p.add_argument("--mocap-sigma-deg", type=positive_float("--mocap-sigma-deg", 1e3),
+    p.add_argument("--mocap-sigma-deg",
+                   type=noise_level("--mocap-sigma-deg", "mocap_sigma_deg", positive=True),
                    default=noise.sigma_yaw_deg,
                    help="mocap yaw noise std (deg), default %(default)g")
-    p.add_argument("--slip", type=positive_float("--slip", 1e3), default=noise.slip_sigma,
+    p.add_argument("--slip", type=noise_level("--slip", "slip", positive=True),
+                   default=noise.slip_sigma,
                    help=f"relative white wheel slip per {noise.slip_tau_s * 1e3:g} ms (std), "
                         "default %(default)g")
-    p.add_argument("--wheel-walk", type=nonnegative_float("--wheel-walk", 10),
+    p.add_argument("--wheel-walk", type=noise_level("--wheel-walk", "wheel_walk"),
                    default=noise.wheel_walk, metavar="RAD_PER_SQRT_S",
                    help="additive wheel-angle random walk (std per sqrt(s)), default "
                         "%(default)g; any noise flag fixes the levels instead of estimating them")
@@ -301,59 +352,6 @@ def check_outputs(inputs: tuple[Sequence[PathLike], Sequence[PathLike]],
     guard = guarded_outputs(inputs)
     for path, kind in outputs:
         guard.check(path, kind)
-
-
-def available_memory() -> int | None:
-    """Bytes of memory this process may still allocate, if the system says.
-
-    The smaller of ``MemAvailable`` (``/proc/meminfo``, else ``os.sysconf`` free pages) and the
-    room left under a cgroup v2 memory limit.
-    """
-    avail: int | None = None
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except (OSError, ValueError, IndexError):
-        pass
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            avail = None
-    try:
-        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
-        used = int(Path("/sys/fs/cgroup/memory.current").read_text().strip())
-        if limit != "max":
-            room = max(int(limit) - used, 0)
-            avail = room if avail is None else min(avail, room)
-    except (OSError, ValueError):
-        pass
-    return avail
-
-
-def _bytes(n: float) -> str:
-    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
-        if n >= size:
-            return f"{n / size:.3g} {unit}"
-    return f"{n / 1024:.3g} KiB"
-
-
-def check_memory(needed_bytes: float, what: str) -> None:
-    """Refuse work that will not fit in memory, before it starts.
-
-    Raises
-    ------
-    InputError
-        If ``needed_bytes`` exceeds the memory available (:func:`available_memory`), naming
-        both sizes.
-    """
-    avail = available_memory()
-    if avail is not None and needed_bytes > avail:
-        raise InputError(f"{what} needs about {_bytes(needed_bytes)} of memory, more than the "
-                         f"{_bytes(avail)} available")
 
 
 def emit_json(obj: Any) -> None:

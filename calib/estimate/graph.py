@@ -37,14 +37,14 @@ from typing import Literal
 
 import gtsam
 import numpy as np
-from scipy import linalg, stats
+from scipy import linalg
 from scipy.linalg import lapack
 
 from calib._typing import Array, IntArray, LossName
-from calib.errors import EstimateUnreliable, EstimationError
+from calib.errors import EstimateUnreliable
 from calib.estimate.consistency import run_scales
 from calib.estimate.noise import NoiseModel, describe_noise, whiten
-from calib.estimate.options import EstimationOptions, SolverParams
+from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.robust import loss_phases, robust_cost, robust_weights
@@ -58,7 +58,7 @@ from calib.estimate.terms import (
     retract,
     right_chart,
 )
-from calib.estimate.variance import estimate_noise
+from calib.estimate.variance import next_noise
 
 CAL = gtsam.symbol("c", 0)
 #: Poses per proxy of the calibration variable (see :func:`_gaussian_graph`).
@@ -184,16 +184,18 @@ def _linearize(
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
-        sig_inv = prior_weights(run, noise)  # zero at knots
-        rm = e * sig_inv
+        wm = prior_weights(run, noise)  # (M', 3, 3), zero at knots
+        rm = np.einsum("mab,mb->ma", wm, e)
         mnorm = np.linalg.norm(rm, axis=1)
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
+        # The prior's whitening is a full 3x3 per pose (the stamp jitter correlates the
+        # pose's components): its block rows are dense.
         rows_m = np.zeros((x.shape[0], 3, 4 + layout.size))
-        rows_m[:, :, 0:3] = sig_inv[:, :, None] * (jx @ chart)
+        rows_m[:, :, 0:3] = wm @ jx @ chart
         if layout.marker:
-            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = sig_inv[:, :, None] * jm
+            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = wm @ jm
         rows_m[:, :, -1] = -rm
         rows_m *= msw
         moc.append(rows_m)
@@ -592,123 +594,6 @@ def gtsam_reason(exc: BaseException) -> str:
     return " ".join(first.split()) or type(exc).__name__
 
 
-def residual_scale(norms: Array, k: float, share: float) -> float:
-    """Robust scale of whitened 3-vector residuals: 1 when they follow the noise model.
-
-    The M-estimate of scale with the squared norms truncated at ``k^2`` (each factor counts at
-    most ``k^2``, so mocap glitches and slip bursts do not set the scale): the ``f`` with
-    ``mean(min(s^2 / f^2, k^2)) = share * E[min(chi2_3, k^2 / share)]``, the expectation when
-    each squared norm is ``share`` times a chi^2 with 3 degrees of freedom (``share`` = degrees
-    of freedom per residual: the poses take up part of every factor's). ``k = inf`` is the
-    plain ``sqrt(sum s^2 / (share * 3 * n))``.
-
-    Parameters
-    ----------
-    norms : ndarray, shape (N,)
-        Whitened norms of the factors (each a 3-vector).
-    k : float
-        Threshold of the robust loss, sigmas.
-    share : float
-        Degrees of freedom per residual, in (0, 1].
-
-    Returns
-    -------
-    float
-    """
-    s2 = np.asarray(norms, dtype=float) ** 2
-    if not np.isfinite(k):
-        return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
-    a = k * k / share
-    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
-    lo, hi = -20.0, 20.0  # log f
-    for _ in range(80):  # bisection: the truncated mean falls with f
-        mid = 0.5 * (lo + hi)
-        if np.mean(np.minimum(s2 * np.exp(-2.0 * mid), k * k)) > target:
-            lo = mid
-        else:
-            hi = mid
-    return float(np.exp(0.5 * (lo + hi)))
-
-
-def scaled_noise(noise: NoiseModel, floor: NoiseModel, scale: float, dof: int,
-                 significance: float = SolverParams().noise_significance) -> NoiseModel:
-    """The configured levels times the scale the residuals show, never below them.
-
-    ``noise`` is the configured ``floor`` times one factor ``F`` (1 at the start); residuals
-    whitened at ``noise`` with robust scale ``scale`` (:func:`residual_scale`) give the new
-    factor ``F * scale``, applied to slip, mocap position and mocap yaw alike, so the
-    configured ratios between them stay and the robust threshold is taken against the noise
-    the residuals show. A new factor within ``significance`` standard deviations of
-    1 (or below 1) gives the configured levels.
-
-    Separate levels per class (variance components, :mod:`calib.estimate.variance`) were
-    measured here and rejected: on the OptiOdom reference split they explain the robot's
-    time-correlated drift as white slip (slip 1.2 per 1 ms, a hundred times the configured
-    1 %), the fit then follows the mocap over each 40 ms interval, and the held-out mean final
-    error doubles (0.135 m against 0.059 m with one common factor).
-
-    Parameters
-    ----------
-    noise : NoiseModel
-        The levels of the linearisation the residuals come from.
-    floor : NoiseModel
-        The configured levels.
-    scale : float
-        Robust scale of the residuals at ``noise``.
-    dof : int
-        Residuals minus unknowns.
-    significance : float
-        ``solver.noise_significance`` (:class:`calib.estimate.options.SolverParams`).
-
-    Returns
-    -------
-    NoiseModel
-    """
-    # The factor so far, from any level the configuration does not set to 0 (slip may be).
-    levels = [(getattr(noise, f), getattr(floor, f))
-              for f in ("sigma_pos_m", "sigma_yaw_deg", "slip_sigma")]
-    factor = next((n / f for n, f in levels if f > 0), 1.0) * scale
-    if factor**2 <= 1.0 + significance * np.sqrt(2.0 / max(dof, 1)):
-        return floor
-    return replace(floor, slip_sigma=floor.slip_sigma * factor,
-                   sigma_pos_m=floor.sigma_pos_m * factor,
-                   sigma_yaw_deg=floor.sigma_yaw_deg * factor)
-
-
-#: Variance-component updates of the noise in the first phase settle when no level changes by
-#: more than this (relative): the next update would not move the fit.
-NOISE_SETTLED = 0.05
-
-
-def _next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
-                noise: NoiseModel, options: EstimationOptions, lin: _Linear,
-                dof: int) -> NoiseModel:
-    """The first phase's next noise levels (``noise`` itself when they have settled).
-
-    Dense mocap: the variance components at the current fit
-    (:func:`calib.estimate.variance.estimate_noise`: slip, wheel walk and mocap levels each from
-    its own residual class), settled when no level moves by :data:`NOISE_SETTLED`. Pose fixes,
-    knots or a gyro (which the components do not model), or components that cannot be
-    estimated: every level scaled by one robust factor (:func:`scaled_noise`, never below the
-    configured levels).
-    """
-    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
-        try:
-            est = estimate_noise(runs, layout, p, beta, noise).noise
-        except EstimationError:
-            pass
-        else:
-            old = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
-                            noise.sigma_yaw_deg])
-            new = np.array([est.slip_sigma, est.wheel_walk, est.sigma_pos_m,
-                            est.sigma_yaw_deg])
-            moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
-            return est if bool(np.any(moved)) else noise
-    norms = np.concatenate(lin.odo_norms + lin.moc_norms)
-    scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
-    return scaled_noise(noise, options.noise, scale, dof, options.solver.noise_significance)
-
-
 def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
@@ -832,7 +717,8 @@ def solve_graph(
             # The first phase has settled: do the residuals show the configured noise
             # levels? If not, go on at the levels they show.
             noise_updates += 1
-            new_noise = _next_noise(runs, layout, p, beta, noise, options, lin, dof)
+            norms = np.concatenate(lin.odo_norms + lin.moc_norms)
+            new_noise = next_noise(runs, layout, p, beta, noise, options, norms, dof)
             if new_noise != noise:
                 noise = new_noise
                 log(f"graph: noise from the residuals: {describe_noise(noise)}")

@@ -24,6 +24,7 @@ import numpy as np
 
 from calib import kinematics, se2
 from calib._typing import Array, IntArray
+from calib.budget import check_memory
 from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate.options import EstimationOptions
 from calib.robot import Robot
@@ -335,6 +336,34 @@ class RunData:
         """Number of pose variables (ground-truth stamps plus knots)."""
         return self.gt_t.size + self.knot_t.size
 
+    @cached_property
+    def stamp_basis(self) -> Array:
+        """How a timing error of each wheel's reading moves each ground-truth pose, (M', 3, n).
+
+        A wheel read ``d_i`` s off a ground-truth stamp is off by ``omega_i d_i`` in angle
+        (``omega_i`` its rate there, rad/s, from the encoders); the pose variables absorb such
+        an error as an offset of the pose, ``R(theta) F diag(omega) d`` (world frame, ``F``
+        the nominal forward matrix), the way they absorb the count errors
+        (:attr:`calib.estimate.noise.NoiseModel.stamp_jitter_s`). Zero for pose fixes (the
+        robot stands still at a fix), at knots, and without :attr:`nominal_forward`.
+        """
+        n = self.enc_phi.shape[1]
+        out = np.zeros((self.n_poses, 3, n))
+        if self.fixes or self.nominal_forward is None or self.enc_t.size < 2:
+            return out
+        rate = np.gradient(self.enc_phi, self.enc_t, axis=0)
+        omega = np.stack([np.interp(self.gt_t, self.enc_t, rate[:, j]) for j in range(n)],
+                         axis=1)  # (M, n)
+        c, s = np.cos(self.gt_pose[:, 2]), np.sin(self.gt_pose[:, 2])
+        rot = np.zeros((self.gt_t.size, 3, 3))
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
+        rot[:, 2, 2] = 1.0
+        basis = rot @ self.nominal_forward[None] * omega[:, None, :]
+        if not self.knot_t.size:
+            return np.asarray(basis, dtype=np.float64)
+        out[np.flatnonzero(self.prior)] = basis
+        return out
+
     @property
     def prior(self) -> Array:
         """Which pose variables carry a ground-truth prior, bool, shape (M',)."""
@@ -551,6 +580,11 @@ def prepare_runs(
     return data, layout
 
 
+#: Memory of one gyro knot in a fit (its pose variable, the gyro and odometry factors on each
+#: side, and their share of the solver's matrices), bytes: an upper estimate.
+BYTES_PER_KNOT = 16 * 1024
+
+
 def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: EstimationOptions,
                 ) -> tuple[list[RunData], tuple[bool, ...]]:
     """The prepared runs with their gyros (:meth:`RunData.with_gyro`), and which have one."""
@@ -560,6 +594,10 @@ def _with_gyros(runs: Sequence[RunLog], data: list[RunData], options: Estimation
             f"the gyro is used with pose fixes only (run {mocap[0]!r} has motion capture, "
             "which measures the heading already): declare the ground truth as fixes or drop "
             "the gyro")
+    knots = sum(float(d.gt_t[-1] - d.gt_t[0]) for d in data if d.gt_t.size >= 2)
+    knots /= options.gyro_step_s
+    check_memory(knots * BYTES_PER_KNOT, f"the gyro's pose variables every "
+                 f"{options.gyro_step_s:g} s ({knots:.3g} of them)")
     out, used = [], []
     for r, d in zip(runs, data, strict=True):
         g = None

@@ -31,11 +31,12 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
-from calib.estimate.noise import NoiseModel
+from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
+from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odometry_terms
 
-__all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
+__all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
 
 #: Gauss-Newton pose steps at the start levels before the first variance-component iteration
 #: (the first step from the raw mocap poses is not yet at the optimum; later iterations start
@@ -43,7 +44,10 @@ __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise"]
 WARM_UP_STEPS = 2
 
 #: The residual classes, in the order of :attr:`NoiseEstimate.redundancy`.
-CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw")
+CLASSES = ("slip", "wheel_walk", "mocap_position", "mocap_yaw", "stamp_jitter")
+
+#: The stamp jitter's start level when the start model has none, s.
+JITTER_START_S = 2e-3
 
 #: The wheel classes (slip, walk) whose share of the odometry variance falls below this are
 #: set to zero and no longer estimated: a term the data do not show (the walk on a simulated
@@ -86,6 +90,7 @@ class NoiseEstimate:
                 "wheel_walk": float(self.noise.wheel_walk),
                 "mocap_sigma_mm": float(self.noise.sigma_pos_m * 1e3),
                 "mocap_sigma_deg": float(self.noise.sigma_yaw_deg),
+                "stamp_jitter_ms": float(self.noise.stamp_jitter_s * 1e3),
                 "estimated": True}
 
 
@@ -183,6 +188,8 @@ class _Normal:
     g: Array
     w: Array  # (W, 3, 3) odometry weights V^-1
     v: Array  # (W, 3, 3) odometry covariances
+    wm: Array  # (M, 3, 3) prior weights (inverse prior covariances)
+    vm: Array  # (M, 3, 3) prior covariances
 
 
 def _residuals(run: RunData, layout: Layout, p: Array, sys: _RunSystem,
@@ -196,11 +203,12 @@ def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Arra
             noise: NoiseModel) -> _Normal:
     v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
     w: Array = np.asarray(np.linalg.inv(v), dtype=np.float64)
-    wm = 1.0 / noise.mocap_sigmas() ** 2
+    vm = noise.prior_covariance(run.stamp_basis)
+    wm: Array = np.asarray(np.linalg.inv(vm), dtype=np.float64)
     ia, ib = sys.ia, sys.ia + 1
     e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
-    jxt_w = jx.transpose(0, 2, 1) * wm[None, None, :]
+    jxt_w = jx.transpose(0, 2, 1) @ wm
     diag = jxt_w @ jx
     diag[ia] += jat_w @ ja
     diag[ib] += jbt_w @ jb
@@ -208,14 +216,13 @@ def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Arra
     g = -np.einsum("mab,mb->ma", jxt_w, em)
     g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
     g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
-    return _Normal(diag, off, g, w, v)
+    return _Normal(diag, off, g, w, v, wm, vm)
 
 
 def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
                   noise: NoiseModel, nrm: _Normal, sig: Array,
                   sig_off: Array) -> tuple[Array, Array]:
     """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step."""
-    wm = 1.0 / noise.mocap_sigmas() ** 2
     ia, ib = sys.ia, sys.ia + 1
     e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
@@ -230,11 +237,20 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
                                       (noise.wheel_walk, sys.cov_w))):
         chi[c] = level**2 * float(np.einsum("wa,wab,wb->", we, cov, we))
         red[c] = level**2 * float(np.einsum("wab,wba->", rmat, cov))
-    # Mocap: W diag, residual covariance Vm - jx Sigma jx^T.
-    hm = np.einsum("mab,mbc,mac->ma", jx, sig, jx) * wm[None, :]  # diag of W jx Sig jx^T
-    chi_m = em**2 * wm[None, :]
-    chi[2:] = chi_m[:, :2].sum(), chi_m[:, 2].sum()
-    red[2:] = (1.0 - hm[:, :2]).sum(), (1.0 - hm[:, 2]).sum()
+    # Priors: residual covariance Vm - jx Sigma jx^T, the classes' shares of Vm.
+    qm = nrm.vm - jx @ sig @ jx.transpose(0, 2, 1)
+    wem = np.einsum("mab,mb->ma", nrm.wm, em)
+    rm = nrm.wm @ qm @ nrm.wm
+    sm = noise.mocap_sigmas() ** 2
+    chi[2] = sm[0] * float(np.sum(wem[:, :2] ** 2))
+    red[2] = sm[0] * float(np.einsum("maa->", rm[:, :2, :2]))
+    chi[3] = sm[2] * float(np.sum(wem[:, 2] ** 2))
+    red[3] = sm[2] * float(np.sum(rm[:, 2, 2]))
+    if noise.stamp_jitter_s:
+        basis = run.stamp_basis  # (M, 3, n)
+        j2 = noise.stamp_jitter_s**2
+        chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
+        red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
     return chi, red
 
 
@@ -269,8 +285,10 @@ def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[
     return chi, red
 
 
-#: Most over-relaxation of a class's update (:func:`_relaxed_step`).
+#: Most over-relaxation of a class's update (:func:`_relaxed_step`), and the share of the wheel
+#: redundancy below which a wheel class counts as on its way out (only those are over-relaxed).
 MAX_RELAXATION = 8.0
+FADING_SHARE = 0.05
 
 
 def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
@@ -292,7 +310,7 @@ def _relaxed_step(lr: Array, omega: Array, last: Array) -> tuple[Array, Array]:
 
 def estimate_noise(
     runs: Sequence[RunData], layout: Layout, p: Array, beta: Array, noise: NoiseModel,
-    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True,
+    max_iterations: int = 15, tol: float = 1e-2, walk: bool = True, jitter: bool = True,
 ) -> NoiseEstimate:
     """Estimate the wheel and mocap noise by variance components at a fitted calibration.
 
@@ -314,6 +332,9 @@ def estimate_noise(
     walk : bool
         Estimate the additive wheel-angle random walk beside the slip (False keeps
         ``noise.wheel_walk`` fixed, the model of omnical before the walk).
+    jitter : bool
+        Estimate the ground-truth stamps' timing jitter beside the mocap noise (False keeps
+        ``noise.stamp_jitter_s`` fixed; a zero level starts at :data:`JITTER_START_S`).
 
     Returns
     -------
@@ -342,10 +363,15 @@ def estimate_noise(
         tr_w = sum(float(np.trace(s.cov_w, axis1=1, axis2=2).sum()) for s in systems)
         share = WALK_START_SHARE / (1.0 - WALK_START_SHARE)
         noise = replace(noise, wheel_walk=noise.slip_sigma * float(np.sqrt(share * tr_s / tr_w)))
+    moving = any(bool(np.any(r.stamp_basis)) for r in runs)
+    if jitter and moving and noise.stamp_jitter_s == 0.0:
+        noise = replace(noise, stamp_jitter_s=JITTER_START_S)
     for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
         _steps(runs, layout, p, systems, poses, noise, shares=False)
-    sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg])
-    active = np.array([True, walk and noise.wheel_walk > 0, True, True])
+    sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg,
+                    noise.stamp_jitter_s])
+    active = np.array([True, walk and noise.wheel_walk > 0, True, True,
+                       jitter and noise.stamp_jitter_s > 0])
     chi = red = np.zeros(len(CLASSES))
     converged = False
     it = 0
@@ -363,29 +389,42 @@ def estimate_noise(
                 f"rad/sqrt(s), mocap {n.sigma_pos_m * 1e3:.3g} mm / {n.sigma_yaw_deg:.3g} deg): "
                 "the residuals do not separate the wheels' noise from the mocap's") from None
         bad = [n for n, v, a in zip(CLASSES, red, active, strict=True) if a and v <= 0.5
-               and n not in CLASSES[:2]]
+               and n not in (*CLASSES[:2], "stamp_jitter")]
         if bad or red[:2][active[:2]].sum() <= 0.5:
             bad = bad or ["wheel"]
             raise EstimationError(f"no redundancy to estimate the {', '.join(bad)} noise "
                                   "(log too short or that noise negligible)")
         lr = np.where(active, np.log(np.maximum(chi, 1e-300) / np.maximum(red, 1e-300)), 0.0)
+        wheel_red = red[0] + red[1]
+        prior_red = red[2] + red[3] + red[4]
+        # Only a term on its way out (a wheel term, or the jitter) is over-relaxed: the
+        # others are coupled (walk and mocap position trade against each other) and
+        # over-relaxing them cycles.
+        fading = np.zeros(len(CLASSES), dtype=bool)
+        fading[:2] = red[:2] < FADING_SHARE * wheel_red
+        fading[4] = red[4] < FADING_SHARE * prior_red
         step, omega = _relaxed_step(lr, omega, last)
+        step = np.where(fading, step, lr)
+        omega = np.where(fading, omega, 1.0)
         last = lr
         new = np.where(active, sig * np.exp(0.5 * step), 0.0)
         # A wheel term the data do not show is dropped (the other carries the wheels).
-        wheel_red = red[0] + red[1]
         for c in (0, 1):
             if active[c] and active[1 - c] and red[c] < NEGLIGIBLE_SHARE * wheel_red:
                 active[c], new[c] = False, 0.0
+        if active[4] and red[4] < NEGLIGIBLE_SHARE * prior_red:
+            active[4], new[4] = False, 0.0
         # The wheel classes' changes count by their share of the wheel redundancy: a term
         # holding 1 % of the wheels' variance that moves by 1 % moves the model by 1e-4.
         weight = np.ones(len(CLASSES))
         weight[:2] = red[:2] / max(wheel_red, 1e-300)
+        weight[4] = red[4] / max(prior_red, 1e-300)
         keep = active & (sig > 0)
         change = float(np.max(weight[keep] * np.abs(new[keep] / sig[keep] - 1.0)))
         sig = new
         noise = replace(noise, slip_sigma=float(sig[0]), wheel_walk=float(sig[1]),
-                        sigma_pos_m=float(sig[2]), sigma_yaw_deg=float(sig[3]))
+                        sigma_pos_m=float(sig[2]), sigma_yaw_deg=float(sig[3]),
+                        stamp_jitter_s=float(sig[4]))
         if change < tol:
             converged = True
             break
@@ -393,3 +432,83 @@ def estimate_noise(
     red, chi = np.where(active, red, 0.0), np.where(active, chi, 0.0)
     return NoiseEstimate(noise, it, converged, dict(zip(CLASSES, map(float, red), strict=True)),
                          dict(zip(CLASSES, map(float, chi), strict=True)))
+
+
+#: Variance-component updates of the noise settle when no level changes by more than this
+#: (relative): the next update would not move the fit.
+NOISE_SETTLED = 0.05
+
+
+def _levels(noise: NoiseModel) -> Array:
+    """The classes' levels in :data:`CLASSES` order (slip, walk, mocap m and deg, jitter s)."""
+    return np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m,
+                     noise.sigma_yaw_deg, noise.stamp_jitter_s])
+
+
+def consistent_with(est: NoiseEstimate, configured: NoiseModel, significance: float) -> bool:
+    """Whether the components agree with the configured levels within ``significance`` sigmas.
+
+    A class's variance estimate has a relative standard deviation of about
+    ``sqrt(2 / redundancy)``; a class configured at 0 (no walk, no jitter) is consistent while
+    its redundancy is below ``2 significance^2`` (its estimate not distinguishable from 0) or
+    below :data:`FADING_SHARE` of its group's (wheels or priors: negligible).
+    On data that match the configured noise the fit then keeps the configured levels, as
+    :func:`calib.estimate.noise.scaled_noise` does for one common factor.
+    """
+    r = est.redundancy
+    group = {"slip": r["slip"] + r["wheel_walk"], "wheel_walk": r["slip"] + r["wheel_walk"]}
+    prior = r["mocap_position"] + r["mocap_yaw"] + r["stamp_jitter"]
+    for c, conf, lev in zip(CLASSES, _levels(configured), _levels(est.noise), strict=True):
+        red = r[c]
+        if red <= 0:
+            continue
+        if conf > 0 and abs((lev / conf) ** 2 - 1.0) > significance * np.sqrt(2.0 / red):
+            return False
+        # a term the configuration leaves out counts once it is significant and holds more
+        # than a negligible share of its group's variance (wheels, or the priors)
+        share = red / max(group.get(c, prior), 1e-300)
+        if conf == 0 and red > 2.0 * significance**2 and share > FADING_SHARE:
+            return False
+    return True
+
+
+def next_noise(runs: Sequence[RunData], layout: Layout, p: Array, beta: Array,
+               noise: NoiseModel, options: EstimationOptions, norms: Array,
+               dof: int) -> NoiseModel:
+    """The noise levels a back end goes on with after its first phase has settled.
+
+    Dense mocap: the variance components at the current fit (:func:`estimate_noise`), or the
+    configured levels (``options.noise``) when the components agree with them
+    (:func:`consistent_with`); ``noise`` itself once no level moves by :data:`NOISE_SETTLED`.
+    Pose fixes, knots or a gyro (which the components do not model), or components that
+    cannot be estimated: every level scaled by one robust factor of the whitened factor norms
+    (:func:`calib.estimate.noise.scaled_noise`, never below the configured levels). ``graph``
+    and ``lsq`` share it, so both minimise the same objective.
+
+    Parameters
+    ----------
+    runs, layout, p, beta
+        The problem and the current full vector.
+    noise : NoiseModel
+        The levels of the current fit.
+    options : EstimationOptions
+        ``noise`` (the configured levels), ``robust_k`` and the solver's significance.
+    norms : ndarray, shape (F,)
+        Whitened norms of every factor at ``noise``.
+    dof : int
+        Residuals minus unknowns.
+    """
+    sp = options.solver
+    if not layout.has_gyro and not any(r.knot_t.size or r.fixes for r in runs):
+        try:
+            est = estimate_noise(runs, layout, p, beta, noise)
+        except EstimationError:
+            pass
+        else:
+            if consistent_with(est, options.noise, sp.noise_significance):
+                return options.noise
+            old, new = _levels(noise), _levels(est.noise)
+            moved = np.abs(new - old) > NOISE_SETTLED * np.maximum(old, new)
+            return est.noise if bool(np.any(moved)) else noise
+    scale = residual_scale(norms, options.robust_k, dof / (3.0 * norms.size))
+    return scaled_noise(noise, options.noise, scale, dof, sp.noise_significance)
