@@ -87,7 +87,7 @@ def _install(clock: PhaseClock) -> None:
     """Wrap the functions of each phase that exist in the imported code (old or new)."""
     import gtsam
 
-    from calib.estimate import api, backends, graph
+    from calib.estimate import api, backends, graph, variance
 
     targets = {
         "linearize": [(graph, "_linearize")],
@@ -95,7 +95,8 @@ def _install(clock: PhaseClock) -> None:
         "solve": [(graph, "_solve_normal"), (graph, "_schur")],
         "covariance": [(graph, "_covariance"), (graph, "_run_scores"),
                        (graph, "marginal_covariance"), (api, "marginal_covariance")],
-        "variance": [(graph, "estimate_noise"), (api, "estimate_noise")],
+        "variance": [(graph, "estimate_noise"), (api, "estimate_noise"),
+                     (variance, "estimate_noise")],
     }
     for phase, items in targets.items():
         for module, name in items:
