@@ -14,28 +14,29 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calib._files import atomic_write, display_path
 from calib.cli.common import (
     command_inputs,
+    deferred_argument,
     emit_json,
     finite_float,
     guarded_outputs,
     positive_float,
 )
-from calib.export import (
-    CONTROLLER_TYPE,
-    DEFAULT_CONTROLLER_NAME,
-    TARGETS,
-    ControllerFit,
-    ExportOptions,
-    check_exportable,
-    export,
-    parameter_file,
-)
-from calib.io import read_logs
 from calib.robot import Calibration
+
+if TYPE_CHECKING:
+    from calib.export import ControllerFit, ExportOptions
+
+
+def _export_value(name: str) -> Any:
+    """``calib.export.<name>`` (the exporter, with scipy, loads on first use only)."""
+    from calib import export
+
+    value = getattr(export, name)
+    return ", ".join(value) if name == "TARGETS" else value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,17 +45,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "export", help="export a calibration to a ROS 2 controller's parameter file",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("calibration", metavar="CALIB.yaml", help="calibration (or robot) file")
-    p.add_argument("--to", required=True, metavar="TARGET",
-                   help=f"export target: {', '.join(TARGETS)}")
+    deferred_argument(p, "--to", required=True, metavar="TARGET", is_default=False,
+                      resolve=lambda: _export_value("TARGETS"), help="export target: {default}")
     p.add_argument("-o", "--output", required=True, metavar="PARAMS.yaml",
                    help="ROS 2 parameter file to write")
     p.add_argument("--logs", nargs="+", metavar="LOG",
                    help="the calibration logs: fit and leftover on them (default: a reference "
                         "motion)")
-    p.add_argument("--controller-name", default=DEFAULT_CONTROLLER_NAME,
-                   help=f"the controller's node name, a ROS 2 node name, optionally namespaced "
-                        f"(/robot1/NAME, or /**/NAME for any namespace; written as that key); "
-                        f"default {DEFAULT_CONTROLLER_NAME}")
+    deferred_argument(p, "--controller-name",
+                      resolve=lambda: _export_value("DEFAULT_CONTROLLER_NAME"),
+                      help="the controller's node name, a ROS 2 node name, optionally namespaced "
+                           "(/robot1/NAME, or /**/NAME for any namespace; written as that key); "
+                           "default {default}")
     p.add_argument("--rate-hz", type=positive_float("--rate-hz", 1e5, at_least=0.1), default=100.0,
                    help="the controller manager's update rate (Hz), default 100")
     p.add_argument("--horizon-s", type=positive_float("--horizon-s", 1e5), default=10.0,
@@ -70,6 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _summary(fit: ControllerFit, out: Path, options: ExportOptions) -> str:
+    from calib.export import CONTROLLER_TYPE
+
     p = fit.params
     node = options.node
     lines = [
@@ -114,6 +118,10 @@ def _summary(fit: ControllerFit, out: Path, options: ExportOptions) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical export``."""
+    # the exporter (with scipy) and the log readers load when the command runs
+    from calib.export import ExportOptions, check_exportable, export, parameter_file
+    from calib.io import read_logs
+
     src = Path(args.calibration)
     out = Path(args.output)
     with guarded_outputs(command_inputs(args.logs or (), (src,))) as outputs:

@@ -33,10 +33,6 @@ from calib.cli.common import (
     robot_argument,
     robot_for_log,
 )
-from calib.estimate.problem import gyro_gap_index
-from calib.io import DERIVED_META, detect_format, read_logs
-from calib.io.detect import expand_logs
-from calib.io.mcap_io import list_topics, topic_choices
 from calib.plausibility import find_gaps, findings
 from calib.robot import Robot
 from calib.runlog import RunLog
@@ -91,6 +87,10 @@ def gyro_dropouts(run: RunLog, most: int = 5) -> list[str]:
     """Warnings for the gyro's dropouts (:func:`calib.estimate.problem.gyro_gap_index`): the
     windows across them get no gyro term in ``calibrate --gyro``; at most ``most`` listed."""
     t = run.gyro_t
+    if t.size < 3:  # no dropouts to find: the estimators need not load (omnical info is quick)
+        return []
+    from calib.estimate.problem import gyro_gap_index
+
     k = gyro_gap_index(t)
     out = [f"gyro dropout of {t[i + 1] - t[i]:.3g} s at {t[i]:.3f} s: calibrate --gyro leaves "
            "the windows across it without a gyro term" for i in k[:most]]
@@ -105,6 +105,8 @@ def summarise_run(run: RunLog, robot: Robot | None = None) -> dict[str, Any]:
     Its ``warnings`` are the reader's, then every :func:`calib.plausibility.findings` (with a
     robot: the motion units too), then the gaps at which the other commands split the run.
     """
+    from calib.io import DERIVED_META
+
     lo, hi = run.overlap()
     notes = list(run.meta.get("warnings", []))
     notes += [str(problem) for problem in findings(run, robot)]
@@ -240,6 +242,10 @@ UNITS_NOTE = ("the motion units (m or mm, rad or deg, ticks per revolution) are 
 
 def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
     """One log's summary, judged with ``--robot`` or an OptiOdom session's own robot."""
+    # the log readers load when the command runs
+    from calib.io import detect_format, read_logs
+    from calib.io.mcap_io import list_topics, topic_choices
+
     given = robot_argument(args)
     robot = robot_for_log(args, path)
     options = log_read_options(args)
@@ -264,6 +270,8 @@ def _summary(args: argparse.Namespace, path: str) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical info``."""
+    from calib.io.detect import expand_logs
+
     logs = [_summary(args, str(path)) for path in expand_logs(args.logs)]
     if args.json:
         emit_json({"logs": logs})

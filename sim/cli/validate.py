@@ -23,26 +23,39 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calib.cli.common import (
     check_outputs,
     command_inputs,
+    deferred_argument,
+    deferred_type,
     emit_json,
     nonnegative_int,
     positive_int,
 )
-from sim.validation import (
-    MAX_LOCAL_WORKERS,
-    MAX_ROBOTS,
-    BatchResult,
-    load_scenario,
-    parse_scheduler,
-    parse_sweep_option,
-    run_validation,
-    scenario_names,
-)
+
+if TYPE_CHECKING:
+    from sim.validation import BatchResult
+
+
+def _scenario_names() -> str:
+    """The bundled scenarios, for the help (:mod:`sim.validation` and dask load only then)."""
+    from sim.validation import scenario_names
+
+    return ", ".join(scenario_names())
+
+
+def _count_type(flag: str, bound: str) -> Callable[[str], int]:
+    """A positive count at most ``sim.validation.<bound>`` (loaded when the flag is given)."""
+    def make() -> Callable[[str], int]:
+        import sim.validation
+
+        return positive_int(flag, getattr(sim.validation, bound))
+
+    return deferred_type(flag, make)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,15 +63,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "validate", help="Monte Carlo validation batch: error against the bound, coverage",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="standard", metavar="FILE|NAME",
-                   help=f"scenario YAML file or bundled name ({', '.join(scenario_names())}); "
-                        "default standard")
-    p.add_argument("--robots", type=positive_int("--robots", MAX_ROBOTS), required=True,
+    deferred_argument(p, "--scenario", default="standard", metavar="FILE|NAME",
+                      is_default=False, resolve=_scenario_names,
+                      help="scenario YAML file or bundled name ({default}); default standard")
+    p.add_argument("--robots", type=_count_type("--robots", "MAX_ROBOTS"), required=True,
                    metavar="N", help="robots (per sweep point)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), required=True, metavar="S",
                    help="batch seed (robot i uses child i of SeedSequence(S))")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=positive_int("--workers", MAX_LOCAL_WORKERS), metavar="K",
+    where.add_argument("--workers", type=_count_type("--workers", "MAX_LOCAL_WORKERS"),
+                       metavar="K",
                        help="local worker processes (default: the number of CPUs; 1 runs "
                             "in this process)")
     where.add_argument("--scheduler", metavar="local:K|ADDRESS",
@@ -78,6 +92,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``omnical validate`` from parsed arguments; returns the exit code."""
+    from sim.validation import (  # the batch machinery (dask, the estimators) loads here
+        load_scenario,
+        parse_scheduler,
+        parse_sweep_option,
+        run_validation,
+    )
+
     scenario = load_scenario(args.scenario)
     if args.sweep:
         name, values = parse_sweep_option(args.sweep)
