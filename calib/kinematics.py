@@ -157,9 +157,10 @@ def forward_kinematics_jacobian(
     phi = np.asarray(wheel_angles, dtype=float)
     xi = phi @ f.T
     dw = wheel_matrix_jacobian(beta, alpha, radius, arm)  # (n, 3, P)
-    # dxi/dq_k = -F (dW/dq_k) xi  ->  (N, 3, P)
-    dw_xi = np.einsum("ijk,nj->nik", dw, xi)  # (N, n, P)
-    return xi, -np.einsum("ai,nik->nak", f, dw_xi)
+    # dxi/dq_k = -F (dW/dq_k) xi, linear in xi: one (N, 3) x (3, 3P) product with the map
+    # m[j, a, k] = (F dW/dq_k)[a, j].
+    m = np.einsum("ai,ijk->jak", f, dw)
+    return xi, -(xi @ m.reshape(3, -1)).reshape(xi.shape[0], 3, -1)
 
 
 def ticks_to_angles(ticks: ArrayLike, ticks_per_rev: float, encoder_sign: ArrayLike) -> Array:

@@ -15,6 +15,7 @@ import yaml
 from calib.cli.main import main
 from calib.errors import EstimationError
 from calib.estimate import EstimationOptions, calibrate
+from calib.estimate.blocks import inverse_cholesky, spd_inverse, window_sum
 from calib.estimate.noise import NoiseModel
 from calib.estimate.problem import prepare_runs
 from calib.estimate.variance import _tridiagonal, estimate_noise
@@ -76,6 +77,75 @@ def test_tridiagonal_solve_and_selected_inverse_match_dense():
                                    atol=1e-12)
 
 
+
+def _random_chains(rng: np.random.Generator, lengths: list[int]) -> np.ndarray:
+    """A random SPD block-tridiagonal matrix (3x3 blocks), chains of ``lengths`` side by side
+    (zero blocks between them), badly scaled like poses in m and rad."""
+    m = sum(lengths)
+    # N = L L^T with L block lower bidiagonal is block-tridiagonal and SPD.
+    low = np.zeros((3 * m, 3 * m))
+    for i in range(m):
+        low[3 * i:3 * i + 3, 3 * i:3 * i + 3] = np.tril(rng.normal(size=(3, 3)), -1) + np.diag(
+            rng.uniform(1.0, 2.0, size=3))
+        if i:
+            low[3 * i:3 * i + 3, 3 * i - 3:3 * i] = 0.4 * rng.normal(size=(3, 3))
+    for c in np.cumsum(lengths)[:-1]:  # no coupling between chains
+        low[3 * c:3 * c + 3, 3 * c - 3:3 * c] = 0.0
+    scale = np.tile([1e3, 1e3, 1.0], m)
+    n = (low @ low.T) * np.outer(scale, scale)
+    assert np.all(np.linalg.eigvalsh(n) > 0)
+    return n
+
+
+@pytest.mark.parametrize("lengths", [[1], [2], [3], [4], [5], [8], [9], [31], [32], [33],
+                                     [1, 1], [7, 1, 12], [16, 2, 5, 1, 40]])
+def test_cyclic_reduction_selected_inverse_matches_dense_inverse(lengths):
+    # The vectorised (cyclic-reduction) solve and selected inverse against np.linalg.inv of
+    # the dense matrix, on random SPD block-tridiagonal matrices of odd and even sizes and on
+    # several chains side by side (the runs of estimate_noise).
+    rng = np.random.default_rng(sum(lengths) * 7 + len(lengths))
+    n = _random_chains(rng, lengths)
+    m = n.shape[0] // 3
+    diag = np.stack([n[3 * i:3 * i + 3, 3 * i:3 * i + 3] for i in range(m)])
+    off = np.array([n[3 * i:3 * i + 3, 3 * i + 3:3 * i + 6] for i in range(m - 1)]
+                   ).reshape(m - 1, 3, 3)
+    g = rng.normal(size=(m, 3))
+    x, sig, sig_off = _tridiagonal(diag, off, g)
+    inv = np.linalg.inv(n)
+    np.testing.assert_allclose(x.ravel(), inv @ g.ravel(), rtol=1e-9,
+                               atol=1e-12 * np.abs(inv @ g.ravel()).max())
+    for i in range(m):
+        blk = inv[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        np.testing.assert_allclose(sig[i], blk, rtol=1e-9, atol=1e-12 * np.abs(blk).max())
+    for i in range(m - 1):
+        blk = inv[3 * i:3 * i + 3, 3 * i + 3:3 * i + 6]
+        big = np.abs(inv[3 * i:3 * i + 6, 3 * i:3 * i + 6]).max()
+        np.testing.assert_allclose(sig_off[i], blk, rtol=1e-9, atol=1e-12 * big)
+    ends = np.cumsum(lengths)[:-1] - 1  # between chains the inverse's block is exactly zero
+    assert np.all(sig_off[ends] == 0.0)
+
+
+def test_blocks_inverse_and_whitening_match_numpy():
+    rng = np.random.default_rng(11)
+    a = rng.normal(size=(500, 3, 3))
+    scale = np.array([1e-3, 1e-3, 1e-1])
+    cov = (a @ a.transpose(0, 2, 1) + 1e-4 * np.eye(3)) * np.outer(scale, scale)
+    ref_inv = np.linalg.inv(cov)
+    big = np.abs(ref_inv).max(axis=(1, 2))[:, None, None]
+    assert np.all(np.abs(spd_inverse(cov) - ref_inv) <= 1e-9 * big)
+    ref_w = np.linalg.solve(np.linalg.cholesky(cov), np.broadcast_to(np.eye(3), cov.shape))
+    big = np.abs(ref_w).max(axis=(1, 2))[:, None, None]
+    assert np.all(np.abs(inverse_cholesky(cov) - ref_w) <= 1e-9 * big)
+    cov4 = np.eye(4)[None] * 2.0  # other sizes: numpy's routines
+    np.testing.assert_allclose(spd_inverse(cov4), np.eye(4)[None] / 2.0)
+    np.testing.assert_allclose(inverse_cholesky(cov4), np.eye(4)[None] / np.sqrt(2.0))
+    bad = cov.copy()
+    bad[7] = -bad[7]
+    with pytest.raises(np.linalg.LinAlgError):
+        spd_inverse(bad)
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse_cholesky(bad)
+
 @pytest.mark.slow
 @pytest.mark.parametrize("slip", [0.005, 0.01, 0.02])
 @pytest.mark.parametrize("mocap_mm", [0.5, 2.0])
@@ -136,3 +206,13 @@ def test_cli_estimates_noise_unless_a_noise_flag_is_given(tmp_path):
     noise = yaml.safe_load(fixed.read_text())["noise"]
     assert noise == {"slip": 0.01, "wheel_walk": 0.0, "mocap_sigma_mm": 0.5,
                      "mocap_sigma_deg": 0.1, "stamp_jitter_ms": 0.0, "estimated": False}
+
+
+def test_window_sum_matches_add_at():
+    rng = np.random.default_rng(5)
+    for win in (np.arange(6), np.array([0, 0, 1, 3, 3, 3, 5]), np.array([2, 2]),
+                np.zeros(0, dtype=int)):
+        v = rng.normal(size=(win.size, 3, 2))
+        ref = np.zeros((6, 3, 2))
+        np.add.at(ref, win, v)
+        np.testing.assert_allclose(window_sum(v, win, 6), ref, rtol=1e-14, atol=1e-15)

@@ -44,6 +44,7 @@ import numpy as np
 from scipy import stats
 
 from calib._typing import Array, IntArray
+from calib.estimate.blocks import inverse_cholesky, window_sum
 
 __all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
            "residual_scale", "scaled_noise", "whiten", "window_covariance"]
@@ -172,17 +173,16 @@ def window_covariance(
         Number of windows W.
     """
     g = jj @ fmat  # (N, 3, n)
-    cov_j = np.einsum("kan,kn,kbn->kab", g, var_phi, g)
-    out = np.zeros((w_count, 3, 3))
-    np.add.at(out, win, cov_j)
-    return out
+    return window_sum((g * var_phi[:, None, :]) @ g.transpose(0, 2, 1), win, w_count)
 
 
 def whiten(cov: Array) -> Array:
-    """Batched inverse Cholesky factor ``L^-1`` with ``cov = L L^T``, shape (W, 3, 3)."""
-    lchol = np.linalg.cholesky(cov)
-    eye = np.broadcast_to(np.eye(cov.shape[-1]), cov.shape)
-    return np.linalg.solve(lchol, eye)
+    """Batched inverse Cholesky factor ``L^-1`` with ``cov = L L^T``, shape (W, 3, 3).
+
+    Closed form for 3x3 blocks (:func:`calib.estimate.blocks.inverse_cholesky`). Raises
+    ``numpy.linalg.LinAlgError`` when a block is not positive definite.
+    """
+    return inverse_cholesky(cov)
 
 
 def residual_scale(norms: Array, k: float, share: float) -> float:

@@ -40,6 +40,7 @@ import numpy as np
 
 from calib import kinematics, se2
 from calib._typing import Array, IntArray
+from calib.estimate.blocks import window_sum
 from calib.estimate.noise import NoiseModel, increment_variances, whiten, window_covariance
 from calib.estimate.problem import Layout, RunData
 
@@ -68,7 +69,8 @@ def body_increments(
     alpha, radius, arm = model.expand(p_model)
     xi, dxi_dq = kinematics.forward_kinematics_jacobian(beta, alpha, radius, arm, phi)
     fmat = kinematics.forward_matrix(kinematics.wheel_matrix(beta, alpha, radius, arm))
-    return xi, dxi_dq @ model.expansion, fmat
+    n_q = dxi_dq.shape[2]
+    return xi, (dxi_dq.reshape(-1, n_q) @ model.expansion).reshape(xi.shape[0], 3, -1), fmat
 
 
 def window_prediction(
@@ -123,10 +125,8 @@ def window_prediction(
     jj = rot @ se2.exp_jacobian(xi)
     jj[:, 0, 2] -= rest_y
     jj[:, 1, 2] += rest_x
-    contrib = jj @ dxi
-    dd = np.zeros((w_count, 3, dxi.shape[2]))
-    np.add.at(dd, win, contrib)
-    return d, dd, jj
+    return d, window_sum(jj @ dxi, win, w_count), jj
+
 
 
 def odometry_error(
@@ -322,12 +322,19 @@ def mocap_terms(
     jm : ndarray, shape (M', 3, 2)
         Partials with respect to the marker position.
     """
-    m = layout.marker_xy(p)
+    return mocap_residuals(run.pose_guess, layout.marker_xy(p), poses)
+
+
+def mocap_residuals(pose_guess: Array, marker: Array, poses: Array
+                    ) -> tuple[Array, Array, Array]:
+    """:func:`mocap_terms` from the ground truth ``pose_guess`` (M', 3) and the marker position
+    ``marker`` (2,) directly (any poses, of one run or of several side by side)."""
+    m = marker
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     pred = poses.copy()
     pred[:, 0] += c * m[0] - s * m[1]
     pred[:, 1] += s * m[0] + c * m[1]
-    e = pred - run.pose_guess
+    e = pred - pose_guess
     e[:, 2] = se2.wrap_angle(e[:, 2])
     jx = np.broadcast_to(np.eye(3), (poses.shape[0], 3, 3)).copy()
     jx[:, 0, 2] = -s * m[0] - c * m[1]

@@ -16,6 +16,11 @@ the pose blocks of the inverse normal matrix come from a selected block-tridiago
 the redundancies are exact for the poses; the few calibration parameters held fixed change them
 by at most ``P`` out of thousands). At the fixed point every class's chi^2 equals its redundancy.
 
+All runs are handled as one system (their pose chains side by side, uncoupled), and the
+selected inversion is odd-even cyclic reduction (:func:`_tridiagonal`): about ``log2 N`` rounds
+of batched 3x3 algebra over the blocks, with closed-form 3x3 inverses
+(:mod:`calib.estimate.blocks`), instead of a Python loop over the blocks.
+
 The slip is in the estimator's parameterisation (:class:`calib.estimate.noise.NoiseModel`): the
 std of relative white wheel-rate slip per ``slip_tau_s`` (1 ms) step, the simulator's and the
 EKF's unit; over an interval ``dt`` the relative increment error is ``slip * sqrt(tau / dt)``.
@@ -32,11 +37,12 @@ from scipy import stats
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
+from calib.estimate.blocks import spd_inverse
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odometry_terms
+from calib.estimate.terms import base_poses, mocap_residuals, odometry_error, odometry_terms
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
 
@@ -124,42 +130,16 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
     return _RunSystem(d, t0.cov, t1.cov - t0.cov, t2.cov - t0.cov, t0.ia), poses
 
 
-def _tridiagonal_batch(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
-    """:func:`_tridiagonal` for ``K`` independent chains at once (leading axis ``K``).
-
-    Shapes ``(K, M, 3, 3)``, ``(K, M-1, 3, 3)``, ``(K, M, 3)``; chains shorter than ``M`` are
-    padded with identity diagonal blocks, zero off-diagonal blocks and a zero right-hand side
-    (their padded entries come out as zeros and identities and are ignored). One pass of the
-    recursion handles every chain: ``M`` steps of batched 3x3 algebra instead of ``K M``.
-    """
-    m = diag.shape[1]
-    sinv = np.empty_like(diag)
-    y = np.empty_like(g)
-    sinv[:, 0] = np.linalg.inv(diag[:, 0])
-    y[:, 0] = g[:, 0]
-    off_t = off.transpose(0, 1, 3, 2)
-    for i in range(1, m):
-        c = off_t[:, i - 1] @ sinv[:, i - 1]
-        sinv[:, i] = np.linalg.inv(diag[:, i] - c @ off[:, i - 1])
-        y[:, i] = g[:, i] - np.einsum("kab,kb->ka", c, y[:, i - 1])
-    gain = sinv[:, :-1] @ off  # S_i^-1 B_i
-    gain_t = gain.transpose(0, 1, 3, 2)
-    x = np.empty_like(g)
-    sig = np.empty_like(diag)
-    sig_off = np.empty_like(off)
-    x[:, -1] = np.einsum("kab,kb->ka", sinv[:, -1], y[:, -1])
-    sig[:, -1] = sinv[:, -1]
-    for i in range(m - 2, -1, -1):
-        x[:, i] = (np.einsum("kab,kb->ka", sinv[:, i], y[:, i])
-                   - np.einsum("kab,kb->ka", gain[:, i], x[:, i + 1]))
-        gs = gain[:, i] @ sig[:, i + 1]
-        sig_off[:, i] = -gs
-        sig[:, i] = sinv[:, i] + gs @ gain_t[:, i]
-    return x, sig, sig_off
-
-
 def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
     """Solve ``N x = g`` and the tridiagonal blocks of ``N^-1`` for a block-tridiagonal ``N``.
+
+    Odd-even cyclic reduction: the even-numbered blocks are eliminated at once (batched 3x3
+    algebra), which leaves a block-tridiagonal Schur complement on the odd-numbered ones, half
+    the size, solved the same way; on the way back each level's eliminated blocks get their
+    solution and their blocks of the inverse (the selected inverse, as in Takahashi's
+    recursion) from the level above. ``log2 M`` levels of batched products, no loop over
+    blocks. ``N`` must be symmetric positive definite (every Schur complement is then too);
+    a zero off-diagonal block splits the chain exactly (independent runs side by side).
 
     Parameters
     ----------
@@ -176,67 +156,128 @@ def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array
         ``N^-1[i, i]``.
     sig_off : ndarray, shape (M-1, 3, 3)
         ``N^-1[i, i+1]``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a pivot block is singular.
     """
-    x, sig, sig_off = _tridiagonal_batch(diag[None], off[None], g[None])
-    return x[0], sig[0], sig_off[0]
+    m = diag.shape[0]
+    if m == 1:
+        s = spd_inverse(diag)
+        return np.einsum("kab,kb->ka", s, g), s, np.empty((0, 3, 3))
+    zero, z3 = np.zeros((1, 3, 3)), np.zeros((1, 3))
+    if m % 2 == 0:  # an odd count: every kept block has an eliminated one on either side
+        diag = np.concatenate([diag, np.eye(3)[None]])
+        off, g = np.concatenate([off, zero]), np.concatenate([g, z3])
+    # Eliminated blocks e = 0, 2, ..., kept blocks j = 1, 3, ...: N[e, e+1] and N[j, j+1].
+    up_e, up_j = off[0::2], off[1::2]
+    lo_j = up_e.transpose(0, 2, 1)  # N[j, j-1]
+    dinv = spd_inverse(diag[0::2])
+    # D_e^-1 N[e, e-1] and D_e^-1 N[e, e+1] (zero past the chain's ends), D_e^-1 g_e.
+    pl = dinv @ np.concatenate([zero, up_j.transpose(0, 2, 1)])
+    qh = dinv @ np.concatenate([up_e, zero])
+    h = np.einsum("kab,kb->ka", dinv, g[0::2])
+    xk, zk, zk_off = _tridiagonal(
+        diag[1::2] - lo_j @ qh[:-1] - up_j @ pl[1:], -(up_j[:-1] @ qh[1:-1]),
+        g[1::2] - np.einsum("kab,kb->ka", lo_j, h[:-1]) - np.einsum("kab,kb->ka", up_j, h[1:]))
+    xe = (h - np.einsum("kab,kb->ka", pl, np.concatenate([z3, xk]))
+          - np.einsum("kab,kb->ka", qh, np.concatenate([xk, z3])))
+    cross = np.concatenate([zero, zk_off, zero])  # N^-1[e-1, e+1]
+    ze_lo = -(pl @ np.concatenate([zero, zk]) + qh @ cross.transpose(0, 2, 1))  # [e, e-1]
+    ze_hi = -(pl @ cross + qh @ np.concatenate([zk, zero]))  # [e, e+1]
+    ze = dinv - pl @ ze_lo.transpose(0, 2, 1) - qh @ ze_hi.transpose(0, 2, 1)
+    x, sig, sig_off = np.empty_like(g), np.empty_like(diag), np.empty_like(off)
+    x[0::2], x[1::2] = xe, xk
+    sig[0::2], sig[1::2] = ze, zk
+    sig_off[0::2], sig_off[1::2] = ze_hi[:-1], ze_lo[1:].transpose(0, 2, 1)
+    return x[:m], sig[:m], sig_off[: m - 1]
+
+
+@dataclass(frozen=True)
+class _Stack:
+    """Every run's :class:`_RunSystem` and ground truth side by side, poses concatenated.
+
+    The pose chains follow each other (run after run) without coupling, so one
+    block-tridiagonal system holds all runs; its off-diagonal block between runs is zero.
+    """
+
+    sys: _RunSystem  # ia indexes the concatenated poses
+    pose_guess: Array  # (N, 3)
+    stamp_basis: Array  # (N, 3, n)
+    marker: Array  # (2,) marker position at p
+    n_poses: int
+
+
+def _stack(runs: Sequence[RunData], layout: Layout, p: Array,
+           systems: Sequence[_RunSystem]) -> _Stack:
+    offsets = np.cumsum([0] + [r.n_poses for r in runs])
+    cat = np.concatenate
+    sys = _RunSystem(cat([s.d for s in systems]), cat([s.cov_q for s in systems]),
+                     cat([s.cov_s for s in systems]), cat([s.cov_w for s in systems]),
+                     cat([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)]))
+    return _Stack(sys, cat([r.pose_guess for r in runs]), cat([r.stamp_basis for r in runs]),
+                  np.asarray(layout.marker_xy(p), dtype=float), int(offsets[-1]))
 
 
 @dataclass
 class _Normal:
-    """One run's pose normal equations at the current poses and levels."""
+    """The stacked runs' pose normal equations at the current poses and levels."""
 
     diag: Array
-    off: Array
+    off: Array  # (N-1, 3, 3): zero between runs
     g: Array
     w: Array  # (W, 3, 3) odometry weights V^-1
     v: Array  # (W, 3, 3) odometry covariances
-    wm: Array  # (M, 3, 3) prior weights (inverse prior covariances)
-    vm: Array  # (M, 3, 3) prior covariances
+    wm: Array  # (N, 3, 3) prior weights (inverse prior covariances)
+    vm: Array  # (N, 3, 3) prior covariances
 
 
-def _residuals(run: RunData, layout: Layout, p: Array, sys: _RunSystem,
-               x: Array) -> tuple[Array, Array, Array, Array, Array]:
+def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]:
+    sys = st.sys
     e, ja, jb = odometry_error(x[sys.ia], x[sys.ia + 1], sys.d)
-    em, jx, _ = mocap_terms(run, layout, p, x)
+    em, jx, _ = mocap_residuals(st.pose_guess, st.marker, x)
     return e, ja, jb, em, jx
 
 
-def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
-            noise: NoiseModel) -> _Normal:
+def _normal(st: _Stack, poses: Array, noise: NoiseModel) -> _Normal:
+    sys = st.sys
     v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
-    w: Array = np.asarray(np.linalg.inv(v), dtype=np.float64)
-    vm = noise.prior_covariance(run.stamp_basis)
-    wm: Array = np.asarray(np.linalg.inv(vm), dtype=np.float64)
+    w = spd_inverse(v)
+    vm = noise.prior_covariance(st.stamp_basis)
+    wm = spd_inverse(vm)
     ia, ib = sys.ia, sys.ia + 1
-    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
+    e, ja, jb, em, jx = _residuals(st, poses)
     jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
     jxt_w = jx.transpose(0, 2, 1) @ wm
     diag = jxt_w @ jx
     diag[ia] += jat_w @ ja
     diag[ib] += jbt_w @ jb
-    off = jat_w @ jb
+    off = np.zeros((st.n_poses - 1, 3, 3))
+    off[ia] = jat_w @ jb
     g = -np.einsum("mab,mb->ma", jxt_w, em)
     g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
     g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
     return _Normal(diag, off, g, w, v, wm, vm)
 
 
-def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
-                  noise: NoiseModel, nrm: _Normal, sig: Array,
+def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig: Array,
                   sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
-    """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step.
+    """Class chi^2 and redundancies (:data:`CLASSES` order) of the runs after their step.
 
     With a finite ``robust_k`` a factor whose whitened norm exceeds it (a glitch the robust
     loss sets aside) adds nothing to the chi^2, and the redundancies are scaled by what such
     a truncation leaves of a chi^2 with 3 degrees of freedom (``P(chi2_5 <= k^2)``): the
     levels are those of the factors the fit keeps, not inflated by its outliers.
     """
+    sys = st.sys
     ia, ib = sys.ia, sys.ia + 1
-    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
+    e, ja, jb, em, jx = _residuals(st, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
     jat, jbt = ja.transpose(0, 2, 1), jb.transpose(0, 2, 1)
-    jsj = (ja @ sig[ia] @ jat + jb @ sig[ib] @ jbt + ja @ sig_off @ jbt
-           + jb @ sig_off.transpose(0, 2, 1) @ jat)
+    so = sig_off[ia]
+    jsj = (ja @ sig[ia] @ jat + jb @ sig[ib] @ jbt + ja @ so @ jbt
+           + jb @ so.transpose(0, 2, 1) @ jat)
     qee = nrm.v - jsj
     we = np.einsum("wab,wb->wa", nrm.w, e)
     keep = np.einsum("wa,wa->w", e, we) <= robust_k**2
@@ -258,7 +299,7 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
     chi[3] = sm[2] * float(np.sum(wem[:, 2] ** 2))
     red[3] = sm[2] * float(np.sum(rm[:, 2, 2]))
     if noise.stamp_jitter_s:
-        basis = run.stamp_basis  # (M, 3, n)
+        basis = st.stamp_basis  # (N, 3, n)
         j2 = noise.stamp_jitter_s**2
         chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
         red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
@@ -267,35 +308,20 @@ def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses
     return chi, red
 
 
-def _pad(blocks: Sequence[Array], m: int, fill: Array) -> Array:
-    out = np.broadcast_to(fill, (len(blocks), m, *fill.shape)).copy()
-    for k, b in enumerate(blocks):
-        out[k, : b.shape[0]] = b
-    return out
+def _steps(st: _Stack, poses: Array, noise: NoiseModel, shares: bool = True,
+           robust_k: float = np.inf) -> tuple[Array, Array, Array]:
+    """One Gauss-Newton step of every run's poses (stacked, ``(N, 3)``) at ``noise``.
 
-
-def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[_RunSystem],
-           poses: list[Array], noise: NoiseModel, shares: bool = True,
-           robust_k: float = np.inf) -> tuple[Array, Array]:
-    """One Gauss-Newton pose step of every run at ``noise`` (in place), and the summed class
-    chi^2 and redundancies after it (zeros when ``shares`` is off)."""
-    normals = [_normal(r, layout, p, s, x, noise)
-               for r, s, x in zip(runs, systems, poses, strict=True)]
-    m = max(x.shape[0] for x in poses)
-    eye, zero3 = np.eye(3), np.zeros((3, 3))
-    dx, sig, sig_off = _tridiagonal_batch(
-        _pad([n.diag for n in normals], m, eye), _pad([n.off for n in normals], m - 1, zero3),
-        _pad([n.g for n in normals], m, np.zeros(3)))
-    chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
-    for k, (r, s, n) in enumerate(zip(runs, systems, normals, strict=True)):
-        mk = poses[k].shape[0]
-        poses[k] = poses[k] + dx[k, :mk]
-        if shares:
-            c, d = _class_shares(r, layout, p, s, poses[k], noise, n, sig[k, :mk],
-                                 sig_off[k, : mk - 1], robust_k)
-            chi += c
-            red += d
-    return chi, red
+    Returns the new poses and the class chi^2 and redundancies after the step, summed over the
+    runs (zeros when ``shares`` is off).
+    """
+    nrm = _normal(st, poses, noise)
+    dx, sig, sig_off = _tridiagonal(nrm.diag, nrm.off, nrm.g)
+    poses = poses + dx
+    if not shares:
+        return poses, np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
+    chi, red = _class_shares(st, poses, noise, nrm, sig, sig_off, robust_k)
+    return poses, chi, red
 
 
 #: Most over-relaxation of a class's update (:func:`_relaxed_step`), and the share of the wheel
@@ -387,8 +413,10 @@ def estimate_noise(
     moving = any(bool(np.any(r.stamp_basis)) for r in runs)
     if jitter and moving and noise.stamp_jitter_s == 0.0:
         noise = replace(noise, stamp_jitter_s=JITTER_START_S)
+    st = _stack(runs, layout, p, systems)
+    x = np.concatenate(poses)
     for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
-        _steps(runs, layout, p, systems, poses, noise, shares=False)
+        x = _steps(st, x, noise, shares=False)[0]
     sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg,
                     noise.stamp_jitter_s])
     active = np.array([True, walk and noise.wheel_walk > 0, True, True,
@@ -400,7 +428,7 @@ def estimate_noise(
     while it < max_iterations:
         it += 1
         try:
-            chi, red = _steps(runs, layout, p, systems, poses, noise, robust_k=robust_k)
+            x, chi, red = _steps(st, x, noise, robust_k=robust_k)
         except np.linalg.LinAlgError:
             # One class's variance has run away (its redundancy shrinks as it grows)
             # until a window's covariance is numerically singular.
