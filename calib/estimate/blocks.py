@@ -15,13 +15,13 @@ import numpy as np
 
 from calib._typing import Array, IntArray
 
-__all__ = ["inverse_cholesky", "spd_inverse", "window_sum"]
+__all__ = ["inverse_cholesky", "spd_inverse", "spd_inverse_soa", "window_sum"]
 
 
-def _lower_inverse3(cov: Array) -> tuple[Array, ...]:
-    """The six entries ``m00, m10, m11, m20, m21, m22`` of ``L^-1`` (``cov = L L^T``)."""
-    a00, a10, a11 = cov[..., 0, 0], cov[..., 1, 0], cov[..., 1, 1]
-    a20, a21, a22 = cov[..., 2, 0], cov[..., 2, 1], cov[..., 2, 2]
+def _lower_inverse3(a00: Array, a10: Array, a11: Array, a20: Array, a21: Array,
+                    a22: Array) -> tuple[Array, ...]:
+    """The six entries ``m00, m10, m11, m20, m21, m22`` of ``L^-1`` (``cov = L L^T``) from the
+    lower triangle of ``cov``, entry by entry over the stack."""
     with np.errstate(invalid="ignore", divide="ignore"):
         l00 = np.sqrt(a00)
         l10, l20 = a10 / l00, a20 / l00
@@ -35,6 +35,25 @@ def _lower_inverse3(cov: Array) -> tuple[Array, ...]:
     m21 = -l21 * m11 * m22
     m20 = -(l20 * m00 + l21 * m10) * m22
     return m00, m10, m11, m20, m21, m22
+
+
+def _entries(cov: Array) -> tuple[Array, ...]:
+    """The lower triangle of a stack ``(..., 3, 3)``, row by row."""
+    return (cov[..., 0, 0], cov[..., 1, 0], cov[..., 1, 1], cov[..., 2, 0], cov[..., 2, 1],
+            cov[..., 2, 2])
+
+
+def _symmetric_from_inverse_factor(m: tuple[Array, ...], out: Array) -> Array:
+    """``out[i, j] = (L^-T L^-1)[i, j]`` from the entries of ``L^-1`` (indexing ``out[i][j]``
+    along its first two axes)."""
+    m00, m10, m11, m20, m21, m22 = m
+    out[0][0] = m00 * m00 + m10 * m10 + m20 * m20
+    out[1][1] = m11 * m11 + m21 * m21
+    out[2][2] = m22 * m22
+    out[0][1] = out[1][0] = m10 * m11 + m20 * m21
+    out[0][2] = out[2][0] = m20 * m22
+    out[1][2] = out[2][1] = m21 * m22
+    return out
 
 
 def inverse_cholesky(cov: Array) -> Array:
@@ -59,7 +78,7 @@ def inverse_cholesky(cov: Array) -> Array:
         lchol = np.linalg.cholesky(cov)
         return np.asarray(np.linalg.solve(lchol, np.broadcast_to(np.eye(cov.shape[-1]),
                                                                  cov.shape)))
-    m00, m10, m11, m20, m21, m22 = _lower_inverse3(cov)
+    m00, m10, m11, m20, m21, m22 = _lower_inverse3(*_entries(cov))
     out = np.zeros(cov.shape)
     out[..., 0, 0], out[..., 1, 0], out[..., 1, 1] = m00, m10, m11
     out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = m20, m21, m22
@@ -86,15 +105,31 @@ def spd_inverse(cov: Array) -> Array:
     """
     if cov.shape[-2:] != (3, 3):
         return np.asarray(np.linalg.inv(cov))
-    m00, m10, m11, m20, m21, m22 = _lower_inverse3(cov)
     out = np.empty(cov.shape)
-    out[..., 0, 0] = m00 * m00 + m10 * m10 + m20 * m20
-    out[..., 1, 1] = m11 * m11 + m21 * m21
-    out[..., 2, 2] = m22 * m22
-    out[..., 0, 1] = out[..., 1, 0] = m10 * m11 + m20 * m21
-    out[..., 0, 2] = out[..., 2, 0] = m20 * m22
-    out[..., 1, 2] = out[..., 2, 1] = m21 * m22
+    _symmetric_from_inverse_factor(_lower_inverse3(*_entries(cov)), np.moveaxis(out, (-2, -1),
+                                                                              (0, 1)))
     return out
+
+
+def spd_inverse_soa(cov: Array) -> Array:
+    """:func:`spd_inverse` of 3x3 blocks stored block index last, shape (3, 3, N).
+
+    Parameters
+    ----------
+    cov : ndarray, shape (3, 3, N)
+        ``cov[:, :, k]`` is the k-th symmetric positive definite block.
+
+    Returns
+    -------
+    ndarray, shape (3, 3, N)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a block is not positive definite.
+    """
+    m = _lower_inverse3(cov[0, 0], cov[1, 0], cov[1, 1], cov[2, 0], cov[2, 1], cov[2, 2])
+    return _symmetric_from_inverse_factor(m, np.empty(cov.shape))
 
 
 def window_sum(v: Array, win: IntArray, w_count: int) -> Array:

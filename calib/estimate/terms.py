@@ -34,6 +34,7 @@ fixed to the mocap poses.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -236,6 +237,24 @@ def odometry_terms(
     group : int
         Mocap intervals per window (1 for ``graph`` and ``lsq``).
     """
+    return odometry_terms_at(run, k_run, layout, p, poses, beta, noise, (), group)[0]
+
+
+def odometry_terms_at(
+    run: RunData, k_run: int, layout: Layout, p: Array, poses: Array, beta: Array,
+    noise: NoiseModel, more_noise: Sequence[NoiseModel], group: int = 1,
+) -> tuple[OdometryTerms, list[Array]]:
+    """:func:`odometry_terms`, and the window covariances at further noise levels.
+
+    One window prediction serves every level.
+
+    Returns
+    -------
+    terms : OdometryTerms
+        At ``noise``.
+    covs : list of ndarray, shape (W, 3, 3)
+        The covariance of the windows' predictions at each of ``more_noise`` (no gyro rows).
+    """
     delta = layout.clock(p, k_run)
     g = run.grid(delta)
     xi, dxi_model, fmat = body_increments(layout.model, p[: layout.n_model], beta, g.phi)
@@ -250,10 +269,12 @@ def odometry_terms(
     ia = np.arange(n_win) * group
     ib = np.minimum(ia + group, run.n_poses - 1)
     e, ja, jb = odometry_error(poses[ia], poses[ib], d)
-    var = increment_variances(g.phi, g.dt, run.ticks_per_rev, noise)
-    cov = window_covariance(jj, fmat, var, win, n_win)
-    terms = OdometryTerms(e, ja, jb, -dd, cov, ia, ib)
-    return with_gyro_rows(terms, run, k_run, layout, p, poses) if layout.has_gyro else terms
+    covs = [window_covariance(jj, fmat, increment_variances(g.phi, g.dt, run.ticks_per_rev, n),
+                              win, n_win) for n in (noise, *more_noise)]
+    terms = OdometryTerms(e, ja, jb, -dd, covs[0], ia, ib)
+    if layout.has_gyro:
+        terms = with_gyro_rows(terms, run, k_run, layout, p, poses)
+    return terms, covs[1:]
 
 
 def with_gyro_rows(terms: OdometryTerms, run: RunData, k_run: int, layout: Layout, p: Array,

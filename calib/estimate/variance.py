@@ -37,12 +37,12 @@ from scipy import stats
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
-from calib.estimate.blocks import spd_inverse
+from calib.estimate.blocks import spd_inverse_soa
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.terms import base_poses, mocap_residuals, odometry_error, odometry_terms
+from calib.estimate.terms import base_poses, mocap_residuals, odometry_error, odometry_terms_at
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
 
@@ -117,9 +117,8 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
                 noise: NoiseModel) -> tuple[_RunSystem, Array]:
     poses, _ = base_poses(run, layout, p)
     zero = replace(noise, slip_sigma=0.0, wheel_walk=0.0)
-    t0 = odometry_terms(run, k, layout, p, poses, beta, zero)
-    t1 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, slip_sigma=1.0))
-    t2 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, wheel_walk=1.0))
+    t0, (c1, c2) = odometry_terms_at(run, k, layout, p, poses, beta, zero,
+                                     (replace(zero, slip_sigma=1.0), replace(zero, wheel_walk=1.0)))
     if not np.array_equal(t0.ib, t0.ia + 1):
         raise EstimationError(f"run {run.name!r}: odometry windows do not chain the mocap poses")
     # e = between(X_a, X_b) - D, so D = between - e at any poses.
@@ -127,7 +126,7 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
     d = odometry_error(poses[t0.ia], poses[t0.ib], np.zeros_like(rel))[0] - rel
     # The estimators' increment variances already keep only a share of the quantisation
     # (calib.estimate.noise.QUANTISATION_SHARE): their wheel-noise-free window covariance is it.
-    return _RunSystem(d, t0.cov, t1.cov - t0.cov, t2.cov - t0.cov, t0.ia), poses
+    return _RunSystem(d, t0.cov, c1 - t0.cov, c2 - t0.cov, t0.ia), poses
 
 
 def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
@@ -162,36 +161,59 @@ def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array
     numpy.linalg.LinAlgError
         When a pivot block is singular.
     """
-    m = diag.shape[0]
+    x, sig, sig_off = _cyclic(np.ascontiguousarray(diag.transpose(1, 2, 0)),
+                              np.ascontiguousarray(off.transpose(1, 2, 0)),
+                              np.ascontiguousarray(g.T))
+    return x.T, sig.transpose(2, 0, 1), sig_off.transpose(2, 0, 1)
+
+
+# Stacks of 3x3 blocks with the block index last, (3, 3, K): a product is nine contiguous
+# multiply-adds over K (numpy's matmul over (K, 3, 3) goes block by block, ten times slower).
+def _mm(a: Array, b: Array) -> Array:
+    return np.einsum("ijn,jkn->ikn", a, b)
+
+
+def _mv(a: Array, v: Array) -> Array:
+    return np.einsum("ijn,jn->in", a, v)
+
+
+def _t(a: Array) -> Array:
+    return a.transpose(1, 0, 2)
+
+
+def _cyclic(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
+    """:func:`_tridiagonal` with the block index last: (3, 3, M), (3, 3, M-1), (3, M)."""
+    m = diag.shape[2]
     if m == 1:
-        s = spd_inverse(diag)
-        return np.einsum("kab,kb->ka", s, g), s, np.empty((0, 3, 3))
-    zero, z3 = np.zeros((1, 3, 3)), np.zeros((1, 3))
+        s = spd_inverse_soa(diag)
+        return _mv(s, g), s, np.empty((3, 3, 0))
+    zero, z3 = np.zeros((3, 3, 1)), np.zeros((3, 1))
+    cat = np.concatenate
     if m % 2 == 0:  # an odd count: every kept block has an eliminated one on either side
-        diag = np.concatenate([diag, np.eye(3)[None]])
-        off, g = np.concatenate([off, zero]), np.concatenate([g, z3])
+        diag = cat([diag, np.eye(3)[:, :, None]], axis=2)
+        off, g = cat([off, zero], axis=2), cat([g, z3], axis=1)
     # Eliminated blocks e = 0, 2, ..., kept blocks j = 1, 3, ...: N[e, e+1] and N[j, j+1].
-    up_e, up_j = off[0::2], off[1::2]
-    lo_j = up_e.transpose(0, 2, 1)  # N[j, j-1]
-    dinv = spd_inverse(diag[0::2])
+    up_e, up_j = off[:, :, 0::2], off[:, :, 1::2]
+    lo_j = _t(up_e)  # N[j, j-1]
+    dinv = spd_inverse_soa(diag[:, :, 0::2])
     # D_e^-1 N[e, e-1] and D_e^-1 N[e, e+1] (zero past the chain's ends), D_e^-1 g_e.
-    pl = dinv @ np.concatenate([zero, up_j.transpose(0, 2, 1)])
-    qh = dinv @ np.concatenate([up_e, zero])
-    h = np.einsum("kab,kb->ka", dinv, g[0::2])
-    xk, zk, zk_off = _tridiagonal(
-        diag[1::2] - lo_j @ qh[:-1] - up_j @ pl[1:], -(up_j[:-1] @ qh[1:-1]),
-        g[1::2] - np.einsum("kab,kb->ka", lo_j, h[:-1]) - np.einsum("kab,kb->ka", up_j, h[1:]))
-    xe = (h - np.einsum("kab,kb->ka", pl, np.concatenate([z3, xk]))
-          - np.einsum("kab,kb->ka", qh, np.concatenate([xk, z3])))
-    cross = np.concatenate([zero, zk_off, zero])  # N^-1[e-1, e+1]
-    ze_lo = -(pl @ np.concatenate([zero, zk]) + qh @ cross.transpose(0, 2, 1))  # [e, e-1]
-    ze_hi = -(pl @ cross + qh @ np.concatenate([zk, zero]))  # [e, e+1]
-    ze = dinv - pl @ ze_lo.transpose(0, 2, 1) - qh @ ze_hi.transpose(0, 2, 1)
+    pl = _mm(dinv, cat([zero, _t(up_j)], axis=2))
+    qh = _mm(dinv, cat([up_e, zero], axis=2))
+    h = _mv(dinv, g[:, 0::2])
+    xk, zk, zk_off = _cyclic(
+        diag[:, :, 1::2] - _mm(lo_j, qh[:, :, :-1]) - _mm(up_j, pl[:, :, 1:]),
+        -_mm(up_j[:, :, :-1], qh[:, :, 1:-1]),
+        g[:, 1::2] - _mv(lo_j, h[:, :-1]) - _mv(up_j, h[:, 1:]))
+    xe = h - _mv(pl, cat([z3, xk], axis=1)) - _mv(qh, cat([xk, z3], axis=1))
+    cross = cat([zero, zk_off, zero], axis=2)  # N^-1[e-1, e+1]
+    ze_lo = -(_mm(pl, cat([zero, zk], axis=2)) + _mm(qh, _t(cross)))  # N^-1[e, e-1]
+    ze_hi = -(_mm(pl, cross) + _mm(qh, cat([zk, zero], axis=2)))  # N^-1[e, e+1]
+    ze = dinv - _mm(pl, _t(ze_lo)) - _mm(qh, _t(ze_hi))
     x, sig, sig_off = np.empty_like(g), np.empty_like(diag), np.empty_like(off)
-    x[0::2], x[1::2] = xe, xk
-    sig[0::2], sig[1::2] = ze, zk
-    sig_off[0::2], sig_off[1::2] = ze_hi[:-1], ze_lo[1:].transpose(0, 2, 1)
-    return x[:m], sig[:m], sig_off[: m - 1]
+    x[:, 0::2], x[:, 1::2] = xe, xk
+    sig[:, :, 0::2], sig[:, :, 1::2] = ze, zk
+    sig_off[:, :, 0::2], sig_off[:, :, 1::2] = ze_hi[:, :, :-1], _t(ze_lo[:, :, 1:])
+    return x[:, :m], sig[:, :, :m], sig_off[:, :, : m - 1]
 
 
 @dataclass(frozen=True)
@@ -199,10 +221,15 @@ class _Stack:
     """Every run's :class:`_RunSystem` and ground truth side by side, poses concatenated.
 
     The pose chains follow each other (run after run) without coupling, so one
-    block-tridiagonal system holds all runs; its off-diagonal block between runs is zero.
+    block-tridiagonal system holds all runs; its off-diagonal block between runs is zero. The
+    window covariances are stored block index last, (3, 3, W), as the algebra uses them.
     """
 
-    sys: _RunSystem  # ia indexes the concatenated poses
+    d: Array  # (W, 3) predicted relative poses at p
+    cov_q: Array  # (3, 3, W) quantisation covariance of each window
+    cov_s: Array  # (3, 3, W) slip covariance per unit slip^2
+    cov_w: Array  # (3, 3, W) walk covariance per unit walk^2 (rad^2/s)
+    ia: IntArray  # (W,) start pose index into the concatenated poses (end is ia + 1)
     pose_guess: Array  # (N, 3)
     stamp_basis: Array  # (N, 3, n)
     marker: Array  # (2,) marker position at p
@@ -213,51 +240,60 @@ def _stack(runs: Sequence[RunData], layout: Layout, p: Array,
            systems: Sequence[_RunSystem]) -> _Stack:
     offsets = np.cumsum([0] + [r.n_poses for r in runs])
     cat = np.concatenate
-    sys = _RunSystem(cat([s.d for s in systems]), cat([s.cov_q for s in systems]),
-                     cat([s.cov_s for s in systems]), cat([s.cov_w for s in systems]),
-                     cat([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)]))
-    return _Stack(sys, cat([r.pose_guess for r in runs]), cat([r.stamp_basis for r in runs]),
+
+    def soa(blocks: list[Array]) -> Array:
+        return np.ascontiguousarray(cat(blocks).transpose(1, 2, 0))
+
+    return _Stack(cat([s.d for s in systems]), soa([s.cov_q for s in systems]),
+                  soa([s.cov_s for s in systems]), soa([s.cov_w for s in systems]),
+                  cat([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)]),
+                  cat([r.pose_guess for r in runs]), cat([r.stamp_basis for r in runs]),
                   np.asarray(layout.marker_xy(p), dtype=float), int(offsets[-1]))
 
 
 @dataclass
 class _Normal:
-    """The stacked runs' pose normal equations at the current poses and levels."""
+    """The stacked runs' pose normal equations at the current poses and levels, every stack
+    of 3x3 blocks with the block index last."""
 
-    diag: Array
-    off: Array  # (N-1, 3, 3): zero between runs
-    g: Array
-    w: Array  # (W, 3, 3) odometry weights V^-1
-    v: Array  # (W, 3, 3) odometry covariances
-    wm: Array  # (N, 3, 3) prior weights (inverse prior covariances)
-    vm: Array  # (N, 3, 3) prior covariances
+    diag: Array  # (3, 3, N)
+    off: Array  # (3, 3, N-1): zero between runs
+    g: Array  # (3, N)
+    w: Array  # (3, 3, W) odometry weights V^-1
+    v: Array  # (3, 3, W) odometry covariances
+    wm: Array  # (3, 3, N) prior weights (inverse prior covariances)
+    vm: Array  # (3, 3, N) prior covariances
 
 
 def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]:
-    sys = st.sys
-    e, ja, jb = odometry_error(x[sys.ia], x[sys.ia + 1], sys.d)
+    """Odometry and prior residuals ``(3, W)``, ``(3, N)`` and their Jacobians with respect to
+    the start, end and prior pose, ``(3, 3, W)``, ``(3, 3, N)``, block index last."""
+    e, ja, jb = odometry_error(x[st.ia], x[st.ia + 1], st.d)
     em, jx, _ = mocap_residuals(st.pose_guess, st.marker, x)
-    return e, ja, jb, em, jx
+
+    def soa(a: Array) -> Array:
+        return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+    return soa(e), soa(ja), soa(jb), soa(em), soa(jx)
 
 
 def _normal(st: _Stack, poses: Array, noise: NoiseModel) -> _Normal:
-    sys = st.sys
-    v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
-    w = spd_inverse(v)
-    vm = noise.prior_covariance(st.stamp_basis)
-    wm = spd_inverse(vm)
-    ia, ib = sys.ia, sys.ia + 1
+    v = st.cov_q + noise.slip_sigma**2 * st.cov_s + noise.wheel_walk**2 * st.cov_w
+    w = spd_inverse_soa(v)
+    vm = np.ascontiguousarray(noise.prior_covariance(st.stamp_basis).transpose(1, 2, 0))
+    wm = spd_inverse_soa(vm)
+    ia, ib = st.ia, st.ia + 1
     e, ja, jb, em, jx = _residuals(st, poses)
-    jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
-    jxt_w = jx.transpose(0, 2, 1) @ wm
-    diag = jxt_w @ jx
-    diag[ia] += jat_w @ ja
-    diag[ib] += jbt_w @ jb
-    off = np.zeros((st.n_poses - 1, 3, 3))
-    off[ia] = jat_w @ jb
-    g = -np.einsum("mab,mb->ma", jxt_w, em)
-    g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
-    g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
+    jat_w, jbt_w = _mm(_t(ja), w), _mm(_t(jb), w)
+    jxt_w = _mm(_t(jx), wm)
+    diag = _mm(jxt_w, jx)
+    diag[:, :, ia] += _mm(jat_w, ja)
+    diag[:, :, ib] += _mm(jbt_w, jb)
+    off = np.zeros((3, 3, st.n_poses - 1))
+    off[:, :, ia] = _mm(jat_w, jb)
+    g = -_mv(jxt_w, em)
+    g[:, ia] -= _mv(jat_w, e)
+    g[:, ib] -= _mv(jbt_w, e)
     return _Normal(diag, off, g, w, v, wm, vm)
 
 
@@ -265,44 +301,45 @@ def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig
                   sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
     """Class chi^2 and redundancies (:data:`CLASSES` order) of the runs after their step.
 
-    With a finite ``robust_k`` a factor whose whitened norm exceeds it (a glitch the robust
-    loss sets aside) adds nothing to the chi^2, and the redundancies are scaled by what such
-    a truncation leaves of a chi^2 with 3 degrees of freedom (``P(chi2_5 <= k^2)``): the
-    levels are those of the factors the fit keeps, not inflated by its outliers.
+    ``sig`` (3, 3, N) and ``sig_off`` (3, 3, N-1) are the tridiagonal blocks of the inverse
+    normal matrix (:func:`_cyclic`). With a finite ``robust_k`` a factor whose whitened norm
+    exceeds it (a glitch the robust loss sets aside) adds nothing to the chi^2, and the
+    redundancies are scaled by what such a truncation leaves of a chi^2 with 3 degrees of
+    freedom (``P(chi2_5 <= k^2)``): the levels are those of the factors the fit keeps, not
+    inflated by its outliers.
     """
-    sys = st.sys
-    ia, ib = sys.ia, sys.ia + 1
+    ia, ib = st.ia, st.ia + 1
     e, ja, jb, em, jx = _residuals(st, poses)
-    # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
-    jat, jbt = ja.transpose(0, 2, 1), jb.transpose(0, 2, 1)
-    so = sig_off[ia]
-    jsj = (ja @ sig[ia] @ jat + jb @ sig[ib] @ jbt + ja @ so @ jbt
-           + jb @ so.transpose(0, 2, 1) @ jat)
+    # Odometry residual covariance: V - J Sigma J^T with J = [ja jb]; the cross terms are
+    # X + X^T with X = ja Sigma_ab jb^T.
+    cross = _mm(_mm(ja, sig_off[:, :, ia]), _t(jb))
+    jsj = (_mm(_mm(ja, sig[:, :, ia]), _t(ja)) + _mm(_mm(jb, sig[:, :, ib]), _t(jb)) + cross
+           + _t(cross))
     qee = nrm.v - jsj
-    we = np.einsum("wab,wb->wa", nrm.w, e)
-    keep = np.einsum("wa,wa->w", e, we) <= robust_k**2
-    we = we * keep[:, None]
-    rmat = nrm.w @ qee @ nrm.w  # the windows' diagonal blocks of W Q_ee W
+    we = _mv(nrm.w, e)
+    keep = np.einsum("an,an->n", e, we) <= robust_k**2
+    we = we * keep[None, :]
+    rmat = _mm(_mm(nrm.w, qee), nrm.w)  # the windows' diagonal blocks of W Q_ee W
     chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
-    for c, (level, cov) in enumerate(((noise.slip_sigma, sys.cov_s),
-                                      (noise.wheel_walk, sys.cov_w))):
-        chi[c] = level**2 * float(np.einsum("wa,wab,wb->", we, cov, we))
-        red[c] = level**2 * float(np.einsum("wab,wba->", rmat, cov))
+    for c, (level, cov) in enumerate(((noise.slip_sigma, st.cov_s),
+                                      (noise.wheel_walk, st.cov_w))):
+        chi[c] = level**2 * float(np.einsum("an,abn,bn->", we, cov, we))
+        red[c] = level**2 * float(np.einsum("abn,ban->", rmat, cov))
     # Priors: residual covariance Vm - jx Sigma jx^T, the classes' shares of Vm.
-    qm = nrm.vm - jx @ sig @ jx.transpose(0, 2, 1)
-    wem = np.einsum("mab,mb->ma", nrm.wm, em)
-    wem = wem * (np.einsum("ma,ma->m", em, wem) <= robust_k**2)[:, None]
-    rm = nrm.wm @ qm @ nrm.wm
+    qm = nrm.vm - _mm(_mm(jx, sig), _t(jx))
+    wem = _mv(nrm.wm, em)
+    wem = wem * (np.einsum("an,an->n", em, wem) <= robust_k**2)[None, :]
+    rm = _mm(_mm(nrm.wm, qm), nrm.wm)
     sm = noise.mocap_sigmas() ** 2
-    chi[2] = sm[0] * float(np.sum(wem[:, :2] ** 2))
-    red[2] = sm[0] * float(np.einsum("maa->", rm[:, :2, :2]))
-    chi[3] = sm[2] * float(np.sum(wem[:, 2] ** 2))
-    red[3] = sm[2] * float(np.sum(rm[:, 2, 2]))
+    chi[2] = sm[0] * float(np.sum(wem[:2] ** 2))
+    red[2] = sm[0] * float(np.sum(rm[0, 0]) + np.sum(rm[1, 1]))
+    chi[3] = sm[2] * float(np.sum(wem[2] ** 2))
+    red[3] = sm[2] * float(np.sum(rm[2, 2]))
     if noise.stamp_jitter_s:
         basis = st.stamp_basis  # (N, 3, n)
         j2 = noise.stamp_jitter_s**2
-        chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
-        red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
+        chi[4] = j2 * float(np.sum(np.einsum("man,am->mn", basis, wem) ** 2))
+        red[4] = j2 * float(np.einsum("man,abm,mbn->", basis, rm, basis))
     if np.isfinite(robust_k):
         red *= float(stats.chi2.cdf(robust_k**2, 5))
     return chi, red
@@ -316,8 +353,8 @@ def _steps(st: _Stack, poses: Array, noise: NoiseModel, shares: bool = True,
     runs (zeros when ``shares`` is off).
     """
     nrm = _normal(st, poses, noise)
-    dx, sig, sig_off = _tridiagonal(nrm.diag, nrm.off, nrm.g)
-    poses = poses + dx
+    dx, sig, sig_off = _cyclic(nrm.diag, nrm.off, nrm.g)
+    poses = poses + dx.T
     if not shares:
         return poses, np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
     chi, red = _class_shares(st, poses, noise, nrm, sig, sig_off, robust_k)
