@@ -12,10 +12,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats
-from scipy.stats import chi2
 
 from calib._typing import Array
+from calib.estimate.distributions import chi2_ppf, f_ppf
 
 #: Fewest runs for the run-to-run (cluster) covariance check; fewer give too noisy a scatter.
 MIN_CLUSTER_RUNS = 8
@@ -63,7 +62,7 @@ def run_scales(chi2: Sequence[float], ratio: float, dof: Sequence[float] | None 
         total = chi * d
         d_others = np.maximum(d.sum() - d, 1.0)
         others = np.maximum((total.sum() - total) / d_others, 1e-300)
-        odd &= chi / others > stats.f.ppf(level, d, d_others)
+        odd &= chi / others > f_ppf(level, d, d_others)
     return np.where(odd, chi / med, 1.0)
 
 
@@ -80,7 +79,7 @@ def cluster_threshold(clusters: int, level: float = CLUSTER_TEST_LEVEL) -> float
     by 10-40 % on low-dof runs such as pose fixes.
     """
     dof = max(clusters - 1, 1)
-    return float(chi2.ppf(level, dof) / dof)
+    return float(chi2_ppf(level, dof) / dof)
 
 
 def cluster_inflation(infos: Array, scores: Array, cov: Array,

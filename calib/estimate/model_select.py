@@ -28,10 +28,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from calib._typing import Array, EstimatorName
 from calib.estimate.consistency import MIN_CLUSTER_RUNS, cluster_inflation
+from calib.estimate.distributions import chi2_ppf, chi2_sf
 from calib.estimate.graph import run_scores
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
@@ -177,7 +177,7 @@ def wald_test(sol: Solution, layout: Layout, beta: Array, marker: bool,
     s = a @ cov @ a.T
     stat = float(d @ np.linalg.lstsq(s, d, rcond=None)[0])
     dof = a.shape[0]
-    return ModelTest(stat, dof, float(chi2.ppf(WALD_LEVEL, dof)), tested)
+    return ModelTest(stat, dof, float(chi2_ppf(WALD_LEVEL, dof)), tested)
 
 
 def shared_start(sol: Solution, layout_pw: Layout, layout_sh: Layout, beta: Array) -> Array:
@@ -275,7 +275,7 @@ def expected_outlier_share(estimator: EstimatorName, robust_k: float) -> float:
     """
     if not np.isfinite(robust_k):
         return 0.0
-    return float(chi2.sf(robust_k**2, 3 if estimator == "graph" else 1))
+    return float(chi2_sf(robust_k**2, 3 if estimator == "graph" else 1))
 
 
 def _n_counted(estimator: EstimatorName, runs: Sequence[RunData], sol: Solution) -> int:

@@ -41,10 +41,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
 
 from calib._typing import Array, IntArray
 from calib.estimate.blocks import inverse_cholesky, window_sum
+from calib.estimate.distributions import chi2_cdf, chi2_sf
 
 __all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
            "residual_scale", "scaled_noise", "whiten", "window_covariance"]
@@ -212,7 +212,7 @@ def residual_scale(norms: Array, k: float, share: float) -> float:
     if not np.isfinite(k):
         return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
     a = k * k / share
-    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
+    target = share * (3.0 * chi2_cdf(a, 5) + a * chi2_sf(a, 3))
     lo, hi = -20.0, 20.0  # log f
     for _ in range(80):  # bisection: the truncated mean falls with f
         mid = 0.5 * (lo + hi)

@@ -33,11 +33,11 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from calib._typing import Array, IntArray
 from calib.errors import EstimationError
 from calib.estimate.blocks import spd_inverse_soa
+from calib.estimate.distributions import chi2_cdf
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
@@ -341,7 +341,7 @@ def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig
         chi[4] = j2 * float(np.sum(np.einsum("man,am->mn", basis, wem) ** 2))
         red[4] = j2 * float(np.einsum("man,abm,mbn->", basis, rm, basis))
     if np.isfinite(robust_k):
-        red *= float(stats.chi2.cdf(robust_k**2, 5))
+        red *= float(chi2_cdf(robust_k**2, 5))
     return chi, red
 
 

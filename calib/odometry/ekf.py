@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from calib import kinematics, se2
 from calib._typing import MODEL_NAMES, Array, BoolArray, ModelName
 from calib.errors import InputError
+from calib.estimate.distributions import chi2_ppf
 from calib.odometry import model as odom_model
 from calib.robot import Calibration, Robot
 
@@ -317,7 +317,7 @@ class OdometryConfig:
     @property
     def gate_threshold(self) -> float:
         """The chi-square(1) quantile of :attr:`gate_prob`."""
-        return float(chi2.ppf(self.gate_prob, 1))
+        return float(chi2_ppf(self.gate_prob, 1))
 
     @property
     def accel_var(self) -> Array:
