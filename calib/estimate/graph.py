@@ -56,7 +56,7 @@ from calib.estimate.terms import (
     odometry_terms,
     prior_weights,
     retract,
-    right_chart,
+    times_chart,
 )
 from calib.estimate.variance import next_noise
 
@@ -153,15 +153,20 @@ def _linearize(
     re-linearisation at the same point and noise levels (a new loss phase, down-weighted runs)
     reuses them.
     """
-    odo, ka, kb, moc = ([] for _ in range(4))
+    ka, kb = [], []
     cost, wr2, chi2, n_down, n_f, n_rows = 0.0, 0.0, [], 0, 0, 0
+    # Every run's rows go straight into the stacked arrays (no concatenation afterwards).
+    n_poses = sum(r.n_poses for r in runs)
+    o_rows = 4 if layout.has_gyro else 3
+    odo_all = np.empty((n_poses - len(runs), o_rows, 7 + layout.size))
+    moc_all = np.zeros((n_poses, 3, 4 + layout.size))
+    o0 = 0
     dof_run: list[float] = []
     chi2_total: list[float] = []
     odo_norms: list[Array] = []
     moc_norms: list[Array] = []
     for k, run in enumerate(runs):
         x = poses[k]
-        chart = right_chart(x)
         key = p.tobytes() + x.tobytes() + repr(noise).encode()
         if cache is not None and k in cache and cache[k][0] == key:
             t = cache[k][1]
@@ -171,8 +176,15 @@ def _linearize(
                 cache[k] = (key, t)
         wl = whiten(t.cov * run_scale[k])
         # [start | end | calibration | residual], whitened in one product.
-        rows_o = wl @ np.concatenate([t.ja @ chart[t.ia], t.jb @ chart[t.ib], t.jp,
-                                      t.e[:, :, None]], axis=2)
+        w = t.e.shape[0]
+        if o0 + w > odo_all.shape[0]:  # more windows than chained intervals: grow
+            odo_all = np.concatenate([odo_all, np.empty((o0 + w - odo_all.shape[0],
+                                                         *odo_all.shape[1:]))])
+        rows_o = np.matmul(wl, np.concatenate([times_chart(t.ja, x[t.ia]),
+                                               times_chart(t.jb, x[t.ib]), t.jp,
+                                               t.e[:, :, None]], axis=2),
+                           out=odo_all[o0:o0 + w])
+        o0 += w
         norm = np.linalg.norm(rows_o[:, :, -1], axis=1)
         odo_norms.append(norm)
         sw, c_, w_, d_ = _robust(norm, robust_k, loss)
@@ -180,7 +192,6 @@ def _linearize(
         chi2_odo = float(np.sum(norm**2))
         rows_o *= sw
         rows_o[:, :, -1] *= -1.0  # the right-hand side is minus the residual
-        odo.append(rows_o)
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
@@ -192,13 +203,13 @@ def _linearize(
         cost, wr2, n_down = cost + c_, wr2 + w_, n_down + d_
         # The prior's whitening is a full 3x3 per pose (the stamp jitter correlates the
         # pose's components): its block rows are dense.
-        rows_m = np.zeros((x.shape[0], 3, 4 + layout.size))
-        rows_m[:, :, 0:3] = wm @ jx @ chart
+        m0 = offsets[k]
+        rows_m = moc_all[m0:m0 + x.shape[0]]
+        rows_m[:, :, 0:3] = wm @ times_chart(jx, x)
         if layout.marker:
             rows_m[:, :, 3:-1][:, :, layout.marker_slice] = wm @ jm
         rows_m[:, :, -1] = -rm
         rows_m *= msw
-        moc.append(rows_m)
         # Per run: whitened chi^2 per residual over both factor kinds.
         rows = t.n_rows + 3 * int(run.prior.sum())
         chi2_total.append(chi2_odo + float(np.sum(mnorm**2)))
@@ -207,13 +218,14 @@ def _linearize(
         n_f += t.e.shape[0] + int(run.prior.sum())
         n_rows += rows
     cat = np.concatenate
-    odo_all, moc_all = cat(odo), cat(moc)
+    odo_all = odo_all[:o0]
     oc_all, mc_all = odo_all[:, :, 6:-1], moc_all[:, :, 3:-1]
     # The calibration variable in units of its own Jacobian column norms: lengths in metres
     # give whitened columns 1e2-1e4 times the skews' (for two poses per run, one factor
     # spanning a whole run), where GTSAM's elimination of the constrained proxy ties judges a
     # well-posed system indeterminate; scaled to unit columns it does not.
-    norm = np.sqrt(np.sum(oc_all**2, axis=(0, 1)) + np.sum(mc_all**2, axis=(0, 1)))
+    norm = np.sqrt(np.einsum("wrp,wrp->p", oc_all, oc_all)
+                   + np.einsum("mrp,mrp->p", mc_all, mc_all))
     scale = np.where(norm > 0.0, 1.0 / np.where(norm > 0.0, norm, 1.0), 1.0)
     oc_all *= scale
     mc_all *= scale

@@ -530,12 +530,28 @@ class RunData:
         """Number of intervals between consecutive pose variables (:attr:`pose_t`)."""
         return self.n_poses - 1
 
+    @cached_property
+    def _grids(self) -> dict[float, Grid]:
+        """The last grids built, by clock offset (:meth:`grid`)."""
+        return {}
+
     def grid(self, delta: float = 0.0) -> Grid:
         """Increments on the union of the pose stamps and the (shifted) encoder stamps.
 
         The pose stamps are :attr:`pose_t` (the mocap stamps, plus the knots with a gyro);
-        ``win`` indexes the interval between consecutive pose stamps.
+        ``win`` indexes the interval between consecutive pose stamps. A few grids are kept
+        by offset (a fit without a clock offset asks for the same one at every
+        linearisation); treat the arrays as read-only.
         """
+        grids = self._grids
+        key = float(delta)
+        if key not in grids:
+            if len(grids) >= 4:
+                grids.clear()
+            grids[key] = self._grid(key)
+        return grids[key]
+
+    def _grid(self, delta: float) -> Grid:
         pose_t = self.pose_t
         te = self.enc_t - delta
         inside = (te > pose_t[0]) & (te < pose_t[-1])

@@ -120,10 +120,13 @@ def window_prediction(
     # d D / d xi_j: the rotated arc Jacobian, plus the heading lever S (p_end - p_after_j).
     rest_x = d[win, 0] - window_cumsum(tx)
     rest_y = d[win, 1] - window_cumsum(ty)
-    rot = np.zeros((xi.shape[0], 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
-    rot[:, 2, 2] = 1.0
-    jj = rot @ se2.exp_jacobian(xi)
+    # R(head) @ exp_jacobian(xi): the rotation turns the position rows (heading row kept).
+    jx = se2.exp_jacobian(xi)
+    jj = np.empty_like(jx)
+    cc, ss = c[:, None], s[:, None]
+    jj[:, 0, :] = cc * jx[:, 0, :] - ss * jx[:, 1, :]
+    jj[:, 1, :] = ss * jx[:, 0, :] + cc * jx[:, 1, :]
+    jj[:, 2, :] = jx[:, 2, :]
     jj[:, 0, 2] -= rest_y
     jj[:, 1, 2] += rest_x
     return d, window_sum(jj @ dxi, win, w_count), jj
@@ -372,6 +375,18 @@ def right_chart(poses: Array) -> Array:
     r[:, 0, 0], r[:, 0, 1], r[:, 1, 0], r[:, 1, 1] = c, -s, s, c
     r[:, 2, 2] = 1.0
     return r
+
+
+def times_chart(jac: Array, poses: Array) -> Array:
+    """``jac @ right_chart(poses)`` for a stack of Jacobians (M, r, 3), by rotating its
+    position columns (the chart's heading column is the identity's): the product without the
+    zeros of a batched 3x3 matrix product."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    out = np.empty(jac.shape)
+    out[:, :, 0] = jac[:, :, 0] * c + jac[:, :, 1] * s
+    out[:, :, 1] = jac[:, :, 1] * c - jac[:, :, 0] * s
+    out[:, :, 2] = jac[:, :, 2]
+    return out
 
 
 def retract(poses: Array, v: Array) -> Array:
