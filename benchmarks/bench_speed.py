@@ -1,6 +1,8 @@
-"""Issue 19: CPU time of a calibration, the code before the speed work against the new code.
+"""Issue 19: CPU time of a calibration, today's code on main against this branch's.
 
-The code before the work (``--base``, the commit the work started from) is checked out into a
+The old code (``--base``, default :data:`BASE`: ``52bd354``, main's tip when h-speed last
+merged main, the same noise model as this branch, so the calibrations must agree; the speed
+work itself started from ``5ecc1cc``) is checked out into a
 temporary ``git worktree``; every case runs in a subprocess of its own, once with
 ``PYTHONPATH`` pointing at that checkout and once at this one, and reports the CPU time
 (``time.process_time``, not wall time: the machine is shared) of the whole case and of its
@@ -43,8 +45,10 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-#: The commit the speed work started from.
-BASE = "5ecc1ccc5de0d0921680c31dc84e352fa78586bd"
+#: The old code: main at 52bd354 (its tip when h-speed last merged it; the same noise model
+#: as this branch), not 5ecc1cc where the speed work began: the comparison is against the
+#: code in use today.
+BASE = "52bd354f2ad43fee8f72003abbc4b4821eadf106"
 SESSIONS = Path("/work/shared/datasets/optiodom-omni3")
 SESSION_NAMES = ("circular/221220201643", "circular/221220201701", "circular/221220201716",
                  "square/221220201934", "joystick/221220202228")
