@@ -221,34 +221,46 @@ class _Stack:
     """Every run's :class:`_RunSystem` and ground truth side by side, poses concatenated.
 
     The pose chains follow each other (run after run) without coupling, so one
-    block-tridiagonal system holds all runs; its off-diagonal block between runs is zero. The
-    window covariances are stored block index last, (3, 3, W), as the algebra uses them.
+    block-tridiagonal system holds all runs. The windows are indexed by the link between
+    consecutive poses ``i, i+1`` (``N - 1`` of them): a link between two runs is a dummy window
+    (no prediction, unit covariance) of weight zero (:attr:`link`), so every window array lines
+    up with the poses by slicing, without gathers and scatters. The window covariances are
+    stored block index last, (3, 3, N-1), as the algebra uses them.
     """
 
-    d: Array  # (W, 3) predicted relative poses at p
-    cov_q: Array  # (3, 3, W) quantisation covariance of each window
-    cov_s: Array  # (3, 3, W) slip covariance per unit slip^2
-    cov_w: Array  # (3, 3, W) walk covariance per unit walk^2 (rad^2/s)
-    ia: IntArray  # (W,) start pose index into the concatenated poses (end is ia + 1)
+    d: Array  # (N-1, 3) predicted relative poses at p
+    cov_q: Array  # (3, 3, N-1) quantisation covariance of each window
+    cov_s: Array  # (3, 3, N-1) slip covariance per unit slip^2
+    cov_w: Array  # (3, 3, N-1) walk covariance per unit walk^2 (rad^2/s)
+    link: Array  # (N-1,) 1 for a window, 0 between runs
     pose_guess: Array  # (N, 3)
     stamp_basis: Array  # (N, 3, n)
     marker: Array  # (2,) marker position at p
-    n_poses: int
 
 
 def _stack(runs: Sequence[RunData], layout: Layout, p: Array,
            systems: Sequence[_RunSystem]) -> _Stack:
     offsets = np.cumsum([0] + [r.n_poses for r in runs])
+    n = int(offsets[-1])
+    ia = np.concatenate([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)])
     cat = np.concatenate
 
-    def soa(blocks: list[Array]) -> Array:
-        return np.ascontiguousarray(cat(blocks).transpose(1, 2, 0))
+    def links(blocks: list[Array], fill: Array) -> Array:
+        out = np.broadcast_to(fill, (n - 1, *fill.shape)).copy()
+        out[ia] = cat(blocks)
+        return out
 
-    return _Stack(cat([s.d for s in systems]), soa([s.cov_q for s in systems]),
-                  soa([s.cov_s for s in systems]), soa([s.cov_w for s in systems]),
-                  cat([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)]),
+    def soa(blocks: list[Array], fill: Array) -> Array:
+        return np.ascontiguousarray(links(blocks, fill).transpose(1, 2, 0))
+
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    link = np.zeros(n - 1)
+    link[ia] = 1.0
+    return _Stack(links([s.d for s in systems], np.zeros(3)),
+                  soa([s.cov_q for s in systems], eye), soa([s.cov_s for s in systems], zero),
+                  soa([s.cov_w for s in systems], zero), link,
                   cat([r.pose_guess for r in runs]), cat([r.stamp_basis for r in runs]),
-                  np.asarray(layout.marker_xy(p), dtype=float), int(offsets[-1]))
+                  np.asarray(layout.marker_xy(p), dtype=float))
 
 
 @dataclass
@@ -259,16 +271,16 @@ class _Normal:
     diag: Array  # (3, 3, N)
     off: Array  # (3, 3, N-1): zero between runs
     g: Array  # (3, N)
-    w: Array  # (3, 3, W) odometry weights V^-1
-    v: Array  # (3, 3, W) odometry covariances
+    w: Array  # (3, 3, N-1) odometry weights V^-1 (zero between runs)
+    v: Array  # (3, 3, N-1) odometry covariances
     wm: Array  # (3, 3, N) prior weights (inverse prior covariances)
     vm: Array  # (3, 3, N) prior covariances
 
 
 def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]:
-    """Odometry and prior residuals ``(3, W)``, ``(3, N)`` and their Jacobians with respect to
-    the start, end and prior pose, ``(3, 3, W)``, ``(3, 3, N)``, block index last."""
-    e, ja, jb = odometry_error(x[st.ia], x[st.ia + 1], st.d)
+    """Odometry and prior residuals ``(3, N-1)``, ``(3, N)`` and their Jacobians with respect
+    to the start, end and prior pose, ``(3, 3, N-1)``, ``(3, 3, N)``, block index last."""
+    e, ja, jb = odometry_error(x[:-1], x[1:], st.d)
     em, jx, _ = mocap_residuals(st.pose_guess, st.marker, x)
 
     def soa(a: Array) -> Array:
@@ -279,21 +291,19 @@ def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]
 
 def _normal(st: _Stack, poses: Array, noise: NoiseModel) -> _Normal:
     v = st.cov_q + noise.slip_sigma**2 * st.cov_s + noise.wheel_walk**2 * st.cov_w
-    w = spd_inverse_soa(v)
+    w = spd_inverse_soa(v) * st.link
     vm = np.ascontiguousarray(noise.prior_covariance(st.stamp_basis).transpose(1, 2, 0))
     wm = spd_inverse_soa(vm)
-    ia, ib = st.ia, st.ia + 1
     e, ja, jb, em, jx = _residuals(st, poses)
     jat_w, jbt_w = _mm(_t(ja), w), _mm(_t(jb), w)
     jxt_w = _mm(_t(jx), wm)
     diag = _mm(jxt_w, jx)
-    diag[:, :, ia] += _mm(jat_w, ja)
-    diag[:, :, ib] += _mm(jbt_w, jb)
-    off = np.zeros((3, 3, st.n_poses - 1))
-    off[:, :, ia] = _mm(jat_w, jb)
+    diag[:, :, :-1] += _mm(jat_w, ja)
+    diag[:, :, 1:] += _mm(jbt_w, jb)
+    off = _mm(jat_w, jb)
     g = -_mv(jxt_w, em)
-    g[:, ia] -= _mv(jat_w, e)
-    g[:, ib] -= _mv(jbt_w, e)
+    g[:, :-1] -= _mv(jat_w, e)
+    g[:, 1:] -= _mv(jbt_w, e)
     return _Normal(diag, off, g, w, v, wm, vm)
 
 
@@ -308,12 +318,11 @@ def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig
     freedom (``P(chi2_5 <= k^2)``): the levels are those of the factors the fit keeps, not
     inflated by its outliers.
     """
-    ia, ib = st.ia, st.ia + 1
     e, ja, jb, em, jx = _residuals(st, poses)
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb]; the cross terms are
-    # X + X^T with X = ja Sigma_ab jb^T.
-    cross = _mm(_mm(ja, sig_off[:, :, ia]), _t(jb))
-    jsj = (_mm(_mm(ja, sig[:, :, ia]), _t(ja)) + _mm(_mm(jb, sig[:, :, ib]), _t(jb)) + cross
+    # X + X^T with X = ja Sigma_ab jb^T (the links between runs have zero weight).
+    cross = _mm(_mm(ja, sig_off), _t(jb))
+    jsj = (_mm(_mm(ja, sig[:, :, :-1]), _t(ja)) + _mm(_mm(jb, sig[:, :, 1:]), _t(jb)) + cross
            + _t(cross))
     qee = nrm.v - jsj
     we = _mv(nrm.w, e)
