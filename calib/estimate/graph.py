@@ -195,8 +195,17 @@ def _linearize(
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
-        wm = prior_weights(run, noise)  # (M', 3, 3), zero at knots
-        rm = np.einsum("mab,mb->ma", wm, e)
+        if noise.stamp_jitter_s:
+            wm = prior_weights(run, noise)  # (M', 3, 3), zero at knots
+
+            def weigh(a: Array, wm: Array = wm) -> Array:
+                return wm @ a
+        else:  # diagonal whitening: scale the rows (the same numbers as the product)
+            wd = (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None]
+
+            def weigh(a: Array, wd: Array = wd) -> Array:
+                return wd[:, :, None] * a
+        rm = weigh(e[:, :, None])[:, :, 0]
         mnorm = np.linalg.norm(rm, axis=1)
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
@@ -205,9 +214,9 @@ def _linearize(
         # pose's components): its block rows are dense.
         m0 = offsets[k]
         rows_m = moc_all[m0:m0 + x.shape[0]]
-        rows_m[:, :, 0:3] = wm @ times_chart(jx, x)
+        rows_m[:, :, 0:3] = weigh(times_chart(jx, x))
         if layout.marker:
-            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = wm @ jm
+            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = weigh(jm)
         rows_m[:, :, -1] = -rm
         rows_m *= msw
         # Per run: whitened chi^2 per residual over both factor kinds.

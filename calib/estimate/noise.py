@@ -172,7 +172,7 @@ def window_covariance(
     w_count : int
         Number of windows W.
     """
-    g = jj @ fmat  # (N, 3, n)
+    g = (jj.reshape(-1, 3) @ fmat).reshape(jj.shape[0], 3, -1)  # (N, 3, n), one product
     return window_sum((g * var_phi[:, None, :]) @ g.transpose(0, 2, 1), win, w_count)
 
 

@@ -90,19 +90,30 @@ def solve_windowed(
     run_scale = np.ones(len(runs))
     p = np.asarray(p0, dtype=float).copy()
     whitening: list[Array] = []
+    # The terms at the last parameters asked for: least_squares asks for the residuals and
+    # then the Jacobian at the same point, and a pass starts where the whitening was refreshed.
+    last: dict[bytes, list[tuple[OdometryTerms, Array]]] = {}
+
+    def run_terms(p: Array) -> list[tuple[OdometryTerms, Array]]:
+        key = p.tobytes()
+        if key not in last:
+            last.clear()
+            out = []
+            for k, run in enumerate(runs):
+                poses, dpm = base_poses(run, layout, p)
+                out.append((odometry_terms(run, k, layout, p, poses, beta, noise, groups[k]),
+                            dpm))
+            last[key] = out
+        return last[key]
 
     def refresh(p: Array) -> None:
         whitening.clear()
-        for k, run in enumerate(runs):
-            poses, _ = base_poses(run, layout, p)
-            t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
+        for k, (run, (t, _)) in enumerate(zip(runs, run_terms(p), strict=True)):
             whitening.append(whiten(window_cov(run, t, noise) * run_scale[k]))
 
     def terms(p: Array, want_jac: bool) -> tuple[Array, Array | None, list[Array]]:
         rs, js, per_run = [], [], []
-        for k, run in enumerate(runs):
-            poses, dpm = base_poses(run, layout, p)
-            t = odometry_terms(run, k, layout, p, poses, beta, noise, groups[k])
+        for k, (t, dpm) in enumerate(run_terms(p)):
             wl = whitening[k]
             r = np.einsum("wab,wb->wa", wl, t.e)
             rs.append(r.ravel())
