@@ -142,6 +142,12 @@ def _robust(norm: Array, k: float, loss: LossName) -> tuple[Array, float, float,
             int(np.sum(norm > k)))
 
 
+def _weigh(wm: Array, a: Array) -> Array:
+    """The prior whitening ``wm`` applied to the rows ``a`` (M, 3, k): a batched product, or
+    for a diagonal whitening given as its diagonal (M, 3) a row scaling (the same numbers)."""
+    return wm[:, :, None] * a if wm.ndim == 2 else wm @ a
+
+
 def _linearize(
     runs: Sequence[RunData], layout: Layout, p: Array, poses: list[Array], beta: Array,
     noise: NoiseModel, robust_k: float, run_scale: Array, offsets: list[int],
@@ -195,17 +201,10 @@ def _linearize(
         ka.append(t.ia + offsets[k])
         kb.append(t.ib + offsets[k])
         e, jx, jm = mocap_terms(run, layout, p, x)
-        if noise.stamp_jitter_s:
-            wm = prior_weights(run, noise)  # (M', 3, 3), zero at knots
-
-            def weigh(a: Array, wm: Array = wm) -> Array:
-                return wm @ a
-        else:  # diagonal whitening: scale the rows (the same numbers as the product)
-            wd = (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None]
-
-            def weigh(a: Array, wd: Array = wd) -> Array:
-                return wd[:, :, None] * a
-        rm = weigh(e[:, :, None])[:, :, 0]
+        # (M', 3, 3), zero at knots; without stamp jitter its diagonal (M', 3)
+        wm = (prior_weights(run, noise) if noise.stamp_jitter_s else
+              (1.0 / noise.mocap_sigmas())[None, :] * run.prior[:, None])
+        rm = _weigh(wm, e[:, :, None])[:, :, 0]
         mnorm = np.linalg.norm(rm, axis=1)
         moc_norms.append(mnorm)
         msw, c_, w_, d_ = _robust(mnorm, robust_k, loss)
@@ -214,9 +213,9 @@ def _linearize(
         # pose's components): its block rows are dense.
         m0 = offsets[k]
         rows_m = moc_all[m0:m0 + x.shape[0]]
-        rows_m[:, :, 0:3] = weigh(times_chart(jx, x))
+        rows_m[:, :, 0:3] = _weigh(wm, times_chart(jx, x))
         if layout.marker:
-            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = weigh(jm)
+            rows_m[:, :, 3:-1][:, :, layout.marker_slice] = _weigh(wm, jm)
         rows_m[:, :, -1] = -rm
         rows_m *= msw
         # Per run: whitened chi^2 per residual over both factor kinds.
