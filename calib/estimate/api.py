@@ -410,8 +410,10 @@ def calibrate(
     else:
         used = replace(first, noise=sol.extra.get("noise", first.noise))
         est_record = None
+    honest: tuple[Solution, Array, float] | None = None  # the graph fit's, for the model test
     if estimator == "auto" and est_record is None:
-        _, inflation = _honest_covariance(sol, runs, layout, robot, used, est)
+        honest_cov, inflation = _honest_covariance(sol, runs, layout, robot, used, est)
+        honest = (sol, honest_cov, inflation)
         clusters = "runs" if len(runs) >= MIN_CLUSTER_RUNS else "time blocks"
         est_record = {"requested": "auto", "graph_std_inflation": inflation,
                       "threshold": CORRELATED_INFLATION, "clusters": clusters}
@@ -440,8 +442,10 @@ def calibrate(
         est_record.update(chosen=est, why=why)
     selection = None
     if select:
-        sol, layout, used, selection = _choose_model(runs, layout, sol, robot, options, used,
-                                                     est, log)
+        # the model test reuses the estimator choice's covariance when the fit is the same
+        sol, layout, used, selection = _choose_model(
+            runs, layout, sol, robot, options, used, est, log,
+            honest[1:] if honest is not None and honest[0] is sol else None)
     ref_vf = 1.0
     if selection is not None and selection["chosen"] == "shared":
         ref_vf = min(1.0, float(selection["per_wheel_variance_factor"]))
@@ -482,15 +486,17 @@ def _honest_covariance(sol: Solution, runs: Sequence[RunData], layout: Layout, r
 def _choose_model(
     runs: Sequence[RunData], layout_pw: Layout, sol_pw: Solution, robot: Robot,
     options: EstimationOptions, used: EstimationOptions, estimator: EstimatorName,
-    log: Callable[[str], None],
+    log: Callable[[str], None], honest: tuple[Array, float] | None = None,
 ) -> tuple[Solution, Layout, EstimationOptions, dict[str, Any]]:
     """Test the per-wheel fit for equal wheels and fit shared from it when allowed.
 
     Returns the chosen solution, its layout, the options it was fitted with and the
     ``fit.model_selection`` record. The shared fit keeps the per-wheel fit's noise levels (a
-    wrong model must not pass as noise).
+    wrong model must not pass as noise). ``honest``: :func:`_honest_covariance` of
+    ``sol_pw`` when the caller has it already (the estimator choice of ``auto``).
     """
-    cov, inflation = _honest_covariance(sol_pw, runs, layout_pw, robot, used, estimator)
+    cov, inflation = (honest if honest is not None else
+                      _honest_covariance(sol_pw, runs, layout_pw, robot, used, estimator))
     test: ModelTest = wald_test(sol_pw, layout_pw, robot.beta, options.marker_offset, cov)
     verdict = (f"Wald statistic {test.statistic:.3g} of the per-wheel fit's {test.tested} "
                f"{'>' if test.rejects_shared else '<='} {test.threshold:.3g} (chi^2, {test.dof} "
