@@ -15,6 +15,7 @@ import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
+from types import ModuleType
 
 from numpy.typing import ArrayLike
 
@@ -22,7 +23,7 @@ from calib import plausibility
 from calib._files import same_file
 from calib._typing import PathLike
 from calib.errors import InputError, LogError, LogFormatError, MissingTopicError
-from calib.io import csv_io, mcap_io, optiodom
+from calib.io import csv_io, optiodom
 from calib.io.counters import check_counter_bits
 from calib.io.detect import detect_format, expand_logs
 from calib.io.records import (
@@ -39,6 +40,14 @@ from calib.runlog import RunLog
 __all__ = ["check_distinct", "read_log", "read_logs", "require_ground_truth", "run_fingerprint",
            "unique_run_names", "write_log", "write_odometry"]
 
+
+
+def _mcap_io() -> ModuleType:
+    """:mod:`calib.io.mcap_io`, imported on first use: rosbags and mcap take a few tenths of a
+    second to import, which a session of CSV logs does not need."""
+    from calib.io import mcap_io
+
+    return mcap_io
 
 def read_logs(
     paths: PathLike | Iterable[PathLike],
@@ -130,7 +139,7 @@ def read_logs(
         if unknown:
             raise InputError(f"unknown topic keys {sorted(unknown)}; expected joints, pose, imu")
     if pose_frame is not None:
-        mcap_io.parse_pose_frame(pose_frame)
+        _mcap_io().parse_pose_frame(pose_frame)
     runs: list[RunLog] = []
     labels: list[str] = []
     for path in expand_logs(paths):
@@ -141,7 +150,7 @@ def read_logs(
                              "truth)")
         first = len(runs)
         if fmt in ("mcap", "rosbag2"):
-            run = mcap_io.read_mcap(path, robot, topics=topics, pose_frame=pose_frame)
+            run = _mcap_io().read_mcap(path, robot, topics=topics, pose_frame=pose_frame)
             if ground_truth is not None:
                 run = _with_tum(run, ground_truth)
             runs.append(run)
@@ -262,14 +271,14 @@ def require_ground_truth(runs: Sequence[RunLog]) -> None:
         topics = run.meta.get("topics")
         if topics is not None and src.get("topic"):
             present = ", ".join(f"{t['topic']} ({t['type']})" for t in topics) or "none"
-            cands = [t["topic"] for t in topics if t["type"] in mcap_io.GROUND_TRUTH_TYPES
+            cands = [t["topic"] for t in topics if t["type"] in _mcap_io().GROUND_TRUTH_TYPES
                      and t["count"] and t["topic"] != src["topic"]]
             pick = (f"; ground-truth topics there: {', '.join(cands)} (pick one with "
                     "--pose-topic)" if cands else "")
             raise MissingTopicError(
                 f"{run.source}: run {run.name!r} has no ground-truth poses: no messages on "
                 f"{src['topic']!r} (the pose topic looked for; "
-                f"{' or '.join(mcap_io.GROUND_TRUTH_TYPES)}); topics present: {present}{pick}; "
+                f"{' or '.join(_mcap_io().GROUND_TRUTH_TYPES)}); topics present: {present}{pick}; "
                 "or give a TUM file on the log's clock with --ground-truth"
             )
         raise MissingTopicError(
@@ -389,7 +398,7 @@ def write_log(
     if robot is not None:
         run = order_for_robot(run, robot)
     if fmt == "mcap":
-        return [mcap_io.write_mcap(path, run, robot, topics=topics, odometry=odometry)]
+        return [_mcap_io().write_mcap(path, run, robot, topics=topics, odometry=odometry)]
     if fmt == "csv":
         if odometry is not None:
             raise InputError("odometry can only be written to MCAP (or with write_odometry)")
@@ -450,4 +459,4 @@ def write_odometry(
         return csv_io.write_tum(p, track.t, track.pose, time_origin_ns=time_origin_ns)
     if p.suffix != ".mcap":
         raise InputError(f"{p}: odometry files must end in .mcap or .tum")
-    return mcap_io.write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)
+    return _mcap_io().write_odometry_mcap(p, track, time_origin_ns=time_origin_ns)

@@ -17,8 +17,8 @@ from pathlib import Path
 from calib._typing import PathLike
 from calib.errors import LogError, LogFormatError
 from calib.io.csv_io import ENCODERS, IMU, RECORD
-from calib.io.mcap_io import MCAP_MAGIC
 from calib.io.optiodom import METADATA_FILE, RUN_FILE
+from calib.io.records import MCAP_MAGIC
 
 __all__ = ["FORMATS", "ROSBAG2_METADATA", "SQLITE_MAGIC", "bags_in", "detect_format", "expand_logs",
            "log_footprint"]

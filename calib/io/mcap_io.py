@@ -55,6 +55,7 @@ from calib.errors import (
     WheelMismatchError,
 )
 from calib.io.records import (
+    MCAP_MAGIC,
     NS_PER_S,
     StreamBuffer,
     check_ticks_per_rev,
@@ -126,7 +127,6 @@ except ImportError:  # Python < 3.14
     from backports.zstd import ZstdError
 
 #: The bytes an MCAP file starts and ends with.
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a damaged file makes rosbags raise while opening it or decompressing its chunks
 # (RuntimeError: lz4 frame errors).
 # A damaged record length or string also surfaces as OverflowError or MemoryError (a size

@@ -57,6 +57,10 @@ __all__ = [
 ]
 
 #: Nanoseconds per second.
+#: The first bytes of an MCAP file (its magic), which format detection looks for without
+#: importing the MCAP reader.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 NS_PER_S = 1_000_000_000
 
 #: Earliest stamp (ns) from which a log counts as wall-clock stamped and gets a time origin.
