@@ -277,7 +277,11 @@ class _Normal:
     vm: Array  # (3, 3, N) prior covariances
 
 
-def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]:
+#: The residuals and Jacobians of :func:`_residuals`.
+_Residuals = tuple[Array, Array, Array, Array, Array]
+
+
+def _residuals(st: _Stack, x: Array) -> _Residuals:
     """Odometry and prior residuals ``(3, N-1)``, ``(3, N)`` and their Jacobians with respect
     to the start, end and prior pose, ``(3, 3, N-1)``, ``(3, 3, N)``, block index last."""
     e, ja, jb = odometry_error(x[:-1], x[1:], st.d)
@@ -289,12 +293,14 @@ def _residuals(st: _Stack, x: Array) -> tuple[Array, Array, Array, Array, Array]
     return soa(e), soa(ja), soa(jb), soa(em), soa(jx)
 
 
-def _normal(st: _Stack, poses: Array, noise: NoiseModel) -> _Normal:
+def _normal(st: _Stack, poses: Array, noise: NoiseModel,
+            res: _Residuals | None = None) -> _Normal:
+    """The normal equations at ``poses`` (``res``: their :func:`_residuals`, if known)."""
     v = st.cov_q + noise.slip_sigma**2 * st.cov_s + noise.wheel_walk**2 * st.cov_w
     w = spd_inverse_soa(v) * st.link
     vm = np.ascontiguousarray(noise.prior_covariance(st.stamp_basis).transpose(1, 2, 0))
     wm = spd_inverse_soa(vm)
-    e, ja, jb, em, jx = _residuals(st, poses)
+    e, ja, jb, em, jx = _residuals(st, poses) if res is None else res
     jat_w, jbt_w = _mm(_t(ja), w), _mm(_t(jb), w)
     jxt_w = _mm(_t(jx), wm)
     diag = _mm(jxt_w, jx)
@@ -307,18 +313,18 @@ def _normal(st: _Stack, poses: Array, noise: NoiseModel) -> _Normal:
     return _Normal(diag, off, g, w, v, wm, vm)
 
 
-def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig: Array,
+def _class_shares(st: _Stack, res: _Residuals, noise: NoiseModel, nrm: _Normal, sig: Array,
                   sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
     """Class chi^2 and redundancies (:data:`CLASSES` order) of the runs after their step.
 
-    ``sig`` (3, 3, N) and ``sig_off`` (3, 3, N-1) are the tridiagonal blocks of the inverse
+    ``res`` are the residuals at the poses after the step (:func:`_residuals`), ``sig`` (3, 3, N) and ``sig_off`` (3, 3, N-1) are the tridiagonal blocks of the inverse
     normal matrix (:func:`_cyclic`). With a finite ``robust_k`` a factor whose whitened norm
     exceeds it (a glitch the robust loss sets aside) adds nothing to the chi^2, and the
     redundancies are scaled by what such a truncation leaves of a chi^2 with 3 degrees of
     freedom (``P(chi2_5 <= k^2)``): the levels are those of the factors the fit keeps, not
     inflated by its outliers.
     """
-    e, ja, jb, em, jx = _residuals(st, poses)
+    e, ja, jb, em, jx = res
     # Odometry residual covariance: V - J Sigma J^T with J = [ja jb]; the cross terms are
     # X + X^T with X = ja Sigma_ab jb^T (the links between runs have zero weight).
     cross = _mm(_mm(ja, sig_off), _t(jb))
@@ -355,19 +361,22 @@ def _class_shares(st: _Stack, poses: Array, noise: NoiseModel, nrm: _Normal, sig
 
 
 def _steps(st: _Stack, poses: Array, noise: NoiseModel, shares: bool = True,
-           robust_k: float = np.inf) -> tuple[Array, Array, Array]:
+           robust_k: float = np.inf, res: _Residuals | None = None,
+           ) -> tuple[Array, Array, Array, _Residuals | None]:
     """One Gauss-Newton step of every run's poses (stacked, ``(N, 3)``) at ``noise``.
 
-    Returns the new poses and the class chi^2 and redundancies after the step, summed over the
-    runs (zeros when ``shares`` is off).
+    Returns the new poses, the class chi^2 and redundancies after the step, summed over the
+    runs (zeros when ``shares`` is off), and the residuals at the new poses (None when
+    ``shares`` is off), which the next step starts from (``res``).
     """
-    nrm = _normal(st, poses, noise)
+    nrm = _normal(st, poses, noise, res)
     dx, sig, sig_off = _cyclic(nrm.diag, nrm.off, nrm.g)
     poses = poses + dx.T
     if not shares:
-        return poses, np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
-    chi, red = _class_shares(st, poses, noise, nrm, sig, sig_off, robust_k)
-    return poses, chi, red
+        return poses, np.zeros(len(CLASSES)), np.zeros(len(CLASSES)), None
+    res = _residuals(st, poses)
+    chi, red = _class_shares(st, res, noise, nrm, sig, sig_off, robust_k)
+    return poses, chi, red, res
 
 
 #: Most over-relaxation of a class's update (:func:`_relaxed_step`), and the share of the wheel
@@ -471,10 +480,11 @@ def estimate_noise(
     converged = False
     it = 0
     omega, last = np.ones(len(CLASSES)), np.zeros(len(CLASSES))
+    res: _Residuals | None = None  # at the current poses, once a step has computed them
     while it < max_iterations:
         it += 1
         try:
-            x, chi, red = _steps(st, x, noise, robust_k=robust_k)
+            x, chi, red, res = _steps(st, x, noise, robust_k=robust_k, res=res)
         except np.linalg.LinAlgError:
             # One class's variance has run away (its redundancy shrinks as it grows)
             # until a window's covariance is numerically singular.
