@@ -317,8 +317,9 @@ def _class_shares(st: _Stack, res: _Residuals, noise: NoiseModel, nrm: _Normal, 
                   sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
     """Class chi^2 and redundancies (:data:`CLASSES` order) of the runs after their step.
 
-    ``res`` are the residuals at the poses after the step (:func:`_residuals`), ``sig`` (3, 3, N) and ``sig_off`` (3, 3, N-1) are the tridiagonal blocks of the inverse
-    normal matrix (:func:`_cyclic`). With a finite ``robust_k`` a factor whose whitened norm
+    ``res`` are the residuals at the poses after the step (:func:`_residuals`); ``sig``
+    (3, 3, N) and ``sig_off`` (3, 3, N-1) the tridiagonal blocks of the inverse normal matrix
+    (:func:`_cyclic`). With a finite ``robust_k`` a factor whose whitened norm
     exceeds it (a glitch the robust loss sets aside) adds nothing to the chi^2, and the
     redundancies are scaled by what such a truncation leaves of a chi^2 with 3 degrees of
     freedom (``P(chi2_5 <= k^2)``): the levels are those of the factors the fit keeps, not
