@@ -160,6 +160,10 @@ def exp(xi: ArrayLike) -> Array:
     """
     xi = _as_poses(xi)
     a, b = _arc_ab(xi[..., 2])[:2]
+    return _exp_from(xi, a, b)
+
+
+def _exp_from(xi: Array, a: Array, b: Array) -> Array:
     x = a * xi[..., 0] - b * xi[..., 1]
     y = b * xi[..., 0] + a * xi[..., 1]
     return np.stack([x, y, wrap_angle(xi[..., 2])], axis=-1)
@@ -168,7 +172,28 @@ def exp(xi: ArrayLike) -> Array:
 def exp_jacobian(xi: ArrayLike) -> Array:
     """Partial derivatives of :func:`exp` with respect to ``xi``, shape ``(..., 3, 3)``."""
     xi = _as_poses(xi)
+    return _exp_jacobian_from(xi, *_arc_coeffs(xi[..., 2]))
+
+
+def exp_with_jacobian(xi: ArrayLike) -> tuple[Array, Array]:
+    """:func:`exp` and :func:`exp_jacobian` of the same ``xi``, the arc coefficients once.
+
+    Parameters
+    ----------
+    xi : array_like, shape (3,) or (N, 3)
+        Body displacement ``(dx, dy, dtheta)`` in m, m, rad.
+
+    Returns
+    -------
+    pose : ndarray, shape (3,) or (N, 3)
+    jacobian : ndarray, shape (3, 3) or (N, 3, 3)
+    """
+    xi = _as_poses(xi)
     a, b, da, db = _arc_coeffs(xi[..., 2])
+    return _exp_from(xi, a, b), _exp_jacobian_from(xi, a, b, da, db)
+
+
+def _exp_jacobian_from(xi: Array, a: Array, b: Array, da: Array, db: Array) -> Array:
     j = np.zeros((*xi.shape[:-1], 3, 3))
     j[..., 0, 0], j[..., 0, 1] = a, -b
     j[..., 1, 0], j[..., 1, 1] = b, a

@@ -110,7 +110,7 @@ def window_prediction(
         return c - base[win]  # inclusive running sum inside each window
 
     head = window_cumsum(dth) - dth  # heading at the start of each increment, window frame
-    local = se2.exp(xi)
+    local, jx = se2.exp_with_jacobian(xi)
     c, s = np.cos(head), np.sin(head)
     tx = c * local[:, 0] - s * local[:, 1]
     ty = s * local[:, 0] + c * local[:, 1]
@@ -121,7 +121,6 @@ def window_prediction(
     rest_x = d[win, 0] - window_cumsum(tx)
     rest_y = d[win, 1] - window_cumsum(ty)
     # R(head) @ exp_jacobian(xi): the rotation turns the position rows (heading row kept).
-    jx = se2.exp_jacobian(xi)
     jj = np.empty_like(jx)
     cc, ss = c[:, None], s[:, None]
     jj[:, 0, :] = cc * jx[:, 0, :] - ss * jx[:, 1, :]
