@@ -178,15 +178,8 @@ def exp_jacobian(xi: ArrayLike) -> Array:
 def exp_with_jacobian(xi: ArrayLike) -> tuple[Array, Array]:
     """:func:`exp` and :func:`exp_jacobian` of the same ``xi``, the arc coefficients once.
 
-    Parameters
-    ----------
-    xi : array_like, shape (3,) or (N, 3)
-        Body displacement ``(dx, dy, dtheta)`` in m, m, rad.
-
-    Returns
-    -------
-    pose : ndarray, shape (3,) or (N, 3)
-    jacobian : ndarray, shape (3, 3) or (N, 3, 3)
+    Returns ``(pose, jacobian)``: shapes ``(..., 3)`` and ``(..., 3, 3)`` for ``xi`` of shape
+    ``(..., 3)`` (a body displacement, as for :func:`exp`).
     """
     xi = _as_poses(xi)
     a, b, da, db = _arc_coeffs(xi[..., 2])
