@@ -250,6 +250,13 @@ def odometry_terms_at(
 
     One window prediction serves every level.
 
+    Parameters
+    ----------
+    run, k_run, layout, p, poses, beta, noise, group
+        As for :func:`odometry_terms`.
+    more_noise : sequence of NoiseModel
+        Further levels, each giving one more window covariance.
+
     Returns
     -------
     terms : OdometryTerms
@@ -377,9 +384,22 @@ def right_chart(poses: Array) -> Array:
 
 
 def times_chart(jac: Array, poses: Array) -> Array:
-    """``jac @ right_chart(poses)`` for a stack of Jacobians (M, r, 3), by rotating its
-    position columns (the chart's heading column is the identity's): the product without the
-    zeros of a batched 3x3 matrix product."""
+    """``jac @ right_chart(poses)``: the position columns rotated, the heading column kept.
+
+    The product without the zeros of a batched 3x3 matrix product (the chart's heading column
+    is the identity's).
+
+    Parameters
+    ----------
+    jac : ndarray, shape (M, r, 3)
+        Partials with respect to the plain pose coordinates.
+    poses : ndarray, shape (M, 3)
+
+    Returns
+    -------
+    ndarray, shape (M, r, 3)
+        Partials with respect to GTSAM's local chart of each pose.
+    """
     c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
     out = np.empty(jac.shape)
     out[:, :, 0] = jac[:, :, 0] * c + jac[:, :, 1] * s
