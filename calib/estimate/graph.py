@@ -306,11 +306,13 @@ def _normal_equations(lin: _Linear, run_poses: Sequence[int]) -> _Normal:
         hx[a0 + 1:a1 + 1, :, 3:] += go[f0:f1, 3:6, 6:]
     band = np.zeros((BAND + 1, 3 * n_poses))
     by_pose = band.reshape(BAND + 1, n_poses, 3)  # [row, pose k, column b of its block]
+    upper = np.zeros((n_poses, 3, 3))  # H_xx[k - 1, k] = A^T B of the factor ending at k
+    upper[ka + 1] = go[:, 0:3, 3:6]
     for a in range(3):
         for b in range(a, 3):  # the diagonal blocks' upper triangle
             by_pose[BAND + a - b, :, b] = hx[:, a, b]
-        for b in range(3):  # the upper blocks H_xx[k, k + 1] = A_k^T B_k
-            by_pose[BAND - 3 + a - b, ka + 1, b] = go[:, a, 3 + b]
+        for b in range(3):  # the upper blocks (their band entries and the diagonal's differ)
+            by_pose[BAND - 3 + a - b, :, b] = upper[:, a, b]
     # The calibration's information and gradient [H_cc | g_c] per run (both factor kinds):
     # each run's factors are contiguous (ka increases).
     ends = np.cumsum(run_poses)
