@@ -159,7 +159,7 @@ def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array
     Raises
     ------
     numpy.linalg.LinAlgError
-        When a pivot block is singular.
+        When a pivot block (a Schur complement) is not positive definite: ``N`` is not.
     """
     x, sig, sig_off = _cyclic(np.ascontiguousarray(diag.transpose(1, 2, 0)),
                               np.ascontiguousarray(off.transpose(1, 2, 0)),
@@ -471,8 +471,11 @@ def estimate_noise(
         noise = replace(noise, stamp_jitter_s=JITTER_START_S)
     st = _stack(runs, layout, p, systems)
     x = np.concatenate(poses)
-    for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
-        x = _steps(st, x, noise, shares=False)[0]
+    try:
+        for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
+            x = _steps(st, x, noise, shares=False)[0]
+    except np.linalg.LinAlgError:  # a window or pose system not positive definite
+        raise EstimationError("the pose system is singular at the start noise levels") from None
     sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg,
                     noise.stamp_jitter_s])
     active = np.array([True, walk and noise.wheel_walk > 0, True, True,
