@@ -1,8 +1,8 @@
 """Issue 19: CPU time of a calibration, today's code on main against this branch's.
 
 The old code (``--base``, default :data:`BASE`: ``52bd354``, main's tip when h-speed last
-merged main, the same noise model as this branch, so the calibrations must agree; the speed
-work itself started from ``5ecc1cc``) is checked out into a
+merged main: the code in use today, with the same noise model as this branch, so the
+calibrations must agree; the speed work itself started from ``5ecc1cc``) is checked out into a
 temporary ``git worktree``; every case runs in a subprocess of its own, once with
 ``PYTHONPATH`` pointing at that checkout and once at this one, and reports the CPU time
 (``time.process_time``, not wall time: the machine is shared) of the whole case and of its
@@ -26,7 +26,9 @@ the old one within ``0.02`` of the old std per parameter.
     python benchmarks/bench_speed.py [--quick] [--base COMMIT] [--repeat N]
 
 ``--quick`` runs one session and the synthetic log only. Exit code 1 when a result disagrees
-or a target of the issue is missed.
+or a CPU target of the issue is missed (the sparse solve's share of the graph back end, whose
+target is 40 %, is printed per session but not part of the exit code). The figures are in
+``benchmarks/README.md``.
 """
 
 from __future__ import annotations
