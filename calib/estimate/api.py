@@ -39,7 +39,6 @@ from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import MIN_SAMPLES, Layout, RunData, prepare_runs
 from calib.estimate.solution import Solution
 from calib.estimate.variance import estimate_noise
-from calib.estimate.windowed import scaled_window_noise
 from calib.robot import Calibration, MocapExtrinsic, NoiseRecord, Robot
 from calib.runlog import RunLog
 
@@ -430,6 +429,8 @@ def calibrate(
             est = "windowed"
             # The configured levels scaled to the windows' residuals, not the graph's
             # components (calib.estimate.noise.scaled_noise says why).
+            from calib.estimate.windowed import scaled_window_noise  # scipy.optimize: lazily
+
             wnoise = scaled_window_noise(runs, layout, sol.p, robot.beta, first)
             log(f"windowed: windows weighed at {describe_noise(wnoise)}")
             sol = BACKENDS[est](runs, layout, sol.p, robot.beta, replace(first, noise=wnoise),

@@ -14,11 +14,9 @@ from typing import TypeAlias
 
 from calib._typing import Array, EstimatorName
 from calib.estimate.graph import solve_graph
-from calib.estimate.lsq import solve_lsq
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.solution import Solution
-from calib.estimate.windowed import solve_windowed
 
 __all__ = ["BACKENDS", "ESTIMATORS", "Solver"]
 
@@ -27,6 +25,26 @@ Solver: TypeAlias = Callable[
     [Sequence[RunData], Layout, Array, Array, EstimationOptions, Callable[[str], None]],
     Solution,
 ]
+
+def solve_lsq(runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
+              options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
+              ) -> Solution:
+    """:func:`calib.estimate.lsq.solve_lsq`, imported on first use (``scipy.optimize`` takes
+    0.15 s of CPU to import, which a fit that stays with the graph does not need)."""
+    from calib.estimate import lsq
+
+    return lsq.solve_lsq(runs, layout, p0, beta, options, log)
+
+
+def solve_windowed(runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
+                   options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
+                   ) -> Solution:
+    """:func:`calib.estimate.windowed.solve_windowed`, imported on first use (it needs
+    ``scipy.optimize`` through :mod:`calib.estimate.lsq`)."""
+    from calib.estimate import windowed
+
+    return windowed.solve_windowed(runs, layout, p0, beta, options, log)
+
 
 #: Back end of each estimator name.
 BACKENDS: dict[EstimatorName, Solver] = {
