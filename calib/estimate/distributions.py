@@ -1,7 +1,7 @@
 """The chi^2 and F distribution functions the estimators use, from :mod:`scipy.special`.
 
-``scipy.stats`` costs about a second of CPU to import (it builds the docstrings of every
-distribution), several times what a calibration's variance components now take; these are the
+``scipy.stats`` costs about 0.4 s of CPU to import (it builds the docstrings of every
+distribution), most of what a calibration's variance components now take; these are the
 functions ``scipy.stats.chi2`` and ``scipy.stats.f`` call for arguments inside their support
 (the same special functions, so the same values).
 """
