@@ -27,7 +27,7 @@ from calib.robot import Robot
 from calib.types import Array
 from sim.sensors import SimResult, simulate_run
 from sim.trajectories import make_trajectory
-from sim.validation import Scenario, _sensors, draw_robot, robot_seed
+from sim.validation import Scenario, draw_robot, robot_seed, scenario_sensors
 
 NOMINAL = Robot.nominal_omr4()
 
@@ -37,7 +37,7 @@ def simulate(scenario: Scenario, index: int) -> tuple[Robot, SimResult]:
     truth_rng, traj_rng, sim_rng, _ = (np.random.default_rng(s)
                                        for s in robot_seed(7, index).spawn(4))
     truth = draw_robot(scenario, NOMINAL, truth_rng)
-    sensors, slip = _sensors(scenario)
+    sensors, slip = scenario_sensors(scenario)
     run = simulate_run(NOMINAL, truth, make_trajectory(scenario.trajectory, scenario.duration_s,
                                                        traj_rng),
                        scenario.duration_s, sim_rng, sensors, slip)

@@ -41,8 +41,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
 
+from calib.estimate.blocks import inverse_cholesky, window_sum
+from calib.estimate.distributions import chi2_cdf, chi2_sf
 from calib.types import Array, IntArray
 
 __all__ = ["QUANTISATION_SHARE", "NoiseModel", "describe_noise", "increment_variances",
@@ -171,18 +172,17 @@ def window_covariance(
     w_count : int
         Number of windows W.
     """
-    g = jj @ fmat  # (N, 3, n)
-    cov_j = np.einsum("kan,kn,kbn->kab", g, var_phi, g)
-    out = np.zeros((w_count, 3, 3))
-    np.add.at(out, win, cov_j)
-    return out
+    g = (jj.reshape(-1, 3) @ fmat).reshape(jj.shape[0], 3, -1)  # (N, 3, n), one product
+    return window_sum((g * var_phi[:, None, :]) @ g.transpose(0, 2, 1), win, w_count)
 
 
 def whiten(cov: Array) -> Array:
-    """Batched inverse Cholesky factor ``L^-1`` with ``cov = L L^T``, shape (W, 3, 3)."""
-    lchol = np.linalg.cholesky(cov)
-    eye = np.broadcast_to(np.eye(cov.shape[-1]), cov.shape)
-    return np.linalg.solve(lchol, eye)
+    """Batched inverse Cholesky factor ``L^-1`` with ``cov = L L^T``, shape (W, 3, 3).
+
+    Closed form for 3x3 blocks (:func:`calib.estimate.blocks.inverse_cholesky`). Raises
+    ``numpy.linalg.LinAlgError`` when a block is not positive definite.
+    """
+    return inverse_cholesky(cov)
 
 
 def residual_scale(norms: Array, k: float, share: float) -> float:
@@ -212,7 +212,7 @@ def residual_scale(norms: Array, k: float, share: float) -> float:
     if not np.isfinite(k):
         return float(np.sqrt(np.sum(s2) / (share * 3.0 * s2.size)))
     a = k * k / share
-    target = share * (3.0 * stats.chi2.cdf(a, 5) + a * stats.chi2.sf(a, 3))
+    target = share * (3.0 * chi2_cdf(a, 5) + a * chi2_sf(a, 3))
     lo, hi = -20.0, 20.0  # log f
     for _ in range(80):  # bisection: the truncated mean falls with f
         mid = 0.5 * (lo + hi)

@@ -34,11 +34,13 @@ fixed to the mocap poses.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from calib import kinematics, se2
+from calib.estimate.blocks import window_sum
 from calib.estimate.noise import NoiseModel, increment_variances, whiten, window_covariance
 from calib.estimate.problem import Layout, RunData
 from calib.types import Array, IntArray
@@ -68,7 +70,8 @@ def body_increments(
     alpha, radius, arm = model.expand(p_model)
     xi, dxi_dq = kinematics.forward_kinematics_jacobian(beta, alpha, radius, arm, phi)
     fmat = kinematics.forward_matrix(kinematics.wheel_matrix(beta, alpha, radius, arm))
-    return xi, dxi_dq @ model.expansion, fmat
+    n_q = dxi_dq.shape[2]
+    return xi, (dxi_dq.reshape(-1, n_q) @ model.expansion).reshape(xi.shape[0], 3, -1), fmat
 
 
 def window_prediction(
@@ -107,7 +110,7 @@ def window_prediction(
         return c - base[win]  # inclusive running sum inside each window
 
     head = window_cumsum(dth) - dth  # heading at the start of each increment, window frame
-    local = se2.exp(xi)
+    local, jx = se2.exp_with_jacobian(xi)
     c, s = np.cos(head), np.sin(head)
     tx = c * local[:, 0] - s * local[:, 1]
     ty = s * local[:, 0] + c * local[:, 1]
@@ -117,16 +120,16 @@ def window_prediction(
     # d D / d xi_j: the rotated arc Jacobian, plus the heading lever S (p_end - p_after_j).
     rest_x = d[win, 0] - window_cumsum(tx)
     rest_y = d[win, 1] - window_cumsum(ty)
-    rot = np.zeros((xi.shape[0], 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
-    rot[:, 2, 2] = 1.0
-    jj = rot @ se2.exp_jacobian(xi)
+    # R(head) @ exp_jacobian(xi): the rotation turns the position rows (heading row kept).
+    jj = np.empty_like(jx)
+    cc, ss = c[:, None], s[:, None]
+    jj[:, 0, :] = cc * jx[:, 0, :] - ss * jx[:, 1, :]
+    jj[:, 1, :] = ss * jx[:, 0, :] + cc * jx[:, 1, :]
+    jj[:, 2, :] = jx[:, 2, :]
     jj[:, 0, 2] -= rest_y
     jj[:, 1, 2] += rest_x
-    contrib = jj @ dxi
-    dd = np.zeros((w_count, 3, dxi.shape[2]))
-    np.add.at(dd, win, contrib)
-    return d, dd, jj
+    return d, window_sum(jj @ dxi, win, w_count), jj
+
 
 
 def odometry_error(
@@ -236,6 +239,31 @@ def odometry_terms(
     group : int
         Mocap intervals per window (1 for ``graph`` and ``lsq``).
     """
+    return odometry_terms_at(run, k_run, layout, p, poses, beta, noise, (), group)[0]
+
+
+def odometry_terms_at(
+    run: RunData, k_run: int, layout: Layout, p: Array, poses: Array, beta: Array,
+    noise: NoiseModel, more_noise: Sequence[NoiseModel], group: int = 1,
+) -> tuple[OdometryTerms, list[Array]]:
+    """:func:`odometry_terms`, and the window covariances at further noise levels.
+
+    One window prediction serves every level.
+
+    Parameters
+    ----------
+    run, k_run, layout, p, poses, beta, noise, group
+        As for :func:`odometry_terms`.
+    more_noise : sequence of NoiseModel
+        Further levels, each giving one more window covariance.
+
+    Returns
+    -------
+    terms : OdometryTerms
+        At ``noise``.
+    covs : list of ndarray, shape (W, 3, 3)
+        The covariance of the windows' predictions at each of ``more_noise`` (no gyro rows).
+    """
     delta = layout.clock(p, k_run)
     g = run.grid(delta)
     xi, dxi_model, fmat = body_increments(layout.model, p[: layout.n_model], beta, g.phi)
@@ -250,10 +278,12 @@ def odometry_terms(
     ia = np.arange(n_win) * group
     ib = np.minimum(ia + group, run.n_poses - 1)
     e, ja, jb = odometry_error(poses[ia], poses[ib], d)
-    var = increment_variances(g.phi, g.dt, run.ticks_per_rev, noise)
-    cov = window_covariance(jj, fmat, var, win, n_win)
-    terms = OdometryTerms(e, ja, jb, -dd, cov, ia, ib)
-    return with_gyro_rows(terms, run, k_run, layout, p, poses) if layout.has_gyro else terms
+    covs = [window_covariance(jj, fmat, increment_variances(g.phi, g.dt, run.ticks_per_rev, n),
+                              win, n_win) for n in (noise, *more_noise)]
+    terms = OdometryTerms(e, ja, jb, -dd, covs[0], ia, ib)
+    if layout.has_gyro:
+        terms = with_gyro_rows(terms, run, k_run, layout, p, poses)
+    return terms, covs[1:]
 
 
 def with_gyro_rows(terms: OdometryTerms, run: RunData, k_run: int, layout: Layout, p: Array,
@@ -322,12 +352,19 @@ def mocap_terms(
     jm : ndarray, shape (M', 3, 2)
         Partials with respect to the marker position.
     """
-    m = layout.marker_xy(p)
+    return mocap_residuals(run.pose_guess, layout.marker_xy(p), poses)
+
+
+def mocap_residuals(pose_guess: Array, marker: Array, poses: Array
+                    ) -> tuple[Array, Array, Array]:
+    """:func:`mocap_terms` from the ground truth ``pose_guess`` (M', 3) and the marker position
+    ``marker`` (2,) directly (any poses, of one run or of several side by side)."""
+    m = marker
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     pred = poses.copy()
     pred[:, 0] += c * m[0] - s * m[1]
     pred[:, 1] += s * m[0] + c * m[1]
-    e = pred - run.pose_guess
+    e = pred - pose_guess
     e[:, 2] = se2.wrap_angle(e[:, 2])
     jx = np.broadcast_to(np.eye(3), (poses.shape[0], 3, 3)).copy()
     jx[:, 0, 2] = -s * m[0] - c * m[1]
@@ -344,6 +381,31 @@ def right_chart(poses: Array) -> Array:
     r[:, 0, 0], r[:, 0, 1], r[:, 1, 0], r[:, 1, 1] = c, -s, s, c
     r[:, 2, 2] = 1.0
     return r
+
+
+def times_chart(jac: Array, poses: Array) -> Array:
+    """``jac @ right_chart(poses)``: the position columns rotated, the heading column kept.
+
+    The product without the zeros of a batched 3x3 matrix product (the chart's heading column
+    is the identity's).
+
+    Parameters
+    ----------
+    jac : ndarray, shape (M, r, 3)
+        Partials with respect to the plain pose coordinates.
+    poses : ndarray, shape (M, 3)
+
+    Returns
+    -------
+    ndarray, shape (M, r, 3)
+        Partials with respect to GTSAM's local chart of each pose.
+    """
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    out = np.empty(jac.shape)
+    out[:, :, 0] = jac[:, :, 0] * c + jac[:, :, 1] * s
+    out[:, :, 1] = jac[:, :, 1] * c - jac[:, :, 0] * s
+    out[:, :, 2] = jac[:, :, 2]
+    return out
 
 
 def retract(poses: Array, v: Array) -> Array:

@@ -16,6 +16,11 @@ the pose blocks of the inverse normal matrix come from a selected block-tridiago
 the redundancies are exact for the poses; the few calibration parameters held fixed change them
 by at most ``P`` out of thousands). At the fixed point every class's chi^2 equals its redundancy.
 
+All runs are handled as one system (their pose chains side by side, uncoupled), and the
+selected inversion is odd-even cyclic reduction (:func:`_tridiagonal`): about ``log2 N`` rounds
+of batched 3x3 algebra over the blocks, with closed-form 3x3 inverses
+(:mod:`calib.estimate.blocks`), instead of a Python loop over the blocks.
+
 The slip is in the estimator's parameterisation (:class:`calib.estimate.noise.NoiseModel`): the
 std of relative white wheel-rate slip per ``slip_tau_s`` (1 ms) step, the simulator's and the
 EKF's unit; over an interval ``dt`` the relative increment error is ``slip * sqrt(tau / dt)``.
@@ -28,14 +33,15 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from calib.errors import EstimationError
+from calib.estimate.blocks import spd_inverse_soa
+from calib.estimate.distributions import chi2_cdf
 from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.terms import base_poses, mocap_terms, odometry_error, odometry_terms
+from calib.estimate.terms import base_poses, mocap_residuals, odometry_error, odometry_terms_at
 from calib.types import Array, IntArray
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]
@@ -111,9 +117,8 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
                 noise: NoiseModel) -> tuple[_RunSystem, Array]:
     poses, _ = base_poses(run, layout, p)
     zero = replace(noise, slip_sigma=0.0, wheel_walk=0.0)
-    t0 = odometry_terms(run, k, layout, p, poses, beta, zero)
-    t1 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, slip_sigma=1.0))
-    t2 = odometry_terms(run, k, layout, p, poses, beta, replace(zero, wheel_walk=1.0))
+    t0, (c1, c2) = odometry_terms_at(run, k, layout, p, poses, beta, zero,
+                                     (replace(zero, slip_sigma=1.0), replace(zero, wheel_walk=1.0)))
     if not np.array_equal(t0.ib, t0.ia + 1):
         raise EstimationError(f"run {run.name!r}: odometry windows do not chain the mocap poses")
     # e = between(X_a, X_b) - D, so D = between - e at any poses.
@@ -121,45 +126,19 @@ def _run_system(run: RunData, k: int, layout: Layout, p: Array, beta: Array,
     d = odometry_error(poses[t0.ia], poses[t0.ib], np.zeros_like(rel))[0] - rel
     # The estimators' increment variances already keep only a share of the quantisation
     # (calib.estimate.noise.QUANTISATION_SHARE): their wheel-noise-free window covariance is it.
-    return _RunSystem(d, t0.cov, t1.cov - t0.cov, t2.cov - t0.cov, t0.ia), poses
-
-
-def _tridiagonal_batch(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
-    """:func:`_tridiagonal` for ``K`` independent chains at once (leading axis ``K``).
-
-    Shapes ``(K, M, 3, 3)``, ``(K, M-1, 3, 3)``, ``(K, M, 3)``; chains shorter than ``M`` are
-    padded with identity diagonal blocks, zero off-diagonal blocks and a zero right-hand side
-    (their padded entries come out as zeros and identities and are ignored). One pass of the
-    recursion handles every chain: ``M`` steps of batched 3x3 algebra instead of ``K M``.
-    """
-    m = diag.shape[1]
-    sinv = np.empty_like(diag)
-    y = np.empty_like(g)
-    sinv[:, 0] = np.linalg.inv(diag[:, 0])
-    y[:, 0] = g[:, 0]
-    off_t = off.transpose(0, 1, 3, 2)
-    for i in range(1, m):
-        c = off_t[:, i - 1] @ sinv[:, i - 1]
-        sinv[:, i] = np.linalg.inv(diag[:, i] - c @ off[:, i - 1])
-        y[:, i] = g[:, i] - np.einsum("kab,kb->ka", c, y[:, i - 1])
-    gain = sinv[:, :-1] @ off  # S_i^-1 B_i
-    gain_t = gain.transpose(0, 1, 3, 2)
-    x = np.empty_like(g)
-    sig = np.empty_like(diag)
-    sig_off = np.empty_like(off)
-    x[:, -1] = np.einsum("kab,kb->ka", sinv[:, -1], y[:, -1])
-    sig[:, -1] = sinv[:, -1]
-    for i in range(m - 2, -1, -1):
-        x[:, i] = (np.einsum("kab,kb->ka", sinv[:, i], y[:, i])
-                   - np.einsum("kab,kb->ka", gain[:, i], x[:, i + 1]))
-        gs = gain[:, i] @ sig[:, i + 1]
-        sig_off[:, i] = -gs
-        sig[:, i] = sinv[:, i] + gs @ gain_t[:, i]
-    return x, sig, sig_off
+    return _RunSystem(d, t0.cov, c1 - t0.cov, c2 - t0.cov, t0.ia), poses
 
 
 def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
     """Solve ``N x = g`` and the tridiagonal blocks of ``N^-1`` for a block-tridiagonal ``N``.
+
+    Odd-even cyclic reduction: the even-numbered blocks are eliminated at once (batched 3x3
+    algebra), which leaves a block-tridiagonal Schur complement on the odd-numbered ones, half
+    the size, solved the same way; on the way back each level's eliminated blocks get their
+    solution and their blocks of the inverse (the selected inverse, as in Takahashi's
+    recursion) from the level above. ``log2 M`` levels of batched products, no loop over
+    blocks. ``N`` must be symmetric positive definite (every Schur complement is then too);
+    a zero off-diagonal block splits the chain exactly (independent runs side by side).
 
     Parameters
     ----------
@@ -176,126 +155,229 @@ def _tridiagonal(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array
         ``N^-1[i, i]``.
     sig_off : ndarray, shape (M-1, 3, 3)
         ``N^-1[i, i+1]``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a pivot block (a Schur complement) is not positive definite: ``N`` is not.
     """
-    x, sig, sig_off = _tridiagonal_batch(diag[None], off[None], g[None])
-    return x[0], sig[0], sig_off[0]
+    x, sig, sig_off = _cyclic(np.ascontiguousarray(diag.transpose(1, 2, 0)),
+                              np.ascontiguousarray(off.transpose(1, 2, 0)),
+                              np.ascontiguousarray(g.T))
+    return x.T, sig.transpose(2, 0, 1), sig_off.transpose(2, 0, 1)
+
+
+# Stacks of 3x3 blocks with the block index last, (3, 3, K): a product is nine contiguous
+# multiply-adds over K (numpy's matmul over (K, 3, 3) goes block by block, ten times slower).
+def _mm(a: Array, b: Array) -> Array:
+    return np.einsum("ijn,jkn->ikn", a, b)
+
+
+def _mv(a: Array, v: Array) -> Array:
+    return np.einsum("ijn,jn->in", a, v)
+
+
+def _t(a: Array) -> Array:
+    return a.transpose(1, 0, 2)
+
+
+def _cyclic(diag: Array, off: Array, g: Array) -> tuple[Array, Array, Array]:
+    """:func:`_tridiagonal` with the block index last: (3, 3, M), (3, 3, M-1), (3, M)."""
+    m = diag.shape[2]
+    if m == 1:
+        s = spd_inverse_soa(diag)
+        return _mv(s, g), s, np.empty((3, 3, 0))
+    zero, z3 = np.zeros((3, 3, 1)), np.zeros((3, 1))
+    cat = np.concatenate
+    if m % 2 == 0:  # an odd count: every kept block has an eliminated one on either side
+        diag = cat([diag, np.eye(3)[:, :, None]], axis=2)
+        off, g = cat([off, zero], axis=2), cat([g, z3], axis=1)
+    # Eliminated blocks e = 0, 2, ..., kept blocks j = 1, 3, ...: N[e, e+1] and N[j, j+1].
+    up_e, up_j = off[:, :, 0::2], off[:, :, 1::2]
+    lo_j = _t(up_e)  # N[j, j-1]
+    dinv = spd_inverse_soa(diag[:, :, 0::2])
+    # D_e^-1 N[e, e-1] and D_e^-1 N[e, e+1] (zero past the chain's ends), D_e^-1 g_e.
+    pl = _mm(dinv, cat([zero, _t(up_j)], axis=2))
+    qh = _mm(dinv, cat([up_e, zero], axis=2))
+    h = _mv(dinv, g[:, 0::2])
+    xk, zk, zk_off = _cyclic(
+        diag[:, :, 1::2] - _mm(lo_j, qh[:, :, :-1]) - _mm(up_j, pl[:, :, 1:]),
+        -_mm(up_j[:, :, :-1], qh[:, :, 1:-1]),
+        g[:, 1::2] - _mv(lo_j, h[:, :-1]) - _mv(up_j, h[:, 1:]))
+    xe = h - _mv(pl, cat([z3, xk], axis=1)) - _mv(qh, cat([xk, z3], axis=1))
+    cross = cat([zero, zk_off, zero], axis=2)  # N^-1[e-1, e+1]
+    ze_lo = -(_mm(pl, cat([zero, zk], axis=2)) + _mm(qh, _t(cross)))  # N^-1[e, e-1]
+    ze_hi = -(_mm(pl, cross) + _mm(qh, cat([zk, zero], axis=2)))  # N^-1[e, e+1]
+    ze = dinv - _mm(pl, _t(ze_lo)) - _mm(qh, _t(ze_hi))
+    x, sig, sig_off = np.empty_like(g), np.empty_like(diag), np.empty_like(off)
+    x[:, 0::2], x[:, 1::2] = xe, xk
+    sig[:, :, 0::2], sig[:, :, 1::2] = ze, zk
+    sig_off[:, :, 0::2], sig_off[:, :, 1::2] = ze_hi[:, :, :-1], _t(ze_lo[:, :, 1:])
+    return x[:, :m], sig[:, :, :m], sig_off[:, :, : m - 1]
+
+
+@dataclass(frozen=True)
+class _Stack:
+    """Every run's :class:`_RunSystem` and ground truth side by side, poses concatenated.
+
+    The pose chains follow each other (run after run) without coupling, so one
+    block-tridiagonal system holds all runs. The windows are indexed by the link between
+    consecutive poses ``i, i+1`` (``N - 1`` of them): a link between two runs is a dummy window
+    (no prediction, unit covariance) of weight zero (:attr:`link`), so every window array lines
+    up with the poses by slicing, without gathers and scatters. The window covariances are
+    stored block index last, (3, 3, N-1), as the algebra uses them.
+    """
+
+    d: Array  # (N-1, 3) predicted relative poses at p
+    cov_q: Array  # (3, 3, N-1) quantisation covariance of each window
+    cov_s: Array  # (3, 3, N-1) slip covariance per unit slip^2
+    cov_w: Array  # (3, 3, N-1) walk covariance per unit walk^2 (rad^2/s)
+    link: Array  # (N-1,) 1 for a window, 0 between runs
+    pose_guess: Array  # (N, 3)
+    stamp_basis: Array  # (N, 3, n)
+    marker: Array  # (2,) marker position at p
+
+
+def _stack(runs: Sequence[RunData], layout: Layout, p: Array,
+           systems: Sequence[_RunSystem]) -> _Stack:
+    offsets = np.cumsum([0] + [r.n_poses for r in runs])
+    n = int(offsets[-1])
+    ia = np.concatenate([s.ia + o for s, o in zip(systems, offsets[:-1], strict=True)])
+    cat = np.concatenate
+
+    def links(blocks: list[Array], fill: Array) -> Array:
+        out = np.broadcast_to(fill, (n - 1, *fill.shape)).copy()
+        out[ia] = cat(blocks)
+        return out
+
+    def soa(blocks: list[Array], fill: Array) -> Array:
+        return np.ascontiguousarray(links(blocks, fill).transpose(1, 2, 0))
+
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    link = np.zeros(n - 1)
+    link[ia] = 1.0
+    return _Stack(links([s.d for s in systems], np.zeros(3)),
+                  soa([s.cov_q for s in systems], eye), soa([s.cov_s for s in systems], zero),
+                  soa([s.cov_w for s in systems], zero), link,
+                  cat([r.pose_guess for r in runs]), cat([r.stamp_basis for r in runs]),
+                  np.asarray(layout.marker_xy(p), dtype=float))
 
 
 @dataclass
 class _Normal:
-    """One run's pose normal equations at the current poses and levels."""
+    """The stacked runs' pose normal equations at the current poses and levels, every stack
+    of 3x3 blocks with the block index last."""
 
-    diag: Array
-    off: Array
-    g: Array
-    w: Array  # (W, 3, 3) odometry weights V^-1
-    v: Array  # (W, 3, 3) odometry covariances
-    wm: Array  # (M, 3, 3) prior weights (inverse prior covariances)
-    vm: Array  # (M, 3, 3) prior covariances
-
-
-def _residuals(run: RunData, layout: Layout, p: Array, sys: _RunSystem,
-               x: Array) -> tuple[Array, Array, Array, Array, Array]:
-    e, ja, jb = odometry_error(x[sys.ia], x[sys.ia + 1], sys.d)
-    em, jx, _ = mocap_terms(run, layout, p, x)
-    return e, ja, jb, em, jx
+    diag: Array  # (3, 3, N)
+    off: Array  # (3, 3, N-1): zero between runs
+    g: Array  # (3, N)
+    w: Array  # (3, 3, N-1) odometry weights V^-1 (zero between runs)
+    v: Array  # (3, 3, N-1) odometry covariances
+    wm: Array  # (3, 3, N) prior weights (inverse prior covariances)
+    vm: Array  # (3, 3, N) prior covariances
 
 
-def _normal(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
-            noise: NoiseModel) -> _Normal:
-    v = sys.cov_q + noise.slip_sigma**2 * sys.cov_s + noise.wheel_walk**2 * sys.cov_w
-    w: Array = np.asarray(np.linalg.inv(v), dtype=np.float64)
-    vm = noise.prior_covariance(run.stamp_basis)
-    wm: Array = np.asarray(np.linalg.inv(vm), dtype=np.float64)
-    ia, ib = sys.ia, sys.ia + 1
-    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
-    jat_w, jbt_w = ja.transpose(0, 2, 1) @ w, jb.transpose(0, 2, 1) @ w
-    jxt_w = jx.transpose(0, 2, 1) @ wm
-    diag = jxt_w @ jx
-    diag[ia] += jat_w @ ja
-    diag[ib] += jbt_w @ jb
-    off = jat_w @ jb
-    g = -np.einsum("mab,mb->ma", jxt_w, em)
-    g[ia] -= np.einsum("wab,wb->wa", jat_w, e)
-    g[ib] -= np.einsum("wab,wb->wa", jbt_w, e)
+#: The residuals and Jacobians of :func:`_residuals`.
+_Residuals = tuple[Array, Array, Array, Array, Array]
+
+
+def _residuals(st: _Stack, x: Array) -> _Residuals:
+    """Odometry and prior residuals ``(3, N-1)``, ``(3, N)`` and their Jacobians with respect
+    to the start, end and prior pose, ``(3, 3, N-1)``, ``(3, 3, N)``, block index last."""
+    e, ja, jb = odometry_error(x[:-1], x[1:], st.d)
+    em, jx, _ = mocap_residuals(st.pose_guess, st.marker, x)
+
+    def soa(a: Array) -> Array:
+        return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+    return soa(e), soa(ja), soa(jb), soa(em), soa(jx)
+
+
+def _normal(st: _Stack, poses: Array, noise: NoiseModel,
+            res: _Residuals | None = None) -> _Normal:
+    """The normal equations at ``poses`` (``res``: their :func:`_residuals`, if known)."""
+    v = st.cov_q + noise.slip_sigma**2 * st.cov_s + noise.wheel_walk**2 * st.cov_w
+    w = spd_inverse_soa(v) * st.link
+    vm = np.ascontiguousarray(noise.prior_covariance(st.stamp_basis).transpose(1, 2, 0))
+    wm = spd_inverse_soa(vm)
+    e, ja, jb, em, jx = _residuals(st, poses) if res is None else res
+    jat_w, jbt_w = _mm(_t(ja), w), _mm(_t(jb), w)
+    jxt_w = _mm(_t(jx), wm)
+    diag = _mm(jxt_w, jx)
+    diag[:, :, :-1] += _mm(jat_w, ja)
+    diag[:, :, 1:] += _mm(jbt_w, jb)
+    off = _mm(jat_w, jb)
+    g = -_mv(jxt_w, em)
+    g[:, :-1] -= _mv(jat_w, e)
+    g[:, 1:] -= _mv(jbt_w, e)
     return _Normal(diag, off, g, w, v, wm, vm)
 
 
-def _class_shares(run: RunData, layout: Layout, p: Array, sys: _RunSystem, poses: Array,
-                  noise: NoiseModel, nrm: _Normal, sig: Array,
+def _class_shares(st: _Stack, res: _Residuals, noise: NoiseModel, nrm: _Normal, sig: Array,
                   sig_off: Array, robust_k: float = np.inf) -> tuple[Array, Array]:
-    """Class chi^2 and redundancies (:data:`CLASSES` order) of one run after its step.
+    """Class chi^2 and redundancies (:data:`CLASSES` order) of the runs after their step.
 
-    With a finite ``robust_k`` a factor whose whitened norm exceeds it (a glitch the robust
-    loss sets aside) adds nothing to the chi^2, and the redundancies are scaled by what such
-    a truncation leaves of a chi^2 with 3 degrees of freedom (``P(chi2_5 <= k^2)``): the
-    levels are those of the factors the fit keeps, not inflated by its outliers.
+    ``res`` are the residuals at the poses after the step (:func:`_residuals`); ``sig``
+    (3, 3, N) and ``sig_off`` (3, 3, N-1) the tridiagonal blocks of the inverse normal matrix
+    (:func:`_cyclic`). With a finite ``robust_k`` a factor whose whitened norm
+    exceeds it (a glitch the robust loss sets aside) adds nothing to the chi^2, and the
+    redundancies are scaled by what such a truncation leaves of a chi^2 with 3 degrees of
+    freedom (``P(chi2_5 <= k^2)``): the levels are those of the factors the fit keeps, not
+    inflated by its outliers.
     """
-    ia, ib = sys.ia, sys.ia + 1
-    e, ja, jb, em, jx = _residuals(run, layout, p, sys, poses)
-    # Odometry residual covariance: V - J Sigma J^T with J = [ja jb].
-    jat, jbt = ja.transpose(0, 2, 1), jb.transpose(0, 2, 1)
-    jsj = (ja @ sig[ia] @ jat + jb @ sig[ib] @ jbt + ja @ sig_off @ jbt
-           + jb @ sig_off.transpose(0, 2, 1) @ jat)
+    e, ja, jb, em, jx = res
+    # Odometry residual covariance: V - J Sigma J^T with J = [ja jb]; the cross terms are
+    # X + X^T with X = ja Sigma_ab jb^T (the links between runs have zero weight).
+    cross = _mm(_mm(ja, sig_off), _t(jb))
+    jsj = (_mm(_mm(ja, sig[:, :, :-1]), _t(ja)) + _mm(_mm(jb, sig[:, :, 1:]), _t(jb)) + cross
+           + _t(cross))
     qee = nrm.v - jsj
-    we = np.einsum("wab,wb->wa", nrm.w, e)
-    keep = np.einsum("wa,wa->w", e, we) <= robust_k**2
-    we = we * keep[:, None]
-    rmat = nrm.w @ qee @ nrm.w  # the windows' diagonal blocks of W Q_ee W
+    we = _mv(nrm.w, e)
+    keep = np.einsum("an,an->n", e, we) <= robust_k**2
+    we = we * keep[None, :]
+    rmat = _mm(_mm(nrm.w, qee), nrm.w)  # the windows' diagonal blocks of W Q_ee W
     chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
-    for c, (level, cov) in enumerate(((noise.slip_sigma, sys.cov_s),
-                                      (noise.wheel_walk, sys.cov_w))):
-        chi[c] = level**2 * float(np.einsum("wa,wab,wb->", we, cov, we))
-        red[c] = level**2 * float(np.einsum("wab,wba->", rmat, cov))
+    for c, (level, cov) in enumerate(((noise.slip_sigma, st.cov_s),
+                                      (noise.wheel_walk, st.cov_w))):
+        chi[c] = level**2 * float(np.einsum("an,abn,bn->", we, cov, we))
+        red[c] = level**2 * float(np.einsum("abn,ban->", rmat, cov))
     # Priors: residual covariance Vm - jx Sigma jx^T, the classes' shares of Vm.
-    qm = nrm.vm - jx @ sig @ jx.transpose(0, 2, 1)
-    wem = np.einsum("mab,mb->ma", nrm.wm, em)
-    wem = wem * (np.einsum("ma,ma->m", em, wem) <= robust_k**2)[:, None]
-    rm = nrm.wm @ qm @ nrm.wm
+    qm = nrm.vm - _mm(_mm(jx, sig), _t(jx))
+    wem = _mv(nrm.wm, em)
+    wem = wem * (np.einsum("an,an->n", em, wem) <= robust_k**2)[None, :]
+    rm = _mm(_mm(nrm.wm, qm), nrm.wm)
     sm = noise.mocap_sigmas() ** 2
-    chi[2] = sm[0] * float(np.sum(wem[:, :2] ** 2))
-    red[2] = sm[0] * float(np.einsum("maa->", rm[:, :2, :2]))
-    chi[3] = sm[2] * float(np.sum(wem[:, 2] ** 2))
-    red[3] = sm[2] * float(np.sum(rm[:, 2, 2]))
+    chi[2] = sm[0] * float(np.sum(wem[:2] ** 2))
+    red[2] = sm[0] * float(np.sum(rm[0, 0]) + np.sum(rm[1, 1]))
+    chi[3] = sm[2] * float(np.sum(wem[2] ** 2))
+    red[3] = sm[2] * float(np.sum(rm[2, 2]))
     if noise.stamp_jitter_s:
-        basis = run.stamp_basis  # (M, 3, n)
+        basis = st.stamp_basis  # (N, 3, n)
         j2 = noise.stamp_jitter_s**2
-        chi[4] = j2 * float(np.sum(np.einsum("man,ma->mn", basis, wem) ** 2))
-        red[4] = j2 * float(np.einsum("man,mab,mbn->", basis, rm, basis))
+        chi[4] = j2 * float(np.sum(np.einsum("man,am->mn", basis, wem) ** 2))
+        red[4] = j2 * float(np.einsum("man,abm,mbn->", basis, rm, basis))
     if np.isfinite(robust_k):
-        red *= float(stats.chi2.cdf(robust_k**2, 5))
+        red *= float(chi2_cdf(robust_k**2, 5))
     return chi, red
 
 
-def _pad(blocks: Sequence[Array], m: int, fill: Array) -> Array:
-    out = np.broadcast_to(fill, (len(blocks), m, *fill.shape)).copy()
-    for k, b in enumerate(blocks):
-        out[k, : b.shape[0]] = b
-    return out
+def _steps(st: _Stack, poses: Array, noise: NoiseModel, shares: bool = True,
+           robust_k: float = np.inf, res: _Residuals | None = None,
+           ) -> tuple[Array, Array, Array, _Residuals | None]:
+    """One Gauss-Newton step of every run's poses (stacked, ``(N, 3)``) at ``noise``.
 
-
-def _steps(runs: Sequence[RunData], layout: Layout, p: Array, systems: Sequence[_RunSystem],
-           poses: list[Array], noise: NoiseModel, shares: bool = True,
-           robust_k: float = np.inf) -> tuple[Array, Array]:
-    """One Gauss-Newton pose step of every run at ``noise`` (in place), and the summed class
-    chi^2 and redundancies after it (zeros when ``shares`` is off)."""
-    normals = [_normal(r, layout, p, s, x, noise)
-               for r, s, x in zip(runs, systems, poses, strict=True)]
-    m = max(x.shape[0] for x in poses)
-    eye, zero3 = np.eye(3), np.zeros((3, 3))
-    dx, sig, sig_off = _tridiagonal_batch(
-        _pad([n.diag for n in normals], m, eye), _pad([n.off for n in normals], m - 1, zero3),
-        _pad([n.g for n in normals], m, np.zeros(3)))
-    chi, red = np.zeros(len(CLASSES)), np.zeros(len(CLASSES))
-    for k, (r, s, n) in enumerate(zip(runs, systems, normals, strict=True)):
-        mk = poses[k].shape[0]
-        poses[k] = poses[k] + dx[k, :mk]
-        if shares:
-            c, d = _class_shares(r, layout, p, s, poses[k], noise, n, sig[k, :mk],
-                                 sig_off[k, : mk - 1], robust_k)
-            chi += c
-            red += d
-    return chi, red
+    Returns the new poses, the class chi^2 and redundancies after the step, summed over the
+    runs (zeros when ``shares`` is off), and the residuals at the new poses (None when
+    ``shares`` is off), which the next step starts from (``res``).
+    """
+    nrm = _normal(st, poses, noise, res)
+    dx, sig, sig_off = _cyclic(nrm.diag, nrm.off, nrm.g)
+    poses = poses + dx.T
+    if not shares:
+        return poses, np.zeros(len(CLASSES)), np.zeros(len(CLASSES)), None
+    res = _residuals(st, poses)
+    chi, red = _class_shares(st, res, noise, nrm, sig, sig_off, robust_k)
+    return poses, chi, red, res
 
 
 #: Most over-relaxation of a class's update (:func:`_relaxed_step`), and the share of the wheel
@@ -387,8 +469,13 @@ def estimate_noise(
     moving = any(bool(np.any(r.stamp_basis)) for r in runs)
     if jitter and moving and noise.stamp_jitter_s == 0.0:
         noise = replace(noise, stamp_jitter_s=JITTER_START_S)
-    for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
-        _steps(runs, layout, p, systems, poses, noise, shares=False)
+    st = _stack(runs, layout, p, systems)
+    x = np.concatenate(poses)
+    try:
+        for _ in range(WARM_UP_STEPS):  # from the mocap poses to the optimum at the start levels
+            x = _steps(st, x, noise, shares=False)[0]
+    except np.linalg.LinAlgError:  # a window or pose system not positive definite
+        raise EstimationError("the pose system is singular at the start noise levels") from None
     sig = np.array([noise.slip_sigma, noise.wheel_walk, noise.sigma_pos_m, noise.sigma_yaw_deg,
                     noise.stamp_jitter_s])
     active = np.array([True, walk and noise.wheel_walk > 0, True, True,
@@ -397,10 +484,11 @@ def estimate_noise(
     converged = False
     it = 0
     omega, last = np.ones(len(CLASSES)), np.zeros(len(CLASSES))
+    res: _Residuals | None = None  # at the current poses, once a step has computed them
     while it < max_iterations:
         it += 1
         try:
-            chi, red = _steps(runs, layout, p, systems, poses, noise, robust_k=robust_k)
+            x, chi, red, res = _steps(st, x, noise, robust_k=robust_k, res=res)
         except np.linalg.LinAlgError:
             # One class's variance has run away (its redundancy shrinks as it grows)
             # until a window's covariance is numerically singular.
