@@ -8,7 +8,8 @@ temporary ``git worktree``; every case runs in a subprocess of its own, once wit
 (``time.process_time``, not wall time: the machine is shared) of the whole case and of its
 phases, each phase's time exclusive of the phases nested in it:
 
-* ``linearize``: the graph's residuals and Jacobians (``graph._linearize``);
+* ``linearize``: the graph's residuals and Jacobians (``graph_system.linearize``, before
+  ``graph._linearize``);
 * ``assemble``: the linear system from them (the old ``GaussianFactorGraph`` built one factor
   at a time, the new banded normal equations);
 * ``solve``: the sparse solve (GTSAM's ``eliminateSequential`` and back-substitution, or the
@@ -95,12 +96,17 @@ def _install(clock: PhaseClock) -> None:
 
     from calib.estimate import api, backends, graph, variance
 
+    try:  # the linear system's own module (this code); the old code has it in graph
+        from calib.estimate import graph_system as system
+    except ImportError:
+        system = graph
     targets = {
-        "linearize": [(graph, "_linearize")],
-        "assemble": [(graph, "_gaussian_graph"), (graph, "_normal_equations")],
-        "solve": [(graph, "_solve_normal"), (graph, "_schur")],
-        "covariance": [(graph, "_covariance"), (graph, "_run_scores"),
-                       (graph, "marginal_covariance"), (api, "marginal_covariance")],
+        "linearize": [(graph, "_linearize"), (system, "linearize")],
+        "assemble": [(system, "_gaussian_graph"), (system, "_normal_equations")],
+        "solve": [(system, "_solve_normal"), (system, "_schur")],
+        "covariance": [(graph, "_covariance"), (graph, "_run_scores"), (system, "covariance"),
+                       (system, "run_scores_at"), (graph, "marginal_covariance"),
+                       (api, "marginal_covariance")],
         "variance": [(graph, "estimate_noise"), (api, "estimate_noise"),
                      (variance, "estimate_noise")],
     }

@@ -1,6 +1,6 @@
 """The graph back end's banded solver against GTSAM's elimination, its reference.
 
-The banded solver (:data:`calib.estimate.graph.LINEAR_SOLVER` ``"banded"``: the normal
+The banded solver (:data:`calib.estimate.graph_system.LINEAR_SOLVER` ``"banded"``: the normal
 equations in bulk, each run's pose chain a banded Cholesky, the Schur complement onto the
 calibration) must give GTSAM's solution of the same linear system: the damped step, the
 undamped step, the calibration's marginal covariance and the per-run information and scores,
@@ -19,7 +19,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib.estimate import EstimationOptions, graph
+from calib.estimate import EstimationOptions, graph, graph_system
 from calib.estimate.api import initial_guess
 from calib.estimate.problem import as_fixes, prepare_runs
 from calib.estimate.terms import base_poses, prior_weights
@@ -37,17 +37,17 @@ RTOL = 1e-9
 def _system(runs, layout, p, beta, options):
     poses = [base_poses(r, layout, p)[0] for r in runs]
     offsets = [int(o) for o in np.cumsum([0] + [r.n_poses for r in runs])[:-1]]
-    lin = graph._linearize(runs, layout, p, poses, beta, options.noise, options.robust_k,
+    lin = graph_system.linearize(runs, layout, p, poses, beta, options.noise, options.robust_k,
                            np.ones(len(runs)), offsets, "cauchy")
     return lin, sum(r.n_poses for r in runs)
 
 
 def _both(monkeypatch, fn):
     """``fn()`` with the GTSAM reference (no proxies) and with the banded solver."""
-    monkeypatch.setattr(graph, "SEGMENT", 10**9)
-    monkeypatch.setattr(graph, "LINEAR_SOLVER", "gtsam")
+    monkeypatch.setattr(graph_system, "SEGMENT", 10**9)
+    monkeypatch.setattr(graph_system, "LINEAR_SOLVER", "gtsam")
     ref = fn()
-    monkeypatch.setattr(graph, "LINEAR_SOLVER", "banded")
+    monkeypatch.setattr(graph_system, "LINEAR_SOLVER", "banded")
     return ref, fn()
 
 
@@ -59,13 +59,15 @@ def _close(new, ref, rtol=RTOL):
 
 def _check(monkeypatch, lin, n_poses, runs, rtol=RTOL):
     for damping in (1e-3, 1e-7, 0.0):
-        ref, new = _both(monkeypatch, lambda d=damping: graph._step(replace(lin, normal=None),
-                                                                    n_poses, d))
+        ref, new = _both(monkeypatch, lambda d=damping: graph_system.damped_step(
+            replace(lin, normal=None), n_poses, d))
         _close(new[0], ref[0], rtol)
         _close(new[1], ref[1], rtol)
-    ref, new = _both(monkeypatch, lambda: graph._covariance(replace(lin, normal=None), n_poses))
+    ref, new = _both(monkeypatch,
+                     lambda: graph_system.covariance(replace(lin, normal=None), n_poses))
     _close(new, ref, rtol)
-    ref, new = _both(monkeypatch, lambda: graph._run_scores(replace(lin, normal=None), runs))
+    ref, new = _both(monkeypatch,
+                     lambda: graph_system.run_scores_at(replace(lin, normal=None), runs))
     _close(new[0], ref[0], rtol)
     _close(new[1], ref[1], rtol)
 
@@ -103,7 +105,7 @@ def test_banded_solver_is_gtsams_on_a_real_session(monkeypatch, optiodom_dir):
     runs, layout = prepare_runs(read_optiodom(session)[:2], robot, options)
     p = initial_guess(runs, layout, robot)
     lin, n_poses = _system(runs, layout, p, robot.beta, options)
-    assert graph._chain_factors(lin)
+    assert graph_system._chain_factors(lin)
     _check(monkeypatch, lin, n_poses, runs)
 
 
@@ -136,7 +138,7 @@ def test_banded_solver_is_gtsams_with_stamp_jitter(monkeypatch):
     # The whitening is dense (not diagonal), and not a small correction of a diagonal one.
     assert np.max(np.abs(off)) > 0.1 * np.max(np.abs(np.diagonal(wm, axis1=1, axis2=2)))
     lin, n_poses = _system(runs, layout, p, nominal.beta, options)
-    assert graph._chain_factors(lin)
+    assert graph_system._chain_factors(lin)
     _check(monkeypatch, lin, n_poses, runs)
 
 
@@ -160,10 +162,10 @@ def test_banded_solver_is_gtsams_with_a_gyro_and_knots(monkeypatch):
     assert lin.odo.shape[1] == 4
     for damping in (1e-3, 1e-7, 0.0):
         ref = _dense_step(lin, n_poses, damping)
-        new = graph._step(replace(lin, normal=None), n_poses, damping)
+        new = graph_system.damped_step(replace(lin, normal=None), n_poses, damping)
         _close(new[0], ref[0])
         _close(new[1], ref[1])
-    _close(graph._covariance(replace(lin, normal=None), n_poses),
+    _close(graph_system.covariance(replace(lin, normal=None), n_poses),
            ref[2] * np.outer(lin.cal_scale, lin.cal_scale))
     _check(monkeypatch, lin, n_poses, runs, rtol=1e-6)
 
@@ -181,6 +183,6 @@ def test_a_singular_system_raises_as_gtsam_does(monkeypatch):
     p = np.zeros(layout.size)
     p[: layout.n_model] = truth.params(layout.model)
     for solver in ("gtsam", "banded"):
-        monkeypatch.setattr(graph, "LINEAR_SOLVER", solver)
+        monkeypatch.setattr(graph_system, "LINEAR_SOLVER", solver)
         with pytest.raises(RuntimeError, match="Indeterminate linear system detected"):
             graph.marginal_covariance(runs, layout, p, truth.beta, options)
