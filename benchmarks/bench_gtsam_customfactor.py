@@ -23,7 +23,7 @@ from calib.estimate import EstimationOptions, SolverParams
 from calib.estimate.api import initial_guess
 from calib.estimate.graph import CAL, pose_key, solve_graph
 from calib.estimate.problem import prepare_runs
-from calib.estimate.terms import (
+from calib.estimate.residuals import (
     base_poses,
     body_increments,
     odometry_terms,

@@ -16,8 +16,8 @@ from calib.errors import EstimateUnreliable, EstimationError
 from calib.estimate import ESTIMATORS, EstimationOptions, calibrate, cramer_rao_bound
 from calib.estimate.consistency import cluster_inflation, cluster_threshold, run_scales
 from calib.estimate.problem import prepare_runs
+from calib.estimate.residuals import base_poses, odometry_terms
 from calib.estimate.robust import robust_cost, robust_weights, scipy_loss
-from calib.estimate.terms import base_poses, odometry_terms
 from calib.robot import Robot
 from sim.kinematic import SlipSettings
 from sim.sensors import SensorSettings, simulate_run

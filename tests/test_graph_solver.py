@@ -22,7 +22,7 @@ import pytest
 from calib.estimate import EstimationOptions, graph, graph_system
 from calib.estimate.api import initial_guess
 from calib.estimate.problem import as_fixes, prepare_runs
-from calib.estimate.terms import base_poses, prior_weights
+from calib.estimate.residuals import base_poses, prior_weights
 from calib.io.optiodom import read_optiodom, read_optiodom_robot
 from calib.robot import Robot
 from sim.kinematic import SlipSettings

@@ -22,7 +22,7 @@ from calib.errors import EstimationError, InputError
 from calib.estimate import EstimationOptions, NoiseModel, calibrate, cramer_rao_bound
 from calib.estimate.noise import whiten
 from calib.estimate.problem import GyroData, Layout, as_fixes, prepare_runs
-from calib.estimate.terms import odometry_terms
+from calib.estimate.residuals import odometry_terms
 from calib.io.csv_io import write_csv_run
 from calib.robot import Robot, load_robot
 from sim.kinematic import SlipSettings

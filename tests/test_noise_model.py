@@ -22,7 +22,7 @@ from calib.estimate.noise import (
     window_covariance,
 )
 from calib.estimate.problem import prepare_runs
-from calib.estimate.terms import body_increments, odometry_terms, window_prediction
+from calib.estimate.residuals import body_increments, odometry_terms, window_prediction
 from calib.robot import Robot
 from calib.types import Array
 from sim.sensors import SimResult, simulate_run

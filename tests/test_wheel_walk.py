@@ -13,7 +13,7 @@ from calib.errors import RobotFileError
 from calib.estimate import EstimationOptions
 from calib.estimate.noise import NoiseModel, describe_noise, increment_variances, window_covariance
 from calib.estimate.problem import prepare_runs
-from calib.estimate.terms import body_increments, window_prediction
+from calib.estimate.residuals import body_increments, window_prediction
 from calib.estimate.variance import estimate_noise
 from calib.odometry import OdometryConfig, choose_noise
 from calib.odometry.model import wheel_variance

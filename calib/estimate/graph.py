@@ -3,7 +3,7 @@
 Factors: a prior per mocap pose (``X * M - Z``, with the marker offset ``M`` from the
 calibration variable when it is estimated) and, between consecutive poses, an odometry factor
 whose prediction depends on the calibration through the tick increments
-(:mod:`calib.estimate.terms`); its noise comes from tick quantisation and the wheel-slip model
+(:mod:`calib.estimate.residuals`); its noise comes from tick quantisation and the wheel-slip model
 (:mod:`calib.estimate.noise`).
 
 GTSAM's own optimisers call a Python ``CustomFactor`` once per factor and iteration, which
@@ -30,13 +30,13 @@ from calib.estimate.noise import describe_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import loss_phases
-from calib.estimate.solution import Fit, Solution, finish
-from calib.estimate.terms import (
+from calib.estimate.residuals import (
     OdometryTerms,
     base_poses,
     retract,
 )
+from calib.estimate.robust import loss_phases
+from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.variance import next_noise
 from calib.types import Array
 

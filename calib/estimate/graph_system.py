@@ -31,14 +31,14 @@ from scipy.linalg import lapack
 
 from calib.estimate.noise import NoiseModel, whiten
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.robust import robust_cost, robust_weights
-from calib.estimate.terms import (
+from calib.estimate.residuals import (
     OdometryTerms,
     mocap_terms,
     odometry_terms,
     prior_weights,
     times_chart,
 )
+from calib.estimate.robust import robust_cost, robust_weights
 from calib.types import Array, IntArray, LossName
 
 CAL = gtsam.symbol("c", 0)

@@ -2,7 +2,7 @@
 
 :class:`Objective` is exactly the objective of :mod:`calib.estimate.graph` as a flat residual
 function of the calibration and the poses at the mocap stamps (same residuals and analytic
-Jacobians from :mod:`calib.estimate.terms`, sparse). :func:`solve_lsq` eliminates the poses by
+Jacobians from :mod:`calib.estimate.residuals`, sparse). :func:`solve_lsq` eliminates the poses by
 variable projection and minimises over the calibration with ``scipy.optimize.least_squares``
 (:func:`least_squares_pass`, shared with :mod:`calib.estimate.windowed`).
 """
@@ -24,9 +24,9 @@ from calib.estimate.noise import describe_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
+from calib.estimate.residuals import base_poses, mocap_terms, odometry_terms, prior_weights
 from calib.estimate.robust import loss_phases, robust_weights, scipy_loss
 from calib.estimate.solution import Fit, Solution, finish
-from calib.estimate.terms import base_poses, mocap_terms, odometry_terms, prior_weights
 from calib.estimate.variance import next_noise
 from calib.types import Array, LossName
 

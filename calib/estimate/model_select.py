@@ -34,8 +34,8 @@ from calib.estimate.distributions import chi2_ppf, chi2_sf
 from calib.estimate.graph import run_scores
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
+from calib.estimate.residuals import base_poses
 from calib.estimate.solution import Solution
-from calib.estimate.terms import base_poses
 from calib.types import Array, EstimatorName
 
 __all__ = [

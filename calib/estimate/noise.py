@@ -32,7 +32,7 @@ which a wheel stands still invertible (it moves the bound by under 0.3 %).
 The increment variances propagate through the forward matrix ``F`` and the arc Jacobian to a
 full 3x3 covariance of each predicted window pose (:func:`window_covariance`); :func:`whiten`
 turns covariances into the factors that make residuals unit-variance. The residuals themselves
-are in :mod:`calib.estimate.terms`, the robust loss applied to them in
+are in :mod:`calib.estimate.residuals`, the robust loss applied to them in
 :mod:`calib.estimate.robust`.
 """
 
@@ -162,7 +162,7 @@ def window_covariance(
     Parameters
     ----------
     jj : ndarray, shape (N, 3, 3)
-        ``d D_win[j] / d xi_j`` (from :func:`calib.estimate.terms.window_prediction`).
+        ``d D_win[j] / d xi_j`` (from :func:`calib.estimate.residuals.window_prediction`).
     fmat : ndarray, shape (3, n)
         Forward matrix (twist = F w).
     var_phi : ndarray, shape (N, n)

@@ -29,7 +29,7 @@ import numpy as np
 from calib import kinematics, se2
 from calib.estimate.noise import NoiseModel
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.terms import base_poses
+from calib.estimate.residuals import base_poses
 from calib.types import Array, IntArray
 
 __all__ = ["NoiseStudy", "RunResiduals", "noise_study", "wheel_residuals"]

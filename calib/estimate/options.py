@@ -168,7 +168,7 @@ class EstimationOptions:
         Use the runs' yaw-rate gyro (pose fixes only): pose variables at knots about
         ``gyro_step_s`` apart between the fixes, tied by the gyro's heading change, with one
         gyro scale error and delay and a gyro bias per run estimated
-        (:mod:`calib.estimate.terms`); its noise is ``noise.gyro_sigma_radps``.
+        (:mod:`calib.estimate.residuals`); its noise is ``noise.gyro_sigma_radps``.
     gyro_step_s : float
         Spacing of those knots, s.
 

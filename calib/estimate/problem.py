@@ -73,7 +73,7 @@ class Layout:
     clock_runs: int  # number of clock-offset entries (0 when not estimated)
     #: Per run, whether its gyro is used (empty: no gyro). With any, ``p`` ends with the gyro
     #: scale error, the gyro's delay and one gyro bias per run that has it
-    #: (:mod:`calib.estimate.terms`).
+    #: (:mod:`calib.estimate.residuals`).
     gyro: tuple[bool, ...] = ()
 
     @property

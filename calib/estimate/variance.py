@@ -1,7 +1,7 @@
 """The noise model from the calibration data itself: variance-component estimation.
 
 At the fitted calibration ``p`` the poses of each run are re-solved (the factor graph of
-:mod:`calib.estimate.terms` with ``p`` fixed: mocap priors plus one odometry factor per mocap
+:mod:`calib.estimate.residuals` with ``p`` fixed: mocap priors plus one odometry factor per mocap
 interval, a block-tridiagonal system) and every residual class is asked to be explained by its own
 variance (Foerstner's / Helmert's iteration). The classes are
 
@@ -41,7 +41,7 @@ from calib.estimate.identifiability import natural_scale
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData
-from calib.estimate.terms import base_poses, mocap_residuals, odometry_error, odometry_terms_at
+from calib.estimate.residuals import base_poses, mocap_residuals, odometry_error, odometry_terms_at
 from calib.types import Array, IntArray
 
 __all__ = ["CLASSES", "NoiseEstimate", "estimate_noise", "next_noise"]

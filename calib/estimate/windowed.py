@@ -2,11 +2,12 @@
 
 A classic, cheaper formulation in which the poses are not variables: each window of about
 ``options.window_s`` runs from one mocap pose to another, and its residual compares the mocap
-relative pose with the one the ticks predict (the same :func:`calib.estimate.terms.odometry_terms`
-as the other back ends, with several mocap intervals per window). The residual covariance adds
-the mocap noise of both ends to the propagated tick noise. Less efficient than ``graph`` on
-clean data, but an error that is correlated over a few tenths of a second (real slip, latency,
-roller ripple) stays inside one window instead of being read as many independent ones.
+relative pose with the one the ticks predict (the same
+:func:`calib.estimate.residuals.odometry_terms` as the other back ends, with several mocap
+intervals per window). The residual covariance adds the mocap noise of both ends to the
+propagated tick noise. Less efficient than ``graph`` on clean data, but an error that is
+correlated over a few tenths of a second (real slip, latency, roller ripple) stays inside one
+window instead of being read as many independent ones.
 
 The passes and the robust loss are those of ``lsq`` (:func:`calib.estimate.lsq.least_squares_pass`):
 pass ``k`` uses loss phase ``k`` of :func:`calib.estimate.robust.loss_phases` (Huber, then by
@@ -31,9 +32,9 @@ from calib.estimate.lsq import least_squares_pass
 from calib.estimate.noise import NoiseModel, residual_scale, scaled_noise, whiten
 from calib.estimate.options import EstimationOptions
 from calib.estimate.problem import Layout, RunData, window_group
+from calib.estimate.residuals import OdometryTerms, base_poses, odometry_terms
 from calib.estimate.robust import loss_phases, robust_weights
 from calib.estimate.solution import Fit, Solution, finish
-from calib.estimate.terms import OdometryTerms, base_poses, odometry_terms
 from calib.types import Array
 
 __all__ = ["solve_windowed"]
