@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,8 +27,8 @@ from calib.errors import EstimateUnreliable
 from calib.estimate import graph_system as system
 from calib.estimate.consistency import run_scales
 from calib.estimate.graph_system import CAL, pose_key
-from calib.estimate.noise import describe_noise
-from calib.estimate.options import EstimationOptions
+from calib.estimate.noise import NoiseModel, describe_noise
+from calib.estimate.options import EstimationOptions, SolverParams
 from calib.estimate.outliers import outlier_report
 from calib.estimate.problem import Layout, RunData
 from calib.estimate.residuals import (
@@ -38,7 +39,7 @@ from calib.estimate.residuals import (
 from calib.estimate.robust import loss_phases
 from calib.estimate.solution import Fit, Solution, finish
 from calib.estimate.variance import next_noise
-from calib.types import Array
+from calib.types import Array, LossName
 
 __all__ = ["CAL", "gtsam_reason", "marginal_covariance", "pose_key", "run_scores", "solve_graph"]
 
@@ -88,148 +89,241 @@ def gtsam_reason(exc: BaseException) -> str:
     return " ".join(first.split()) or type(exc).__name__
 
 
+@dataclass
+class _Optimiser:
+    """Levenberg-Marquardt over the graph: the current point, its linearisation and damping.
+
+    :meth:`iterate` solves the damped system once and accepts the step when it lowers the
+    robust cost (the damping goes down) or rejects it (the damping goes up); what to do between
+    iterations (the run check, the noise levels, the loss phases, convergence) is the
+    :class:`_Schedule`'s.
+    """
+
+    runs: Sequence[RunData]
+    offsets: list[int]
+    n_poses: int
+    linearize: Callable[[Array, list[Array]], system.Linear]
+    p: Array
+    poses: list[Array]
+    lam: float
+    lin: system.Linear = field(init=False)
+    sd: Array | None = None  # the calibration's std, recomputed after every re-linearisation
+    t_lin: float = 0.0
+    t_solve: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.lin = self.linearize(self.p, self.poses)
+
+    def relinearize(self) -> None:
+        """Linearise again at the current point (the weights, noise or loss changed)."""
+        self.lin, self.sd = self.linearize(self.p, self.poses), None
+
+    def iterate(self, it: int, step_tol: float, sp: SolverParams, std: Callable[[], Array],
+                log: Callable[[str], None]) -> _Step | None:
+        """One damped step; None when the system was singular at this damping (damped more).
+
+        Raises
+        ------
+        _Stop
+            When the damping exceeds its limit (the system stays singular, or no step lowers
+            the cost).
+        """
+        t1 = time.perf_counter()
+        try:
+            dc_scaled, v_all = system.damped_step(self.lin, self.n_poses, self.lam)
+        except RuntimeError:  # indeterminant at this damping: damp more
+            self.lam *= sp.damping_factor
+            if self.lam > sp.max_damping:
+                raise _Stop("the linear system stays singular") from None
+            return None
+        dc = dc_scaled * self.lin.cal_scale
+        new_poses = [retract(self.poses[k], v_all[self.offsets[k]: self.offsets[k] + run.n_poses])
+                     for k, run in enumerate(self.runs)]
+        p_new = self.p + dc
+        t2 = time.perf_counter()
+        lin_new = self.linearize(p_new, new_poses)
+        self.t_lin += time.perf_counter() - t2
+        self.t_solve += t2 - t1
+        if self.sd is None:
+            self.sd = std()
+        sd = self.sd
+        small_step = bool(np.all(np.abs(dc) <= step_tol * sd))
+        if lin_new.cost > self.lin.cost:
+            self.lam *= sp.damping_factor
+            log(f"graph: iteration {it}: step rejected (lambda {self.lam:.1e})")
+            if small_step:  # no lower cost within a tiny step: settled
+                return _Step(dc, sd, 0.0, small_step)
+            if self.lam > sp.max_damping:
+                raise _Stop("Levenberg-Marquardt could not reduce the cost")
+            return None
+        rel = (self.lin.cost - lin_new.cost) / max(self.lin.cost, 1e-300)
+        self.p, self.poses, self.lin = p_new, new_poses, lin_new
+        self.lam = max(self.lam / sp.damping_factor, sp.min_damping)
+        log(f"graph: iteration {it}: cost {self.lin.cost:.6g}, step "
+            f"{np.max(np.abs(dc) / sd):.2g} std (lambda {self.lam:.1e})")
+        return _Step(dc, sd, rel, small_step)
+
+
+@dataclass(frozen=True)
+class _Step:
+    """What an iteration did: the calibration step, its std, the relative cost change."""
+
+    dc: Array
+    sd: Array
+    rel: float
+    small_step: bool
+
+
+class _Stop(Exception):
+    """The optimiser cannot go on (its message says why)."""
+
+
+@dataclass
+class _Schedule:
+    """What happens between iterations, in order.
+
+    - The run consistency check: once the fit has converged to the final tolerances, or settled
+      (every step below one std) after ``solver.run_check_iteration`` iterations, runs far less
+      consistent than the median run are down-weighted, once, before the noise is scaled to the
+      residuals (so that one bad run does not set the scale). A check at the loose convergence
+      of a phase that only starts the next would judge runs by residuals still on their way
+      down.
+    - The noise levels: when the first phase has converged, are the residuals those of the
+      configured levels? If not, the fit goes on at the levels they show
+      (:func:`calib.estimate.variance.next_noise`), while they change.
+    - The loss phases (:func:`calib.estimate.robust.loss_phases`), each until converged.
+    """
+
+    runs: Sequence[RunData]
+    layout: Layout
+    beta: Array
+    options: EstimationOptions
+    noise: NoiseModel
+    phases: tuple[LossName, ...]
+    run_scale: Array
+    noise_updates: int
+    phase: int = 0
+    checked_runs: bool = False
+
+    @property
+    def last_phase(self) -> bool:
+        """Whether the current loss phase is the last."""
+        return self.phase + 1 == len(self.phases)
+
+    def step_tol(self) -> float:
+        """The phase's step tolerance, in std of the calibration."""
+        sp = self.options.solver
+        return sp.step_tol_sigma * (1.0 if self.last_phase else sp.start_step_factor)
+
+    def after(self, opt: _Optimiser, step: _Step, it: int, dof: int,
+              std: Callable[[], Array], log: Callable[[str], None]) -> str | None:
+        """After an iteration: the convergence message when the fit is done, else None (the
+        optimiser re-linearised when the weights, noise or loss changed)."""
+        sp = self.options.solver
+        converged = step.rel < (sp.cost_tol if self.last_phase else sp.start_cost_tol) \
+            or step.small_step
+        strict = step.rel < sp.cost_tol or bool(np.all(np.abs(step.dc)
+                                                       <= sp.step_tol_sigma * step.sd))
+        pending = not self.checked_runs and len(self.runs) > 1
+        settled = it >= sp.run_check_iteration and bool(np.all(np.abs(step.dc) <= step.sd))
+        if pending and not (strict or settled) and converged:
+            return None  # phase converged loosely: on to the final tolerances for the check
+        if pending and (strict or settled):
+            self.checked_runs = True
+            lin = opt.lin
+            per_dof = [c / max(d, 1.0) for c, d in zip(lin.chi2_total_run, lin.dof_run,
+                                                       strict=True)]
+            new_scale = run_scales(per_dof, self.options.run_outlier_ratio, lin.dof_run)
+            if np.any(new_scale > 1.0):
+                self.run_scale = new_scale
+                names = [self.runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]
+                log(f"graph: down-weighting runs {names}")
+                opt.relinearize()
+                return None
+        if converged and self.phase == 0 and self.noise_updates < sp.max_noise_updates:
+            self.noise_updates += 1
+            norms = np.concatenate(opt.lin.odo_norms + opt.lin.moc_norms)
+            new_noise = next_noise(self.runs, self.layout, opt.p, self.beta, self.noise,
+                                   self.options, norms, dof, std())
+            if new_noise != self.noise:
+                self.noise = new_noise
+                log(f"graph: noise from the residuals: {describe_noise(self.noise)}")
+                opt.relinearize()
+                return None
+            self.noise_updates = sp.max_noise_updates  # settled: no further estimation
+        if converged and not self.last_phase:
+            self.phase += 1
+            log(f"graph: switching to the {self.phases[self.phase]} loss")
+            opt.relinearize()
+            return None
+        if converged:
+            return (f"relative cost change {step.rel:.1e}" if not step.small_step else
+                    f"calibration step below {self.step_tol():g} std")
+        return None
+
+
 def solve_graph(
     runs: Sequence[RunData], layout: Layout, p0: Array, beta: Array,
     options: EstimationOptions, log: Callable[[str], None] = lambda m: None,
 ) -> Solution:
     """Maximum-likelihood calibration and poses by Levenberg-Marquardt over the factor graph.
 
-    One iteration solves the damped linear system once; an accepted step lowers the robust
-    cost and the damping, a rejected one raises the damping. The loss phases of
+    The optimiser (:class:`_Optimiser`) takes one damped step an iteration; its schedule
+    (:class:`_Schedule`) decides between iterations. The loss phases of
     :func:`calib.estimate.robust.loss_phases` run in turn, each until converged: the relative
     cost change is below the tolerance, or every calibration step is below
-    ``solver.step_tol_sigma`` (``solver.start_step_factor`` times that for
-    a phase that only starts the next) of its standard deviation, the marginal one times the
-    square root of the variance factor when that exceeds 1, recomputed after every
-    re-linearisation; a rejected step that small counts as converged too. With
-    ``options.estimate_noise``, the first phase re-estimates the noise levels from the
-    residuals whenever it has converged (:func:`scaled_noise`, never below ``options.noise``)
-    and goes on at the new levels while they change. The run consistency check down-weights
-    odd runs once, when the fit has settled.
+    ``solver.step_tol_sigma`` (``solver.start_step_factor`` times that for a phase that only
+    starts the next) of its standard deviation, the marginal one times the square root of the
+    variance factor when that exceeds 1, recomputed after every re-linearisation; a rejected
+    step that small counts as converged too. With ``options.estimate_noise``, the first phase
+    re-estimates the noise levels from the residuals whenever it has converged and goes on at
+    the new levels while they change. The run consistency check down-weights odd runs once,
+    when the fit has settled.
     """
     t_start = time.perf_counter()
     sp = options.solver
-    noise = options.noise
     p = np.asarray(p0, dtype=float).copy()
-    poses = [base_poses(r, layout, p)[0] for r in runs]
     offsets = list(np.cumsum([0] + [r.n_poses for r in runs])[:-1])
     n_poses = sum(r.n_poses for r in runs)
-    run_scale = np.ones(len(runs))
-    lam = sp.initial_damping
-    status, message, it = "max-iterations", "iteration limit reached", 0
-    t_lin = t_solve = 0.0
-    phases = loss_phases(options.loss)
-    phase = 0
-    noise_updates = 0 if options.estimate_noise else sp.max_noise_updates
-
+    schedule = _Schedule(runs, layout, beta, options, options.noise, loss_phases(options.loss),
+                         np.ones(len(runs)),
+                         0 if options.estimate_noise else sp.max_noise_updates)
     terms_cache: dict[int, tuple[bytes, OdometryTerms]] = {}
 
     def linearize(p: Array, poses: list[Array]) -> system.Linear:
-        return system.linearize(runs, layout, p, poses, beta, noise, options.robust_k,
-                                run_scale, offsets, phases[phase], terms_cache)
+        s = schedule
+        return system.linearize(runs, layout, p, poses, beta, s.noise, options.robust_k,
+                                s.run_scale, offsets, s.phases[s.phase], terms_cache)
 
-    def calibration_std(lin: system.Linear) -> Array:
-        """Marginal std of the calibration at ``lin`` times sqrt(max(vf, 1)), shape (P,)."""
+    opt = _Optimiser(runs, offsets, n_poses, linearize, p,
+                     [base_poses(r, layout, p)[0] for r in runs], sp.initial_damping)
+    dof = opt.lin.n_rows - (3 * n_poses + layout.size)
+
+    def calibration_std() -> Array:
+        """Marginal std of the calibration at the current linearisation times
+        sqrt(max(variance factor, 1)), shape (P,)."""
+        lin = opt.lin
         try:
             c0 = system.covariance(lin, n_poses)
         except RuntimeError:
             return np.full(layout.size, np.inf)
-        return np.sqrt(np.maximum(np.diag(c0), 1e-300) * max(variance_factor(lin), 1.0))
+        return np.sqrt(np.maximum(np.diag(c0), 1e-300)
+                       * max(lin.weighted_chi2 / max(dof, 1), 1.0))
 
-    def variance_factor(lin: system.Linear) -> float:
-        return lin.weighted_chi2 / max(dof, 1)
-
-    lin = linearize(p, poses)
-    dof = lin.n_rows - (3 * n_poses + layout.size)
-    checked_runs = False
-    sd: Array | None = None  # recomputed after every re-linearisation
+    status, message, it = "max-iterations", "iteration limit reached", 0
     for it in range(1, sp.max_iterations + 1):
-        last_phase = phase + 1 == len(phases)
-        step_tol = sp.step_tol_sigma * (1.0 if last_phase else sp.start_step_factor)
-        t1 = time.perf_counter()
         try:
-            dc_scaled, v_all = system.damped_step(lin, n_poses, lam)
-        except RuntimeError:  # indeterminant at this damping: damp more
-            lam *= sp.damping_factor
-            if lam > sp.max_damping:
-                status, message = "failed", "the linear system stays singular"
-                break
+            step = opt.iterate(it, schedule.step_tol(), sp, calibration_std, log)
+        except _Stop as stop:
+            status, message = "failed", str(stop)
+            break
+        if step is None:
             continue
-        dc = dc_scaled * lin.cal_scale
-        new_poses = [retract(poses[k], v_all[offsets[k]: offsets[k] + run.n_poses])
-                     for k, run in enumerate(runs)]
-        p_new = p + dc
-        t2 = time.perf_counter()
-        lin_new = linearize(p_new, new_poses)
-        t_lin += time.perf_counter() - t2
-        t_solve += t2 - t1
-        if sd is None:
-            sd = calibration_std(lin)
-        small_step = bool(np.all(np.abs(dc) <= step_tol * sd))
-        if lin_new.cost > lin.cost:
-            lam *= sp.damping_factor
-            log(f"graph: iteration {it}: step rejected (lambda {lam:.1e})")
-            if small_step:  # no lower cost within a tiny step: settled
-                rel = 0.0
-            elif lam > sp.max_damping:
-                status, message = "failed", "Levenberg-Marquardt could not reduce the cost"
-                break
-            else:
-                continue
-        else:
-            rel = (lin.cost - lin_new.cost) / max(lin.cost, 1e-300)
-            p, poses, lin = p_new, new_poses, lin_new
-            lam = max(lam / sp.damping_factor, sp.min_damping)
-            log(f"graph: iteration {it}: cost {lin.cost:.6g}, step {np.max(np.abs(dc) / sd):.2g} "
-                f"std (lambda {lam:.1e})")
-        converged = rel < (sp.cost_tol if last_phase else sp.start_cost_tol) or small_step
-        # Converged to the final tolerances (what the run check waits for).
-        strict = rel < sp.cost_tol or bool(np.all(np.abs(dc) <= sp.step_tol_sigma * sd))
-        # The run consistency check: once the fit has converged to the final tolerances, or
-        # settled (every step below one std) after solver.run_check_iteration iterations,
-        # runs far less consistent than the median run are down-weighted, once, before the
-        # noise is scaled to the residuals (so that one bad run does not set the scale). A
-        # check at the loose convergence of a phase that only starts the next judged runs by
-        # residuals still on their way down: it down-weighted a run of 18 % of simulated
-        # calibrations from pose fixes with a gyro, none at the final tolerances.
-        pending = not checked_runs and len(runs) > 1
-        settled = it >= sp.run_check_iteration and bool(np.all(np.abs(dc) <= sd))
-        if pending and not (strict or settled) and converged:
-            continue  # phase converged loosely: on to the final tolerances for the check
-        if pending and (strict or settled):
-            checked_runs = True
-            per_dof = [c / max(d, 1.0) for c, d in zip(lin.chi2_total_run, lin.dof_run,
-                                                       strict=True)]
-            new_scale = run_scales(per_dof, options.run_outlier_ratio, lin.dof_run)
-            if np.any(new_scale > 1.0):
-                run_scale = new_scale
-                names = [runs[int(i)].name for i in np.flatnonzero(new_scale > 1.0)]
-                log(f"graph: down-weighting runs {names}")
-                lin, sd = linearize(p, poses), None
-                continue
-        if converged and phase == 0 and noise_updates < sp.max_noise_updates:
-            # The first phase has settled: do the residuals show the configured noise
-            # levels? If not, go on at the levels they show.
-            noise_updates += 1
-            norms = np.concatenate(lin.odo_norms + lin.moc_norms)
-            new_noise = next_noise(runs, layout, p, beta, noise, options, norms, dof,
-                                   calibration_std(lin))
-            if new_noise != noise:
-                noise = new_noise
-                log(f"graph: noise from the residuals: {describe_noise(noise)}")
-                lin, sd = linearize(p, poses), None
-                continue
-            noise_updates = sp.max_noise_updates  # settled: no further estimation
-        if converged and not last_phase:
-            phase += 1
-            log(f"graph: switching to the {phases[phase]} loss")
-            lin, sd = linearize(p, poses), None
-            continue
-        if converged:
-            why = f"relative cost change {rel:.1e}" if not small_step else \
-                f"calibration step below {step_tol:g} std"
+        why = schedule.after(opt, step, it, dof, calibration_std, log)
+        if why is not None:
             status, message = "converged", why
             break
+    lin = opt.lin
     # Covariance of the calibration variable at the optimum (no damping).
     try:
         cov = system.covariance(lin, n_poses)
@@ -239,14 +333,15 @@ def solve_graph(
             "data cannot fix (for instance per-wheel arms with --marker-offset) "
             f"({gtsam_reason(exc)})") from None
     fit = Fit(
-        p=p, information=np.asarray(np.linalg.pinv(cov), dtype=np.float64),
+        p=opt.p, information=np.asarray(np.linalg.pinv(cov), dtype=np.float64),
         weighted_chi2=lin.weighted_chi2,
         dof=dof, run_chi2=lin.chi2_run,
-        run_scale=run_scale, run_scores=lambda: system.run_scores_at(lin, runs), status=status,
-        message=message, iterations=it, cost=lin.cost,
+        run_scale=schedule.run_scale, run_scores=lambda: system.run_scores_at(lin, runs),
+        status=status, message=message, iterations=it, cost=lin.cost,
         outlier_fraction=lin.n_down / max(lin.n_factors, 1), covariance=cov,
-        extra={"seconds_linearize": t_lin, "seconds_solve": t_solve,
-               "noise": noise, "poses": poses, "n_poses": n_poses, "n_factors": lin.n_factors,
+        extra={"seconds_linearize": opt.t_lin, "seconds_solve": opt.t_solve,
+               "noise": schedule.noise, "poses": opt.poses, "n_poses": n_poses,
+               "n_factors": lin.n_factors,
                "outliers": outlier_report(runs, lin.odo_norms, lin.moc_norms,
                                           options.robust_k)},
     )
