@@ -195,9 +195,9 @@ def _read_cal(path: Path) -> dict:
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 17's 0.5-std criterion: with the noise model of issue 16 (walk and jitter estimated "
-    "per log) the velocity-only bag lands 0.56 std from the session on one skew and the "
-    "radius; open in issue 17 (strict: this xfail fails the run once the criterion holds)"))
+    "issue 17's 0.5-std criterion: with the noise levels estimated per log the velocity-only "
+    "bag (central-difference rates integrated by the trapezoidal rule) lands 0.61 std from the "
+    "session on the arm; open in issue 17 (strict: this xfail fails the run once it holds)"))
 def test_velocity_only_joint_states_calibrate_near_the_session(
         tmp_path: Path, session_files: list[Path], session_runs: list[RunLog], capsys) -> None:
     folder = _bags(tmp_path / "bags", session_runs, velocities=True, ground_truth="posecov")
