@@ -38,6 +38,10 @@ GYRO_TURN_MIN_RAD = 1.0
 #: Largest time shift (s) between the gyro's rate and the wheels' that is searched.
 GYRO_LAG_MAX_S = 2.0
 
+#: Most stamps the shifted comparison evaluates (a longer log is thinned evenly): it costs
+#: this many interpolations per shift.
+GYRO_LAG_MAX_SAMPLES = 20_000
+
 #: A best-matching shift beyond this (s) is a clock fault, not the gyro's filter delay.
 GYRO_LAG_TOLERANCE_S = 0.05
 
@@ -127,6 +131,9 @@ def gyro_lag_problem(t: Array, wheel_rate: Array, gyro_t: Array, gyro_z: Array) 
     step = float(np.median(np.diff(t)))
     if not step > 0:
         return None
+    if t.size > GYRO_LAG_MAX_SAMPLES:  # a long log: every k-th stamp (the shifts stay fine)
+        k = -(-t.size // GYRO_LAG_MAX_SAMPLES)
+        t, w = t[::k], w[::k]
     n_shift = int(min(GYRO_LAG_MAX_S, 0.25 * (t[-1] - t[0])) / step)
     shifts = np.arange(-n_shift, n_shift + 1) * step
     corr = np.full(shifts.size, np.nan)
