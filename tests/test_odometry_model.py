@@ -146,7 +146,7 @@ def test_gate_statistic_is_the_leave_one_out_residual():
     rng = np.random.default_rng(1)
     p, h, r, s = _random_problem(rng)
     y = rng.normal(size=4)
-    _, _, _, d2 = model.gate_wheels(y, s, r, 3, threshold=1e9)
+    _, _, _, d2 = model.gate_measurements(y, s, r, 1e9, tested=3)
     for i in range(3):
         keep = [j for j in range(4) if j != i]
         # posterior from the other rows, then predict row i
@@ -164,21 +164,36 @@ def test_gate_down_weights_the_outlier_onto_the_threshold():
     y = rng.normal(size=4) * 0.1
     y[1] += 25.0  # wheel 2 slips
     thr = 15.1
-    r2, s2, gated, d2 = model.gate_wheels(y, s, r, 3, thr)
+    r2, s2, gated, d2 = model.gate_measurements(y, s, r, thr, tested=3)
     assert gated.tolist() == [False, True, False]
     assert d2[1] > thr
     assert r2[1] > r[1] and np.array_equal(np.delete(r2, 1), np.delete(r, 1))
     np.testing.assert_allclose(s2, h @ p @ h.T + np.diag(r2))
-    _, _, _, after = model.gate_wheels(y, s2, r2, 3, 1e9)
+    _, _, _, after = model.gate_measurements(y, s2, r2, 1e9, tested=3)
     assert after[1] == pytest.approx(thr, rel=1e-9)
     # batched: the same per entry
-    rb, sb, gb, db = model.gate_wheels(np.stack([y, y * 0.0]), np.stack([s, s]),
-                                       np.stack([r, r]), 3, thr)
+    rb, sb, gb, db = model.gate_measurements(np.stack([y, y * 0.0]), np.stack([s, s]),
+                                             np.stack([r, r]), thr, tested=3)
     np.testing.assert_allclose(rb[0], r2)
     np.testing.assert_allclose(sb[0], s2)
     np.testing.assert_allclose(db[0], d2)
     np.testing.assert_array_equal(rb[1], r)
     assert gb[0].tolist() == [False, True, False] and not gb[1].any()
+
+
+def test_the_gate_sets_aside_a_gyro_reading_the_wheels_contradict():
+    """All four entries tested: an outlier in the last one (the gyro) is the one gated."""
+    rng = np.random.default_rng(2)
+    _, _, r, s = _random_problem(rng)
+    y = rng.normal(size=4) * 0.1
+    y[3] += 25.0
+    thr = 15.1
+    r2, _, gated, d2 = model.gate_measurements(y, s, r, thr)
+    assert gated.tolist() == [False, False, False, True] and d2[3] == d2.max() > thr
+    assert r2[3] > r[3] and np.array_equal(r2[:3], r[:3])
+    # tested=3 leaves the gyro as given
+    _, _, g3, _ = model.gate_measurements(y, s, r, thr, tested=3)
+    assert g3.shape == (3,)
 
 
 def test_expanded_joseph_form_is_the_joseph_form_and_consider_entries_stay():

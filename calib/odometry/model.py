@@ -40,12 +40,13 @@ increment stands in for the true one). No measurement is an angle modulo 2 pi (w
 are unwrapped rotations, the gyro a rate), so innovations are plain differences; theta is wrapped
 to ``[-pi, pi)`` after every prediction and update.
 
-Slip gating (:func:`gate_wheels`): wheel ``i``'s deleted residual, its increment minus what the
-prior and every other measurement predict for it, ``r_i = (S^-1 y)_i / (S^-1)_ii`` with variance
-``1 / (S^-1)_ii``, gives the Mahalanobis statistic ``d_i^2 = (S^-1 y)_i^2 / (S^-1)_ii``. With
-the gyro a slipping wheel stands out there (the innovation against the prior alone hides it
-under the twist's process noise). Above the chi-square(1) quantile the wheel is down-weighted:
-its variance is raised until its statistic sits on the gate (a Huber weight).
+Gating (:func:`gate_measurements`): measurement ``i``'s deleted residual, its value minus what
+the prior and every other measurement predict for it, ``r_i = (S^-1 y)_i / (S^-1)_ii`` with
+variance ``1 / (S^-1)_ii``, gives the Mahalanobis statistic ``d_i^2 = (S^-1 y)_i^2 / (S^-1)_ii``.
+With the gyro a slipping wheel stands out there (the innovation against the prior alone hides it
+under the twist's process noise), and so does a gyro reading the wheels contradict. Above the
+chi-square(1) quantile the worst measurement is down-weighted: its variance is raised until its
+statistic sits on the gate (a Huber weight).
 """
 
 from __future__ import annotations
@@ -65,7 +66,6 @@ __all__ = [
     "StateLayout",
     "compose_jacobians",
     "gate_measurements",
-    "gate_wheels",
     "measurement_model",
     "predict_model",
     "schmidt_joseph_update",
@@ -295,36 +295,6 @@ def wheel_variance(dphi: ArrayLike, dt: ArrayLike, slip_sigma: float,
     if wheel_walk:
         out = out + wheel_walk**2 * np.broadcast_to(dt[..., None], out.shape)
     return out
-
-
-def gate_wheels(y: ArrayLike, s: ArrayLike, r: ArrayLike, n_wheels: int,
-                threshold: float) -> tuple[Array, Array, BoolArray, Array]:
-    """Down-weight wheels whose deleted residual fails the chi-square gate.
-
-    :func:`gate_measurements` with the first ``n_wheels`` entries tested (the rest, a gyro,
-    trusted as given).
-
-    Parameters
-    ----------
-    y : array_like, shape (..., m)
-        Innovations; the first ``n_wheels`` entries are the wheels.
-    s : array_like, shape (..., m, m)
-        Innovation covariances with the nominal measurement noise.
-    r : array_like, shape (..., m)
-        Nominal measurement variances (diagonal R).
-    n_wheels : int
-    threshold : float
-        Chi-square(1) quantile.
-
-    Returns
-    -------
-    r_new : ndarray, shape (..., m)
-    s_new : ndarray, shape (..., m, m)
-    gated : ndarray of bool, shape (..., n_wheels)
-    d2 : ndarray, shape (..., n_wheels)
-        First-pass statistics.
-    """
-    return gate_measurements(y, s, r, threshold, tested=n_wheels)
 
 
 def gate_measurements(y: ArrayLike, s: ArrayLike, r: ArrayLike, threshold: float, *,
