@@ -46,9 +46,11 @@ from calib.odometry.runs import (
     OdometryRun,
     OdometrySummary,
     SlipEvent,
+    check_gyro,
     check_log,
     group_gyro_events,
     group_slip_events,
+    intervals_of,
 )
 from calib.odometry.track import OdometryTrack
 from calib.runlog import RunLog
@@ -359,6 +361,7 @@ def run_odometry(log: RunLog, config: OdometryConfig, *,
         A log whose wheels do not match the robot, or with fewer than 2 encoder samples.
     """
     log = check_log(log, config)
+    check_gyro(log, config, intervals_of(log, config))
     node = OdometryNode(config, start_pose=start_pose)
     n_enc = log.enc_t.size
     use_gyro = config.gyro is not None and log.gyro_t.size > 0

@@ -37,6 +37,7 @@ __all__ = [
     "check_log",
     "group_gyro_events",
     "group_slip_events",
+    "intervals_of",
     "path_length",
     "prepare_intervals",
 ]
@@ -262,8 +263,7 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
     WheelMismatchError
         Wheel names or count that differ from the robot's.
     InputError
-        Fewer than two encoder samples, or a gyro the wheels show to be wrong
-        (:func:`check_gyro`).
+        Fewer than two encoder samples.
 
     Warns
     -----
@@ -290,8 +290,6 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
                 f"({float(log.gyro_t[0]):.3f}-{float(log.gyro_t[-1]):.3f} s) lies within the "
                 f"encoders' span ({t0:.3f}-{t1:.3f} s): the gyro is not used (another clock, "
                 "or the wrong log?)", DataWarning, stacklevel=2)
-        else:
-            check_gyro(log, config)
     return log
 
 
@@ -299,7 +297,7 @@ def check_log(log: RunLog, config: OdometryConfig) -> RunLog:
 GYRO_CHECK_WINDOW_S = 0.5
 
 
-def check_gyro(log: RunLog, config: OdometryConfig) -> None:
+def check_gyro(log: RunLog, config: OdometryConfig, intervals: Intervals) -> None:
     """Refuse a gyro that the calibrated robot's wheels show to be wrong, naming the fault.
 
     The same judgement as ``omnical calibrate --gyro`` (:mod:`calib.gyro_check`), on the log
@@ -307,37 +305,35 @@ def check_gyro(log: RunLog, config: OdometryConfig) -> None:
     wheels' (upside down, degrees per second, reading nothing, the wrong scale), and its rate
     against the wheels' at other time shifts (stamps on another clock). A fault of a few samples
     (a saturated reading) passes here; the filter's gate sets it aside
-    (:func:`calib.odometry.model.gate_measurements`).
+    (:func:`calib.odometry.model.gate_measurements`). A gyro that measures no interval (none of
+    its samples within the encoders' span: :func:`check_log` warns) is not judged.
 
     Parameters
     ----------
     log : RunLog
         Wheels in the robot's order (:func:`check_log`).
     config : OdometryConfig
+    intervals : Intervals
+        The log's intervals (:func:`intervals_of`).
 
     Raises
     ------
     InputError
         Naming the run and the fault.
     """
-    if config.gyro is None or log.gyro_t.size < 2 or log.enc_t.size < 3:
+    iv = intervals
+    ok = iv.gyro_spacing > 0  # intervals with a gyro measurement (never a gap)
+    if config.gyro is None or not np.any(ok):
         return
-    t = log.enc_t
-    dt = np.diff(t)
-    if not np.all(dt > 0):
-        return  # the filter refuses or drops these stamps itself
-    phi = kinematics.ticks_to_angles(np.diff(log.ticks, axis=0), config.robot.ticks_per_rev,
-                                     config.robot.encoder_sign)
-    twist = np.linalg.lstsq(config.w_matrix, (phi / dt[:, None]).T, rcond=None)[0].T
+    t, dt = iv.t, iv.dt
+    twist = np.linalg.lstsq(config.w_matrix, (iv.dphi / dt[:, None]).T, rcond=None)[0].T
     wheel_rate: Array = np.asarray(twist[:, 2], dtype=float)
-    mean, spacing = interval_rates(t, log.gyro_t, log.gyro_z)
-    ok = (spacing > 0) & (dt <= config.max_interval_s)
     problem = gyro_lag_problem(0.5 * (t[:-1] + t[1:])[ok], wheel_rate[ok], log.gyro_t,
                                log.gyro_z)
     if problem is None:
         window = np.floor((t[:-1] - t[0]) / GYRO_CHECK_WINDOW_S).astype(np.int64)[ok]
-        size = int(window.max()) + 1 if window.size else 0
-        gyro_turn = np.bincount(window, (mean * dt)[ok], minlength=size).astype(float)
+        size = int(window.max()) + 1
+        gyro_turn = np.bincount(window, (iv.gyro_mean * dt)[ok], minlength=size).astype(float)
         wheel_turn = np.bincount(window, (wheel_rate * dt)[ok], minlength=size).astype(float)
         problem = gyro_turn_problem(gyro_turn, wheel_turn)
     if problem is not None:
@@ -345,7 +341,32 @@ def check_gyro(log: RunLog, config: OdometryConfig) -> None:
 
 
 def prepare_intervals(log: RunLog, config: OdometryConfig) -> Intervals:
-    """Per-interval inputs of a log, as the streaming node forms them.
+    """Per-interval inputs of a log, as the streaming node forms them, checked.
+
+    :func:`check_log`, :func:`intervals_of`, then :func:`check_gyro` on them.
+
+    Parameters
+    ----------
+    log : RunLog
+    config : OdometryConfig
+
+    Returns
+    -------
+    Intervals
+
+    Raises
+    ------
+    WheelMismatchError, InputError
+        As :func:`check_log` and :func:`check_gyro`.
+    """
+    log = check_log(log, config)
+    iv = intervals_of(log, config)
+    check_gyro(log, config, iv)
+    return iv
+
+
+def intervals_of(log: RunLog, config: OdometryConfig) -> Intervals:
+    """Per-interval inputs of a log whose wheels are in the robot's order (:func:`check_log`).
 
     A gyro sample stamped ``g`` belongs to the interval ``(t[k], t[k + 1]]`` that contains it;
     the interval's gyro measurement is the mean rate of :mod:`calib.odometry.gyro`. Samples at
@@ -361,7 +382,6 @@ def prepare_intervals(log: RunLog, config: OdometryConfig) -> Intervals:
     -------
     Intervals
     """
-    log = check_log(log, config)
     robot = config.robot
     phi = kinematics.ticks_to_angles(np.diff(log.ticks, axis=0), robot.ticks_per_rev,
                                      robot.encoder_sign)
