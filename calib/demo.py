@@ -56,6 +56,7 @@ from calib.studies import (
     OPTIODOM_OPTIONS,
     OPTIODOM_TEST,
     OPTIODOM_TRAIN,
+    REPO,
     FilterCase,
     RealRobotStudy,
     evaluate_robots,
@@ -97,7 +98,6 @@ __all__ = [
     "shared_optiodom",
 ]
 
-REPO = Path(__file__).resolve().parents[1]
 #: The bundled synthetic logs (``datasets/MANIFEST.yaml`` lists how each was made).
 DATASETS = REPO / "datasets"
 #: Calibration runs, held-out run and the truth file of the robot behind all of them.
